@@ -1,0 +1,138 @@
+"""Session-wide test isolation for every test that starts ROS 2 processes.
+
+At import time (before any test module imports ``rclpy``) this conftest exports into
+``os.environ``, so that every subprocess started by a test inherits them:
+
+``ROS_DOMAIN_ID``
+    A random domain id in ``[100, 200]`` that no other concurrent test run on this
+    machine holds: the id is claimed with an exclusive ``flock`` on
+    ``$TMPDIR/exo_ros_domain_<id>.lock`` for the whole session. Set
+    ``EXO_TEST_ROS_DOMAIN_ID`` to force a given id.
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    Discovery never leaves the machine (``ROS_STATIC_PEERS`` is cleared).
+``AMENT_PREFIX_PATH``
+    ``sys.prefix`` (the venv, an ament prefix holding the rclpy wheels and the
+    ``exo_ros`` package index entry) first, then whatever was set before.
+``ROS_LOG_DIR``
+    A per-session temporary directory, so that test runs do not fill ``~/.ros/log``.
+
+The fixture :func:`ros_env` returns a copy of the environment for ``subprocess`` calls;
+:func:`ros_domain_id` returns the claimed id.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+import pytest
+
+DOMAIN_ID_MIN = 100
+DOMAIN_ID_MAX = 200
+
+_lock_handle: IO[str] | None = None
+
+
+def _claim_domain_id() -> int:
+    """Claim a ROS domain id that no other concurrent test session on this machine holds.
+
+    Returns
+    -------
+    int
+        The claimed domain id, in ``[DOMAIN_ID_MIN, DOMAIN_ID_MAX]``.
+
+    Raises
+    ------
+    RuntimeError
+        If ``EXO_TEST_ROS_DOMAIN_ID`` is malformed or every id in the range is taken.
+    """
+    global _lock_handle
+    forced = os.environ.get("EXO_TEST_ROS_DOMAIN_ID")
+    if forced:
+        try:
+            value = int(forced)
+        except ValueError as exc:
+            raise RuntimeError(
+                f"EXO_TEST_ROS_DOMAIN_ID = {forced!r} is not an integer in [0, 232]"
+            ) from exc
+        if not 0 <= value <= 232:
+            raise RuntimeError(f"EXO_TEST_ROS_DOMAIN_ID = {value} is outside [0, 232]")
+        return value
+    candidates = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1))
+    random.SystemRandom().shuffle(candidates)
+    lock_dir = Path(tempfile.gettempdir())
+    for domain_id in candidates:
+        handle = open(lock_dir / f"exo_ros_domain_{domain_id}.lock", "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        _lock_handle = handle  # kept open (and locked) until the interpreter exits
+        return domain_id
+    raise RuntimeError(
+        f"every ROS_DOMAIN_ID in [{DOMAIN_ID_MIN}, {DOMAIN_ID_MAX}] is held by another test run"
+    )
+
+
+def _isolate_environment() -> None:
+    """Export the isolation variables into ``os.environ`` (inherited by subprocesses)."""
+    os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range above
+    previous = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes = [sys.prefix] + [p for p in previous if p != sys.prefix]
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
+    os.environ["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="exo_ros_test_log_")
+    # The console scripts live beside the interpreter; make sure subprocesses find them.
+    bin_dir = str(Path(sys.executable).parent)
+    path = os.environ.get("PATH", "").split(os.pathsep)
+    if bin_dir not in path:
+        os.environ["PATH"] = os.pathsep.join([bin_dir, *path])
+
+
+_isolate_environment()
+
+
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    """Print the isolation settings at the top of the pytest report."""
+    return [
+        f"ROS isolation: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
+        f"AMENT_PREFIX_PATH={os.environ['AMENT_PREFIX_PATH']}"
+    ]
+
+
+@pytest.fixture(scope="session")
+def ros_domain_id() -> int:
+    """Return the ROS domain id claimed for this test session.
+
+    Returns
+    -------
+    int
+        The value of ``ROS_DOMAIN_ID`` exported for this session.
+    """
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+@pytest.fixture()
+def ros_env() -> Iterator[dict[str, str]]:
+    """Return a copy of the isolated environment, for ``subprocess`` ``env=``.
+
+    Yields
+    ------
+    dict[str, str]
+        A fresh copy of ``os.environ`` (with the isolation variables) that a test may modify.
+    """
+    yield dict(os.environ)
