@@ -1,0 +1,98 @@
+"""Topic, service, node and parameter names, and joint names per robot.
+
+This module is the single place where names of the node graph are spelled. Every node, the
+recorder, the tuner, the launcher and the tests import them from here (see
+``exo_msgs_py/README.md`` for the full message contract).
+"""
+
+from __future__ import annotations
+
+from exo_sim.errors import ConfigError, check_choice
+
+# --- topics -------------------------------------------------------------------------------
+CLOCK = "/clock"
+JOINT_STATES = "/joint_states"
+REFERENCE = "/exo/reference"
+DIAGNOSTICS = "/diagnostics"
+
+# --- services -----------------------------------------------------------------------------
+ESTOP = "/exo/estop"
+RESET = "/exo/reset"
+TUNER_TUNE = "/tuner/tune"
+TUNER_CANCEL = "/tuner/cancel"
+
+# --- node names ---------------------------------------------------------------------------
+PLANT_NODE = "plant_sim"
+TRAJECTORY_NODE = "trajectory"
+TUNER_NODE = "tuner"
+RECORDER_NODE = "recorder"
+
+# --- joint names per robot (order = exo_sim plant order) ---------------------------------
+ROBOT_JOINTS: dict[str, tuple[str, ...]] = {
+    "lle": ("left_hip", "left_knee", "right_hip", "right_knee"),
+    "lle_leg": ("left_hip", "left_knee"),
+    "rax1": ("j1", "j2"),
+    "rax1_linear": ("j1", "j2"),
+}
+#: Robots the ``plant_sim`` node accepts (``lle_leg`` is an offline-only plant).
+NODE_ROBOTS: tuple[str, ...] = ("lle", "rax1", "rax1_linear")
+ALL_JOINTS: tuple[str, ...] = ("left_hip", "left_knee", "right_hip", "right_knee", "j1", "j2")
+
+# --- parameter names ----------------------------------------------------------------------
+GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
+PARAM_ROBOT = "robot"
+PARAM_RATE_HZ = "rate_hz"
+PARAM_MODE = "mode"
+PARAM_JOINT = "joint"
+PARAM_U_MIN = "u_min"
+PARAM_U_MAX = "u_max"
+PARAM_ANTI_WINDUP = "anti_windup"
+MODES: tuple[str, ...] = ("lockstep", "realtime")
+DEFAULT_RATE_HZ = 1000.0
+
+
+def joint_names(robot: str) -> tuple[str, ...]:
+    """Return the joint names of ``robot`` in plant order.
+
+    Raises
+    ------
+    ConfigError
+        If ``robot`` is unknown.
+    """
+    check_choice("robot", robot, ROBOT_JOINTS)
+    return ROBOT_JOINTS[robot]
+
+
+def robot_of_joint(joint: str) -> tuple[str, ...]:
+    """Return the robots that have a joint called ``joint``."""
+    return tuple(r for r, js in ROBOT_JOINTS.items() if joint in js)
+
+
+def command_topic(joint: str) -> str:
+    """Return ``/exo/<joint>/command`` (``sensor_msgs/JointState``, effort = input u)."""
+    _check_joint(joint)
+    return f"/exo/{joint}/command"
+
+
+def controller_state_topic(joint: str) -> str:
+    """Return ``/exo/<joint>/controller_state`` (``std_msgs/Float64MultiArray``)."""
+    _check_joint(joint)
+    return f"/exo/{joint}/controller_state"
+
+
+def pid_node_name(joint: str) -> str:
+    """Return the PID node name ``pid_<joint>``."""
+    _check_joint(joint)
+    return f"pid_{joint}"
+
+
+def gain_param(joint: str, gain: str) -> str:
+    """Return the parameter name ``gains.<joint>.<gain>``."""
+    _check_joint(joint)
+    check_choice("gain", gain, GAIN_NAMES)
+    return f"gains.{joint}.{gain}"
+
+
+def _check_joint(joint: str) -> None:
+    if joint not in ALL_JOINTS:
+        raise ConfigError("joint", f"= {joint!r} is not one of {', '.join(ALL_JOINTS)}")
