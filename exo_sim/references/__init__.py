@@ -1,0 +1,30 @@
+"""Reference trajectories: steps, RAX-1 shoulder exercises, LLE gait (eqs. 41–44).
+
+Every reference object has ``joint_names`` and ``sample(t) -> (pos, vel)``; the trajectory
+node calls it with a scalar ``t`` and the offline simulation with a time vector, through
+the same function. See :mod:`exo_sim.references.base`.
+"""
+
+from exo_sim.references.base import Reference, reference_array
+from exo_sim.references.gait import GAIT_JOINTS, GaitReference, gait_reference
+from exo_sim.references.shoulder import (
+    DEFAULT_V_MAX,
+    FORMS,
+    ExerciseReference,
+    ShoulderExercise,
+)
+from exo_sim.references.step import StepReference, step_reference
+
+__all__ = [
+    "DEFAULT_V_MAX",
+    "FORMS",
+    "GAIT_JOINTS",
+    "ExerciseReference",
+    "GaitReference",
+    "Reference",
+    "ShoulderExercise",
+    "StepReference",
+    "gait_reference",
+    "reference_array",
+    "step_reference",
+]
