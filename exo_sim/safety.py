@@ -1,0 +1,1049 @@
+"""Safety supervision core: limits, monitors, watchdogs, e-stop state machine, fault latch.
+
+Pure Python + numpy, no ROS import. The nodes (``plant_sim``, ``pid_controller``,
+``trajectory``) call these objects once per control step; every decision that matters for
+safety is made here, so that it is unit-tested without DDS. See ``docs/safety.md``.
+
+Time
+----
+Every monitor takes the time ``t`` (s) explicitly. Windows and timeouts are measured as
+*elapsed clock time* between calls, never by counting samples: a monitor called at 100 Hz or
+at 1 kHz trips after the same time. Pass the sim clock (lockstep) or a monotonic wall clock
+(real time) consistently to one object.
+
+Faults
+------
+A :class:`Fault` names the joint, the reason and the level. :class:`FaultLatch` keeps every
+fault until :meth:`FaultLatch.clear` (the reset) and hands each *new* ``(joint, reason)``
+out exactly once through :meth:`FaultLatch.take_new`, so that a node logs and publishes a
+fault once, not once per cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from enum import Enum, IntEnum, StrEnum
+
+import numpy as np
+
+from exo_sim.errors import ConfigError, check_range
+
+__all__ = [
+    "FaultLevel",
+    "FaultReason",
+    "Fault",
+    "FaultLatch",
+    "JointSafetyLimits",
+    "SafetyConfig",
+    "clamp_to_rom",
+    "rate_limit",
+    "smoothstep",
+    "LimitedReference",
+    "ReferenceLimiter",
+    "LimitMonitor",
+    "TrackingErrorMonitor",
+    "WatchdogStatus",
+    "Watchdog",
+    "CommandWatchdogs",
+    "SafetyState",
+    "EstopStateMachine",
+    "RampIn",
+    "PlantSupervisor",
+    "ControllerGuard",
+    "default_command_timeout",
+    "default_state_timeout",
+]
+
+
+# --------------------------------------------------------------------------------------
+# Faults
+# --------------------------------------------------------------------------------------
+class FaultLevel(IntEnum):
+    """Severity, numerically equal to ``diagnostic_msgs/DiagnosticStatus`` levels."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+
+
+class FaultReason(StrEnum):
+    """Why a fault was raised (the string goes verbatim into ``/diagnostics``)."""
+
+    HARD_LIMIT = "hard_limit"
+    VELOCITY_LIMIT = "velocity_limit"
+    TRACKING_ERROR = "tracking_error"
+    COMMAND_TIMEOUT = "command_timeout"
+    STATE_STALE = "state_stale"
+    ESTOP = "estop"
+    NON_FINITE = "non_finite"
+
+    def __str__(self) -> str:  # "hard_limit", not "FaultReason.HARD_LIMIT"
+        return self.value
+
+
+#: Joint name used for faults that concern the whole graph (e-stop request).
+GRAPH = "all"
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault of one joint.
+
+    Attributes
+    ----------
+    joint : str
+        Joint name, or ``"all"`` for a graph-wide fault (e-stop service).
+    reason : FaultReason
+        What was detected.
+    level : FaultLevel
+        Severity; ERROR faults stop the graph (see :class:`PlantSupervisor`).
+    t : float
+        Time of detection, s (the clock passed to the monitor).
+    value : float
+        The offending value (position rad, velocity rad/s, error rad, age s), or NaN.
+    limit : float
+        The limit it crossed, or NaN.
+    detail : str
+        Free text (e.g. who requested an e-stop).
+    """
+
+    joint: str
+    reason: FaultReason
+    level: FaultLevel = FaultLevel.ERROR
+    t: float = math.nan
+    value: float = math.nan
+    limit: float = math.nan
+    detail: str = ""
+
+    @property
+    def key(self) -> tuple[str, str]:
+        """``(joint, reason)``: a fault with the same key is the same fault."""
+        return (self.joint, str(self.reason))
+
+    def message(self) -> str:
+        """Human-readable one-line description (joint, reason, value, limit, time)."""
+        parts = [f"{self.joint}: {self.reason}"]
+        if not math.isnan(self.value):
+            parts.append(f"value {self.value:.6g}")
+        if not math.isnan(self.limit):
+            parts.append(f"limit {self.limit:.6g}")
+        if not math.isnan(self.t):
+            parts.append(f"at t={self.t:.4f} s")
+        if self.detail:
+            parts.append(self.detail)
+        return ", ".join(parts)
+
+
+class FaultLatch:
+    """Latches faults until reset and reports each new one exactly once.
+
+    A fault is identified by ``(joint, reason)``. Raising the same fault again while it is
+    latched changes nothing (the first occurrence, with its time and value, is kept), so a
+    condition that persists for thousands of cycles produces one report.
+    """
+
+    def __init__(self) -> None:
+        self._active: dict[tuple[str, str], Fault] = {}
+        self._new: list[Fault] = []
+
+    def raise_fault(self, fault: Fault) -> bool:
+        """Latch ``fault``.
+
+        Returns
+        -------
+        bool
+            True if the fault is new (not already latched), False otherwise.
+        """
+        if fault.key in self._active:
+            return False
+        self._active[fault.key] = fault
+        self._new.append(fault)
+        return True
+
+    def extend(self, faults: Iterable[Fault]) -> list[Fault]:
+        """Latch several faults; return the ones that were new."""
+        return [f for f in faults if self.raise_fault(f)]
+
+    def take_new(self) -> list[Fault]:
+        """Return the faults latched since the last call (each fault is returned once)."""
+        new, self._new = self._new, []
+        return new
+
+    @property
+    def active(self) -> tuple[Fault, ...]:
+        """Every latched fault, in the order they were raised."""
+        return tuple(self._active.values())
+
+    def is_latched(self, joint: str | None = None, reason: FaultReason | str | None = None) -> bool:
+        """True if a fault matching ``joint`` and/or ``reason`` (None = any) is latched."""
+        return any(
+            (joint is None or f.joint == joint) and (reason is None or str(f.reason) == str(reason))
+            for f in self._active.values()
+        )
+
+    @property
+    def level(self) -> FaultLevel:
+        """Highest latched level (OK if nothing is latched)."""
+        return max((f.level for f in self._active.values()), default=FaultLevel.OK)
+
+    def clear(self) -> list[Fault]:
+        """Unlatch everything (the reset); return what was cleared."""
+        cleared = list(self._active.values())
+        self._active.clear()
+        self._new.clear()
+        return cleared
+
+    def __len__(self) -> int:
+        return len(self._active)
+
+
+# --------------------------------------------------------------------------------------
+# Limits and configuration
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class JointSafetyLimits:
+    """Safety limits of one joint.
+
+    Attributes
+    ----------
+    name : str
+        Joint name.
+    q_min, q_max : float
+        Hard range of motion, rad. Leaving it is a ``hard_limit`` fault.
+    v_max : float
+        Reference velocity limit, rad/s (the reference limiter never exceeds it).
+    soft_margin : float
+        References are clamped to ``[q_min + soft_margin, q_max - soft_margin]``, rad.
+    v_fault : float
+        Measured-velocity fault limit, rad/s (``velocity_limit`` fault above it).
+    tracking_threshold : float
+        ``|r - y|`` above this, rad, for longer than ``tracking_window``, is a fault.
+    tracking_window : float
+        s of elapsed clock time.
+    """
+
+    name: str
+    q_min: float
+    q_max: float
+    v_max: float
+    soft_margin: float = 0.05
+    v_fault: float = math.inf
+    tracking_threshold: float = 0.5
+    tracking_window: float = 1.0
+
+    def __post_init__(self) -> None:
+        p = f"safety.{self.name}"
+        check_range(f"{p}.q_min", self.q_min, -1e3, 1e3)
+        check_range(f"{p}.q_max", self.q_max, self.q_min, 1e3)
+        if not self.q_max > self.q_min:
+            raise ConfigError(
+                f"{p}.q_max", f"= {self.q_max} must be greater than q_min = {self.q_min}"
+            )
+        check_range(f"{p}.v_max", self.v_max, 1e-9, 1e6)
+        half = 0.5 * (self.q_max - self.q_min)
+        check_range(f"{p}.soft_margin", self.soft_margin, 0.0, half * 0.999)
+        if not (isinstance(self.v_fault, float | int) and self.v_fault > 0):
+            raise ConfigError(
+                f"{p}.v_fault", f"= {self.v_fault} is outside the allowed range (0, inf]"
+            )
+        check_range(f"{p}.tracking_threshold", self.tracking_threshold, 1e-9, 1e3)
+        check_range(f"{p}.tracking_window", self.tracking_window, 0.0, 1e4)
+
+    @property
+    def soft_min(self) -> float:
+        """Lower bound of references, rad."""
+        return self.q_min + self.soft_margin
+
+    @property
+    def soft_max(self) -> float:
+        """Upper bound of references, rad."""
+        return self.q_max - self.soft_margin
+
+    @classmethod
+    def from_joint_limits(
+        cls,
+        limits,
+        *,
+        soft_margin: float | None = None,
+        velocity_fault_factor: float = 2.0,
+        tracking_threshold: float = 0.5,
+        tracking_window: float = 1.0,
+    ) -> JointSafetyLimits:
+        """Build from an ``exo_sim.plants.base.JointLimits`` (duck-typed).
+
+        Parameters
+        ----------
+        limits
+            Any object with ``name``, ``q_min``, ``q_max`` and ``v_max``.
+        soft_margin : float, optional
+            rad; default 2 % of the range of motion, at most 0.05 rad.
+        velocity_fault_factor : float
+            ``v_fault = velocity_fault_factor * v_max`` (inf if ``v_max`` is inf).
+        tracking_threshold, tracking_window : float
+            See the class attributes.
+        """
+        q_min, q_max = float(limits.q_min), float(limits.q_max)
+        v_max = float(limits.v_max)
+        if soft_margin is None:
+            soft_margin = min(0.02 * (q_max - q_min), 0.05)
+        check_range(
+            f"safety.{limits.name}.velocity_fault_factor", velocity_fault_factor, 1.0, 100.0
+        )
+        v_fault = velocity_fault_factor * v_max if math.isfinite(v_max) else math.inf
+        return cls(
+            name=str(limits.name),
+            q_min=q_min,
+            q_max=q_max,
+            v_max=v_max if math.isfinite(v_max) else 1e6,
+            soft_margin=float(soft_margin),
+            v_fault=float(v_fault),
+            tracking_threshold=float(tracking_threshold),
+            tracking_window=float(tracking_window),
+        )
+
+
+def default_command_timeout(rate_hz: float) -> float:
+    """Default command-watchdog timeout: 5 control periods, at least 10 ms.
+
+    The 10 ms floor keeps DDS latency spikes on a loaded machine from tripping the watchdog
+    at 1 kHz, and stays well inside the 50 ms in which a dead controller must be caught.
+    """
+    check_range("rate_hz", rate_hz, 1e-3, 1e5)
+    return max(5.0 / rate_hz, 0.010)
+
+
+def default_state_timeout(rate_hz: float) -> float:
+    """Default state-staleness timeout of a PID node: 5 control periods, at least 10 ms."""
+    return default_command_timeout(rate_hz)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Graph-level safety settings.
+
+    Attributes
+    ----------
+    command_timeout : float
+        s; the plant zeroes a joint's input when its last command is older (real time).
+    state_timeout : float
+        s; a PID node stops commanding when its last joint state is older (real time).
+    ramp_time : float
+        s; after a reset the input (plant) and the reference (PID) ramp in over this time.
+    estop_on_fault : bool
+        If True, any ERROR fault puts the graph in ESTOP (latched until reset).
+    """
+
+    command_timeout: float = 0.010
+    state_timeout: float = 0.010
+    ramp_time: float = 1.0
+    estop_on_fault: bool = True
+
+    def __post_init__(self) -> None:
+        check_range("safety.command_timeout", self.command_timeout, 1e-5, 60.0)
+        check_range("safety.state_timeout", self.state_timeout, 1e-5, 60.0)
+        check_range("safety.ramp_time", self.ramp_time, 0.0, 60.0)
+
+    @classmethod
+    def for_rate(cls, rate_hz: float, **kw) -> SafetyConfig:
+        """Defaults for a control rate (timeouts from :func:`default_command_timeout`)."""
+        kw.setdefault("command_timeout", default_command_timeout(rate_hz))
+        kw.setdefault("state_timeout", default_state_timeout(rate_hz))
+        return cls(**kw)
+
+
+# --------------------------------------------------------------------------------------
+# Reference limiting
+# --------------------------------------------------------------------------------------
+def clamp_to_rom(pos: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Clamp ``pos`` to ``[lo, hi]``.
+
+    Returns
+    -------
+    (np.ndarray, np.ndarray)
+        Clamped positions and a boolean mask of the entries that were changed. NaN entries
+        are replaced by the nearest bound of 0 clipped into the range (and flagged).
+    """
+    pos = np.asarray(pos, dtype=float)
+    bad = ~np.isfinite(pos)
+    safe = np.where(bad, np.clip(0.0, lo, hi), pos)
+    out = np.clip(safe, lo, hi)
+    return out, bad | (out != safe)
+
+
+def rate_limit(
+    target: np.ndarray, previous: np.ndarray, dt: float, v_max: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move from ``previous`` towards ``target`` by at most ``v_max * dt`` per joint.
+
+    Returns
+    -------
+    (np.ndarray, np.ndarray)
+        The limited positions and a boolean mask of the joints that were limited.
+    """
+    step = np.asarray(v_max, dtype=float) * max(float(dt), 0.0)
+    delta = np.asarray(target, dtype=float) - previous
+    limited = np.abs(delta) > step
+    return previous + np.clip(delta, -step, step), limited
+
+
+def smoothstep(a: float) -> float:
+    """C1 ramp ``3a^2 - 2a^3`` on ``[0, 1]`` (0 below, 1 above); zero slope at both ends."""
+    a = min(max(a, 0.0), 1.0)
+    return a * a * (3.0 - 2.0 * a)
+
+
+@dataclass(frozen=True)
+class LimitedReference:
+    """Output of :meth:`ReferenceLimiter.apply`.
+
+    Attributes
+    ----------
+    pos, vel : np.ndarray
+        Limited positions (rad, inside the soft ROM) and velocities (rad/s, within v_max).
+    clamped : np.ndarray
+        Per joint: the requested position was outside the soft ROM (or not finite).
+    rate_limited : np.ndarray
+        Per joint: the requested motion was faster than ``v_max``.
+    """
+
+    pos: np.ndarray
+    vel: np.ndarray
+    clamped: np.ndarray
+    rate_limited: np.ndarray
+
+
+class ReferenceLimiter:
+    """Clamps references to the soft range of motion and rate-limits them to ``v_max``.
+
+    The rate limit uses the elapsed time between calls (from the times passed in). The
+    output always lies inside ``[q_min + soft_margin, q_max - soft_margin]``: the clamp is
+    applied after the rate limiter, so the range of motion wins over the velocity limit.
+
+    Parameters
+    ----------
+    limits : sequence of JointSafetyLimits
+        One per joint, in the order of the arrays passed to :meth:`apply`.
+    """
+
+    def __init__(self, limits: Sequence[JointSafetyLimits]) -> None:
+        self.limits = tuple(limits)
+        self.lo = np.array([lim.soft_min for lim in self.limits])
+        self.hi = np.array([lim.soft_max for lim in self.limits])
+        self.v_max = np.array([lim.v_max for lim in self.limits])
+        self._prev: np.ndarray | None = None
+        self._t_prev: float | None = None
+        self.n_clamped = 0
+        self.n_rate_limited = 0
+
+    def reset(self, q: np.ndarray | None = None, t: float | None = None) -> None:
+        """Start the next reference from ``q`` (e.g. the current position) at time ``t``."""
+        if q is None:
+            self._prev, self._t_prev = None, None
+            return
+        self._prev = clamp_to_rom(
+            np.asarray(q, dtype=float).reshape(self.lo.shape), self.lo, self.hi
+        )[0]
+        self._t_prev = t
+
+    def apply(self, t: float, pos, vel=None) -> LimitedReference:
+        """Limit one reference sample for time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time the reference is for, s.
+        pos : array_like
+            Requested positions, rad.
+        vel : array_like, optional
+            Requested velocities, rad/s (zeros if omitted).
+        """
+        pos = np.asarray(pos, dtype=float).reshape(self.lo.shape)
+        vel = np.zeros_like(pos) if vel is None else np.asarray(vel, dtype=float).reshape(pos.shape)
+        vel = np.where(np.isfinite(vel), vel, 0.0)
+        rate = np.zeros(pos.shape, dtype=bool)
+        target = pos
+        if self._prev is not None:
+            safe_target = np.where(np.isfinite(target), target, self._prev)
+            if self._t_prev is None:  # reset without a time: no rate limit on this sample
+                target = safe_target
+            else:  # dt <= 0 (repeated stamp, clock reset) allows no motion
+                target, rate = rate_limit(
+                    safe_target, self._prev, float(t) - self._t_prev, self.v_max
+                )
+        out, clamped = clamp_to_rom(target, self.lo, self.hi)
+        vel = np.clip(vel, -self.v_max, self.v_max)
+        # at a bound, no velocity pointing outwards; rate-limited joints move at +-v_max
+        vel = np.where((out >= self.hi) & (vel > 0) | (out <= self.lo) & (vel < 0), 0.0, vel)
+        if self._prev is not None:
+            vel = np.where(rate & ~clamped, np.sign(out - self._prev) * self.v_max, vel)
+        clamped = clamped | ~np.isfinite(pos)
+        self._prev, self._t_prev = out, float(t)
+        self.n_clamped += int(np.count_nonzero(clamped))
+        self.n_rate_limited += int(np.count_nonzero(rate))
+        return LimitedReference(pos=out, vel=vel, clamped=clamped, rate_limited=rate)
+
+
+# --------------------------------------------------------------------------------------
+# Monitors on the measured state
+# --------------------------------------------------------------------------------------
+class LimitMonitor:
+    """Hard range-of-motion and measured-velocity fault detector (stateless).
+
+    Parameters
+    ----------
+    limits : sequence of JointSafetyLimits
+        One per joint.
+    """
+
+    def __init__(self, limits: Sequence[JointSafetyLimits]) -> None:
+        self.limits = tuple(limits)
+        self.names = tuple(lim.name for lim in self.limits)
+        self.q_min = np.array([lim.q_min for lim in self.limits])
+        self.q_max = np.array([lim.q_max for lim in self.limits])
+        self.v_fault = np.array([lim.v_fault for lim in self.limits])
+
+    def check(self, t: float, q, dq=None) -> list[Fault]:
+        """Return the faults of this sample (the latch deduplicates repeats).
+
+        Non-finite positions or velocities are reported as ``non_finite`` faults.
+        """
+        q = np.asarray(q, dtype=float)
+        faults: list[Fault] = []
+        for i, name in enumerate(self.names):
+            qi = float(q[i])
+            if not math.isfinite(qi):
+                faults.append(Fault(name, FaultReason.NON_FINITE, t=t, value=qi, detail="position"))
+            elif qi < self.q_min[i]:
+                faults.append(
+                    Fault(
+                        name,
+                        FaultReason.HARD_LIMIT,
+                        t=t,
+                        value=qi,
+                        limit=float(self.q_min[i]),
+                        detail="below q_min",
+                    )
+                )
+            elif qi > self.q_max[i]:
+                faults.append(
+                    Fault(
+                        name,
+                        FaultReason.HARD_LIMIT,
+                        t=t,
+                        value=qi,
+                        limit=float(self.q_max[i]),
+                        detail="above q_max",
+                    )
+                )
+        if dq is not None:
+            dq = np.asarray(dq, dtype=float)
+            for i, name in enumerate(self.names):
+                vi = float(dq[i])
+                if not math.isfinite(vi):
+                    faults.append(
+                        Fault(name, FaultReason.NON_FINITE, t=t, value=vi, detail="velocity")
+                    )
+                elif abs(vi) > self.v_fault[i]:
+                    faults.append(
+                        Fault(
+                            name,
+                            FaultReason.VELOCITY_LIMIT,
+                            t=t,
+                            value=vi,
+                            limit=float(self.v_fault[i]),
+                        )
+                    )
+        return faults
+
+
+class TrackingErrorMonitor:
+    """``|e| > threshold`` for longer than ``window`` (elapsed clock time) is a fault.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names.
+    thresholds, windows : array_like
+        Per joint, rad and s.
+
+    Notes
+    -----
+    The monitor remembers, per joint, the time at which ``|e|`` last went above the
+    threshold; it trips when ``t - since > window``. Samples may arrive at any rate or
+    irregularly; only the times matter. A non-finite error counts as above the threshold.
+    If time runs backwards (clock reset), the exceedance restarts.
+    """
+
+    def __init__(self, names: Sequence[str], thresholds, windows) -> None:
+        self.names = tuple(names)
+        n = len(self.names)
+        self.thresholds = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).copy()
+        self.windows = np.broadcast_to(np.asarray(windows, dtype=float), (n,)).copy()
+        for i, name in enumerate(self.names):
+            check_range(f"safety.{name}.tracking_threshold", self.thresholds[i], 1e-9, 1e3)
+            check_range(f"safety.{name}.tracking_window", self.windows[i], 0.0, 1e4)
+        self.since = np.full(n, np.nan)
+        self._t_last = -math.inf
+
+    @classmethod
+    def from_limits(cls, limits: Sequence[JointSafetyLimits]) -> TrackingErrorMonitor:
+        """Build from the per-joint tracking settings of ``limits``."""
+        return cls(
+            [lim.name for lim in limits],
+            [lim.tracking_threshold for lim in limits],
+            [lim.tracking_window for lim in limits],
+        )
+
+    def reset(self) -> None:
+        """Forget every exceedance (after a reset)."""
+        self.since[:] = np.nan
+        self._t_last = -math.inf
+
+    def update(self, t: float, e) -> list[Fault]:
+        """Feed the errors ``e`` (rad) at time ``t``; return the faults of this sample."""
+        t = float(t)
+        if t < self._t_last:
+            self.since[:] = np.nan
+        self._t_last = t
+        e = np.asarray(e, dtype=float).reshape(self.thresholds.shape)
+        mag = np.where(np.isfinite(e), np.abs(e), np.inf)
+        above = mag > self.thresholds
+        self.since = np.where(above, np.where(np.isnan(self.since), t, self.since), np.nan)
+        faults = []
+        for i in np.flatnonzero(above & (t - self.since > self.windows)):
+            faults.append(
+                Fault(
+                    self.names[i],
+                    FaultReason.TRACKING_ERROR,
+                    t=t,
+                    value=float(e[i]),
+                    limit=float(self.thresholds[i]),
+                    detail=f"for more than {self.windows[i]:g} s",
+                )
+            )
+        return faults
+
+
+# --------------------------------------------------------------------------------------
+# Watchdogs
+# --------------------------------------------------------------------------------------
+class WatchdogStatus(Enum):
+    """State of a :class:`Watchdog`."""
+
+    WAITING = "waiting"  # never fed: nothing to act on yet (start-up), not a fault
+    OK = "ok"
+    EXPIRED = "expired"
+
+
+class Watchdog:
+    """Age of the last event, measured on a clock, against a timeout.
+
+    Parameters
+    ----------
+    timeout : float
+        s; the watchdog is EXPIRED when ``now - last_feed > timeout``.
+    """
+
+    def __init__(self, timeout: float) -> None:
+        self.timeout = float(check_range("watchdog.timeout", timeout, 1e-6, 3600.0))
+        self.last: float | None = None
+
+    def feed(self, now: float) -> None:
+        """Record an event at time ``now``."""
+        self.last = float(now)
+
+    def age(self, now: float) -> float:
+        """s since the last event (inf if never fed; 0 if the clock ran backwards)."""
+        if self.last is None:
+            return math.inf
+        return max(float(now) - self.last, 0.0)
+
+    def status(self, now: float) -> WatchdogStatus:
+        """WAITING (never fed), OK or EXPIRED."""
+        if self.last is None:
+            return WatchdogStatus.WAITING
+        return WatchdogStatus.EXPIRED if self.age(now) > self.timeout else WatchdogStatus.OK
+
+    def ok(self, now: float) -> bool:
+        """True only if fed and not expired."""
+        return self.status(now) is WatchdogStatus.OK
+
+    def clear(self) -> None:
+        """Back to WAITING."""
+        self.last = None
+
+
+class CommandWatchdogs:
+    """One command watchdog per joint; gates the input to zero when a command is stale.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, in input order.
+    timeout : float
+        s.
+    """
+
+    def __init__(self, names: Sequence[str], timeout: float) -> None:
+        self.names = tuple(names)
+        self.dogs = {name: Watchdog(timeout) for name in self.names}
+        self.timeout = float(timeout)
+
+    def feed(self, joint: str, now: float) -> None:
+        """A command for ``joint`` arrived at ``now``."""
+        self.dogs[joint].feed(now)
+
+    def gate(self, now: float, u) -> tuple[np.ndarray, list[Fault]]:
+        """Zero the input of every joint without a fresh command.
+
+        Returns
+        -------
+        (np.ndarray, list of Fault)
+            The gated input, and a ``command_timeout`` fault per expired joint (a joint that
+            never received a command gets zero input but no fault).
+        """
+        u = np.array(u, dtype=float, copy=True)
+        faults = []
+        for i, name in enumerate(self.names):
+            dog = self.dogs[name]
+            st = dog.status(now)
+            if st is not WatchdogStatus.OK:
+                u[i] = 0.0
+            if st is WatchdogStatus.EXPIRED:
+                faults.append(
+                    Fault(
+                        name,
+                        FaultReason.COMMAND_TIMEOUT,
+                        t=float(now),
+                        value=dog.age(now),
+                        limit=dog.timeout,
+                        detail="no command; input held at zero",
+                    )
+                )
+        return u, faults
+
+    def ages(self, now: float) -> dict[str, float]:
+        """Age of the last command per joint, s."""
+        return {name: dog.age(now) for name, dog in self.dogs.items()}
+
+    def clear(self) -> None:
+        """Every watchdog back to WAITING (after a reset: wait for fresh commands)."""
+        for dog in self.dogs.values():
+            dog.clear()
+
+
+# --------------------------------------------------------------------------------------
+# E-stop state machine and ramp-in
+# --------------------------------------------------------------------------------------
+class SafetyState(StrEnum):
+    """State of the graph."""
+
+    RUNNING = "RUNNING"
+    ESTOP = "ESTOP"
+    RAMP_IN = "RAMP_IN"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class RampIn:
+    """Blend from a held position to a live reference over ``duration`` without a jump.
+
+    ``r_out(t) = q0 + s(t) * (r(t) - q0)``, ``s`` = :func:`smoothstep` of
+    ``(t - t0) / duration``: at ``t0`` the output equals ``q0`` (the position at reset).
+    """
+
+    def __init__(self, t0: float, q0, duration: float) -> None:
+        self.t0 = float(t0)
+        self.q0 = np.asarray(q0, dtype=float).copy()
+        self.duration = float(check_range("safety.ramp_time", duration, 0.0, 60.0))
+
+    def scale(self, t: float) -> float:
+        """Blend factor in ``[0, 1]``."""
+        if self.duration <= 0.0:
+            return 1.0 if t >= self.t0 else 0.0
+        return smoothstep((float(t) - self.t0) / self.duration)
+
+    def done(self, t: float) -> bool:
+        """True once the ramp has reached 1."""
+        return float(t) >= self.t0 + self.duration
+
+    def blend(self, t: float, r) -> np.ndarray:
+        """Blended reference for time ``t``."""
+        s = self.scale(t)
+        return self.q0 + s * (np.asarray(r, dtype=float) - self.q0)
+
+
+class EstopStateMachine:
+    """RUNNING -> ESTOP (zero input) -> reset -> RAMP_IN (from current position) -> RUNNING.
+
+    Parameters
+    ----------
+    ramp_time : float
+        s of the ramp-in after a reset.
+    """
+
+    def __init__(self, ramp_time: float = 1.0) -> None:
+        self.ramp_time = float(check_range("safety.ramp_time", ramp_time, 0.0, 60.0))
+        self.state = SafetyState.RUNNING
+        self.ramp: RampIn | None = None
+        self.reason = ""
+        self.n_estops = 0
+        self.n_resets = 0
+
+    def estop(self, reason: str = "") -> bool:
+        """Enter ESTOP (from any state). Returns True if the state changed."""
+        changed = self.state is not SafetyState.ESTOP
+        if changed:
+            self.n_estops += 1
+            self.reason = reason
+        self.state = SafetyState.ESTOP
+        self.ramp = None
+        return changed
+
+    def reset(self, t: float, q) -> bool:
+        """Leave ESTOP: ramp in from the current position ``q`` at time ``t``.
+
+        Returns
+        -------
+        bool
+            True if the machine was in ESTOP (and now is in RAMP_IN), False otherwise.
+        """
+        if self.state is not SafetyState.ESTOP:
+            return False
+        self.n_resets += 1
+        self.reason = ""
+        self.ramp = RampIn(t, q, self.ramp_time)
+        self.state = SafetyState.RAMP_IN
+        return True
+
+    def update(self, t: float) -> SafetyState:
+        """Advance time (RAMP_IN -> RUNNING once the ramp is done); return the state."""
+        if self.state is SafetyState.RAMP_IN and self.ramp is not None and self.ramp.done(t):
+            self.state = SafetyState.RUNNING
+            self.ramp = None
+        return self.state
+
+    def input_scale(self, t: float) -> float:
+        """Factor on the plant input: 0 in ESTOP, the ramp in RAMP_IN, 1 in RUNNING."""
+        if self.state is SafetyState.ESTOP:
+            return 0.0
+        if self.state is SafetyState.RAMP_IN and self.ramp is not None:
+            return self.ramp.scale(t)
+        return 1.0
+
+
+# --------------------------------------------------------------------------------------
+# Node-level supervisors (what the nodes call)
+# --------------------------------------------------------------------------------------
+@dataclass
+class _Counters:
+    steps_zeroed: int = 0
+    faults: int = 0
+
+
+class PlantSupervisor:
+    """Everything the plant node needs: limits, watchdogs, e-stop, fault latch.
+
+    Call :meth:`on_command` for each valid command message and :meth:`filter_input` once
+    per control step, just before integrating; it returns the input to apply.
+
+    Parameters
+    ----------
+    limits : sequence of JointSafetyLimits
+        One per joint, in plant order.
+    config : SafetyConfig
+        Timeouts, ramp time, policy.
+    watchdogs : bool
+        True in real-time mode; in lockstep the plant waits for every command, so the
+        command watchdog is off.
+    """
+
+    def __init__(
+        self,
+        limits: Sequence[JointSafetyLimits],
+        config: SafetyConfig | None = None,
+        *,
+        watchdogs: bool = True,
+    ) -> None:
+        self.limits = tuple(limits)
+        self.names = tuple(lim.name for lim in self.limits)
+        self.config = config or SafetyConfig()
+        self.limit_monitor = LimitMonitor(self.limits)
+        self.watchdogs = (
+            CommandWatchdogs(self.names, self.config.command_timeout) if watchdogs else None
+        )
+        self.machine = EstopStateMachine(self.config.ramp_time)
+        self.latch = FaultLatch()
+        self.counters = _Counters()
+        self.last_input = np.zeros(len(self.names))
+
+    @property
+    def state(self) -> SafetyState:
+        """Current :class:`SafetyState`."""
+        return self.machine.state
+
+    def on_command(self, joint: str, now: float) -> None:
+        """A valid command for ``joint`` arrived at wall/monotonic time ``now``."""
+        if self.watchdogs is not None and joint in self.watchdogs.dogs:
+            self.watchdogs.feed(joint, now)
+
+    def _raise(self, faults: Iterable[Fault]) -> None:
+        new = self.latch.extend(faults)
+        self.counters.faults += len(new)
+        if new and self.config.estop_on_fault and any(f.level >= FaultLevel.ERROR for f in new):
+            self.machine.estop("fault: " + "; ".join(f.message() for f in new))
+
+    def filter_input(self, t: float, q, dq, u, now: float | None = None) -> np.ndarray:
+        """Check the state, gate the input, apply the e-stop and ramp; return the safe input.
+
+        Parameters
+        ----------
+        t : float
+            Sim time of the state, s (monitors).
+        q, dq : array_like
+            Measured positions (rad) and velocities (rad/s).
+        u : array_like
+            Commanded inputs (latest command per joint).
+        now : float, optional
+            Monotonic wall time for the command watchdogs (defaults to ``t``).
+        """
+        now = t if now is None else now
+        self._raise(self.limit_monitor.check(t, q, dq))
+        u = np.asarray(u, dtype=float)
+        u = np.where(np.isfinite(u), u, 0.0)
+        if self.watchdogs is not None:
+            u, faults = self.watchdogs.gate(now, u)
+            self._raise(faults)
+        self.machine.update(t)
+        u = u * self.machine.input_scale(t)
+        if self.machine.state is SafetyState.ESTOP:
+            self.counters.steps_zeroed += 1
+        self.last_input = u
+        return u
+
+    def estop(self, detail: str = "service /exo/estop", t: float = math.nan) -> tuple[bool, str]:
+        """E-stop request. Returns ``(success, message)`` for ``std_srvs/Trigger``."""
+        self.latch.raise_fault(
+            Fault("all", FaultReason.ESTOP, FaultLevel.ERROR, t=t, detail=detail)
+        )
+        changed = self.machine.estop(detail)
+        return True, "ESTOP: input held at zero" if changed else "already in ESTOP"
+
+    def reset(self, t: float, q) -> tuple[bool, str]:
+        """Reset request: clear latched faults and ramp in from the current position ``q``.
+
+        Refused (``success=False``) if the state is not ESTOP, or if a hard-limit or
+        non-finite condition is still present at ``q``.
+        """
+        if self.machine.state is not SafetyState.ESTOP:
+            return False, f"reset refused: state is {self.machine.state}, not ESTOP"
+        still = [
+            f
+            for f in self.limit_monitor.check(t, q)
+            if f.reason in (FaultReason.HARD_LIMIT, FaultReason.NON_FINITE)
+        ]
+        if still:
+            return False, "reset refused: " + "; ".join(f.message() for f in still)
+        cleared = self.latch.clear()
+        if self.watchdogs is not None:
+            self.watchdogs.clear()
+        self.machine.reset(t, q)
+        return (
+            True,
+            f"reset: cleared {len(cleared)} fault(s), ramping in over {self.machine.ramp_time:g} s",
+        )
+
+    def diagnostic_values(self, now: float | None = None) -> list[tuple[str, str]]:
+        """Key/values for ``/diagnostics`` (state, fault count, per-joint command age)."""
+        kv = [
+            ("safety_state", str(self.machine.state)),
+            ("faults_latched", str(len(self.latch))),
+            ("faults_total", str(self.counters.faults)),
+            ("estops", str(self.machine.n_estops)),
+            ("resets", str(self.machine.n_resets)),
+            ("steps_zero_input", str(self.counters.steps_zeroed)),
+        ]
+        if self.watchdogs is not None and now is not None:
+            for name, age in self.watchdogs.ages(now).items():
+                kv.append((f"{name}.command_age_s", f"{age:.4f}" if math.isfinite(age) else "inf"))
+        return kv
+
+
+class ControllerGuard:
+    """What one PID node needs: reference limiter, state-staleness watchdog, ramp-in.
+
+    Parameters
+    ----------
+    limits : JointSafetyLimits
+        The node's joint.
+    config : SafetyConfig
+        ``state_timeout`` and ``ramp_time`` are used.
+    """
+
+    def __init__(self, limits: JointSafetyLimits, config: SafetyConfig | None = None) -> None:
+        self.limits = limits
+        self.config = config or SafetyConfig()
+        self.limiter = ReferenceLimiter([limits])
+        self.state_dog = Watchdog(self.config.state_timeout)
+        self.tracking = TrackingErrorMonitor.from_limits([limits])
+        self.latch = FaultLatch()
+        self.ramp: RampIn | None = None
+        self.n_stale = 0
+
+    def limit_reference(self, t: float, r: float, v: float = 0.0) -> tuple[float, float, bool]:
+        """Clamp/rate-limit and (after a reset) ramp in the reference for time ``t``.
+
+        Returns
+        -------
+        (float, float, bool)
+            Position (rad), velocity (rad/s), and whether the request was clamped.
+        """
+        lim = self.limiter.apply(t, [r], [v])
+        pos = lim.pos
+        if self.ramp is not None:
+            pos = self.ramp.blend(t, pos)
+            if self.ramp.done(t):
+                self.ramp = None
+        return float(pos[0]), float(lim.vel[0]), bool(lim.clamped[0])
+
+    def on_state(self, now: float) -> None:
+        """A valid joint state arrived at ``now`` (monotonic)."""
+        self.state_dog.feed(now)
+
+    def state_fresh(self, now: float) -> bool:
+        """False (and a latched ``state_stale`` fault) if the last state is too old."""
+        st = self.state_dog.status(now)
+        if st is WatchdogStatus.EXPIRED:
+            self.n_stale += 1
+            self.latch.raise_fault(
+                Fault(
+                    self.limits.name,
+                    FaultReason.STATE_STALE,
+                    t=float(now),
+                    value=self.state_dog.age(now),
+                    limit=self.state_dog.timeout,
+                    detail="joint state stale; commanding stopped",
+                )
+            )
+            return False
+        return st is WatchdogStatus.OK
+
+    def check_tracking(self, t: float, e: float) -> list[Fault]:
+        """Feed the tracking error; return the *new* faults (latched, reported once)."""
+        return self.latch.extend(self.tracking.update(t, [e]))
+
+    def start_ramp(self, t: float, y: float) -> None:
+        """After a reset: restart the reference from the measured position ``y``."""
+        self.ramp = RampIn(t, [y], self.config.ramp_time)
+        self.limiter.reset([y], t)
+        self.tracking.reset()
+        self.latch.clear()
+        self.state_dog.clear()
+
+
+def with_overrides(limits: JointSafetyLimits, **kw) -> JointSafetyLimits:
+    """Copy of ``limits`` with some fields replaced (validated again)."""
+    return replace(limits, **kw)
