@@ -1001,12 +1001,13 @@ class ControllerGuard:
         (float, float, bool)
             Position (rad), velocity (rad/s), and whether the request was clamped.
         """
-        lim = self.limiter.apply(t, [r], [v])
-        pos = lim.pos
-        if self.ramp is not None:
-            pos = self.ramp.blend(t, pos)
+        requested = float(r)
+        if self.ramp is not None:  # blend first, then limit: the output obeys v_max
+            requested = float(self.ramp.blend(t, [r])[0])
             if self.ramp.done(t):
                 self.ramp = None
+        lim = self.limiter.apply(t, [requested], [v])
+        pos = lim.pos
         return float(pos[0]), float(lim.vel[0]), bool(lim.clamped[0])
 
     def on_state(self, now: float) -> None:

@@ -1,0 +1,397 @@
+"""Unit tests of the safety core (exo_sim.safety): no ROS."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from exo_sim.errors import ConfigError
+from exo_sim.safety import (
+    CommandWatchdogs,
+    ControllerGuard,
+    EstopStateMachine,
+    Fault,
+    FaultLatch,
+    FaultLevel,
+    FaultReason,
+    JointSafetyLimits,
+    LimitMonitor,
+    PlantSupervisor,
+    RampIn,
+    ReferenceLimiter,
+    SafetyConfig,
+    SafetyState,
+    TrackingErrorMonitor,
+    Watchdog,
+    WatchdogStatus,
+    clamp_to_rom,
+    default_command_timeout,
+    rate_limit,
+    smoothstep,
+)
+
+J1 = JointSafetyLimits(
+    "j1",
+    q_min=-0.8727,
+    q_max=1.5708,
+    v_max=2.0,
+    soft_margin=0.05,
+    v_fault=4.0,
+    tracking_threshold=0.2,
+    tracking_window=0.5,
+)
+J2 = JointSafetyLimits(
+    "j2",
+    q_min=0.0,
+    q_max=math.pi,
+    v_max=1.0,
+    soft_margin=0.1,
+    v_fault=3.0,
+    tracking_threshold=0.3,
+    tracking_window=0.25,
+)
+LIMITS = (J1, J2)
+
+
+# --- limits and config ---------------------------------------------------------------------
+def test_limits_reject_bad_config_naming_field_and_range():
+    with pytest.raises(ConfigError, match=r"safety\.x\.soft_margin = 0\.6 .*\[0, "):
+        JointSafetyLimits("x", -0.5, 0.5, 1.0, soft_margin=0.6)
+    with pytest.raises(ConfigError, match=r"safety\.x\.v_max"):
+        JointSafetyLimits("x", -0.5, 0.5, -1.0)
+    with pytest.raises(ConfigError, match=r"safety\.x\.q_max"):
+        JointSafetyLimits("x", 0.5, 0.5, 1.0)
+    with pytest.raises(ConfigError, match=r"safety\.x\.tracking_threshold"):
+        JointSafetyLimits("x", -1, 1, 1.0, tracking_threshold=float("nan"))
+    with pytest.raises(ConfigError, match=r"safety\.command_timeout"):
+        SafetyConfig(command_timeout=0.0)
+
+
+def test_from_joint_limits_duck_typed():
+    class JL:
+        name, q_min, q_max, v_max = "knee", -1.5, 0.1, 5.0
+
+    lim = JointSafetyLimits.from_joint_limits(JL(), velocity_fault_factor=2.0)
+    assert lim.soft_min == pytest.approx(-1.5 + 0.02 * 1.6)
+    assert lim.soft_max == pytest.approx(0.1 - 0.02 * 1.6)
+    assert lim.v_fault == pytest.approx(10.0)
+
+
+def test_default_command_timeout_is_a_few_periods_with_floor():
+    assert default_command_timeout(100.0) == pytest.approx(0.05)  # 5 periods
+    assert default_command_timeout(500.0) == pytest.approx(0.010)  # 5 periods
+    assert default_command_timeout(1000.0) == pytest.approx(0.010)  # floor: 10 periods
+    assert default_command_timeout(1000.0) < 0.05  # well inside the 50 ms requirement
+    cfg = SafetyConfig.for_rate(200.0)
+    assert cfg.command_timeout == pytest.approx(0.025)
+
+
+# --- reference limiter ---------------------------------------------------------------------
+def test_clamp_and_rate_limit_functions():
+    out, mask = clamp_to_rom(np.array([-2.0, 0.5, np.nan, 9.0]), np.full(4, -1.0), np.full(4, 1.0))
+    np.testing.assert_allclose(out, [-1.0, 0.5, 0.0, 1.0])
+    np.testing.assert_array_equal(mask, [True, False, True, True])
+    out, lim = rate_limit(np.array([1.0, 0.0005]), np.zeros(2), 0.001, np.array([2.0, 2.0]))
+    np.testing.assert_allclose(out, [0.002, 0.0005])
+    np.testing.assert_array_equal(lim, [True, False])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf, -math.inf])),
+            st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf, -math.inf])),
+            st.floats(1e-4, 0.05),
+        ),
+        min_size=1,
+        max_size=60,
+    ),
+    st.floats(-5.0, 5.0),
+)
+def test_limited_reference_never_leaves_rom_nor_exceeds_v_max(samples, q0):
+    lim = ReferenceLimiter(LIMITS)
+    t = 0.0
+    lim.reset([q0, q0], t)
+    prev = np.clip([q0, q0], lim.lo, lim.hi)
+    for p1, p2, dt in samples:
+        t += dt
+        out = lim.apply(t, [p1, p2], [p1, p2])
+        assert np.all(out.pos >= lim.lo) and np.all(out.pos <= lim.hi)
+        assert np.all(np.isfinite(out.pos)) and np.all(np.isfinite(out.vel))
+        assert np.all(np.abs(out.vel) <= lim.v_max + 1e-12)
+        # from a start inside the soft ROM, the step never exceeds v_max * dt
+        assert np.all(np.abs(out.pos - prev) <= lim.v_max * dt + 1e-9)
+        prev = out.pos
+
+
+def test_limiter_clamps_out_of_rom_reference_and_flags_it():
+    lim = ReferenceLimiter(LIMITS)
+    out = lim.apply(0.0, [5.0, -1.0], [1.0, -1.0])
+    np.testing.assert_allclose(out.pos, [J1.q_max - 0.05, 0.1])
+    np.testing.assert_array_equal(out.clamped, [True, True])
+    np.testing.assert_allclose(out.vel, [0.0, 0.0])  # no velocity pointing out of the ROM
+    assert lim.n_clamped == 2
+
+
+def test_limiter_rate_limit_uses_elapsed_time_not_samples():
+    a, b = ReferenceLimiter(LIMITS), ReferenceLimiter(LIMITS)
+    a.reset([0.0, 1.0], 0.0)
+    b.reset([0.0, 1.0], 0.0)
+    for k in range(1, 101):  # 100 samples at 1 kHz
+        ra = a.apply(k * 0.001, [1.0, 2.0])
+    for k in range(1, 11):  # 10 samples at 100 Hz, same elapsed time
+        rb = b.apply(k * 0.01, [1.0, 2.0])
+    np.testing.assert_allclose(ra.pos, [0.2, 1.1])  # v_max * 0.1 s
+    np.testing.assert_allclose(rb.pos, ra.pos)
+    # a repeated stamp allows no motion
+    again = a.apply(0.1, [1.0, 2.0])
+    np.testing.assert_allclose(again.pos, ra.pos)
+
+
+# --- monitors ------------------------------------------------------------------------------
+def test_limit_monitor_hard_limit_and_velocity():
+    mon = LimitMonitor(LIMITS)
+    assert mon.check(0.0, [0.0, 1.0], [0.0, 0.0]) == []
+    # inside the hard ROM but outside the soft one: not a fault (soft ROM is for references)
+    assert mon.check(0.0, [J1.q_max - 0.01, 0.05], [0.0, 0.0]) == []
+    faults = mon.check(1.5, [1.7, -0.01], [4.5, 0.0])
+    keys = {f.key for f in faults}
+    assert keys == {("j1", "hard_limit"), ("j2", "hard_limit"), ("j1", "velocity_limit")}
+    f = next(f for f in faults if f.key == ("j1", "hard_limit"))
+    assert f.value == pytest.approx(1.7) and f.limit == pytest.approx(J1.q_max)
+    assert f.level is FaultLevel.ERROR and f.t == 1.5
+    nf = mon.check(0.0, [np.nan, 1.0], [0.0, np.inf])
+    assert {f.key for f in nf} == {("j1", "non_finite"), ("j2", "non_finite")}
+
+
+def test_tracking_monitor_window_in_elapsed_time():
+    mon = TrackingErrorMonitor(["j1"], 0.2, 0.5)
+    faults_at = None
+    t = 0.0
+    while t < 2.0:
+        f = mon.update(t, [0.3])
+        if f and faults_at is None:
+            faults_at = t
+            assert f[0].key == ("j1", "tracking_error") and f[0].value == pytest.approx(0.3)
+        t = round(t + 0.01, 10)
+    assert faults_at == pytest.approx(0.51)  # first sample *longer* than the 0.5 s window
+    # same exceedance sampled at an irregular rate trips after the same elapsed time
+    mon2 = TrackingErrorMonitor(["j1"], 0.2, 0.5)
+    times = [0.0, 0.001, 0.3, 0.49, 0.505, 0.9]
+    tripped = [t for t in times if mon2.update(t, [-0.25])]
+    assert tripped[0] == 0.505
+
+
+def test_tracking_monitor_resets_when_error_drops_and_is_per_joint():
+    mon = TrackingErrorMonitor.from_limits(LIMITS)  # j1: 0.2 rad/0.5 s, j2: 0.3 rad/0.25 s
+    for k in range(40):  # 0.4 s above, then below, then above again: never 0.5 s straight
+        assert mon.update(k * 0.01, [0.25, 0.0]) == []
+    assert mon.update(0.41, [0.1, 0.0]) == []
+    for k in range(42, 80):
+        assert mon.update(k * 0.01, [0.25, 0.0]) == []
+    # j2 with its shorter window and larger threshold
+    out = []
+    for k in range(80, 120):
+        out += mon.update(k * 0.01, [0.0, 0.35])
+    assert {f.joint for f in out} == {"j2"}
+    assert min(f.t for f in out) == pytest.approx(1.06)
+    # NaN errors count as above the threshold
+    mon.reset()
+    assert mon.update(0.0, [np.nan, 0.0]) == []
+    assert [f.joint for f in mon.update(0.6, [np.nan, 0.0])] == ["j1"]
+
+
+# --- fault latch ---------------------------------------------------------------------------
+def test_fault_latch_reports_each_fault_once_until_reset():
+    latch = FaultLatch()
+    mon = LimitMonitor(LIMITS)
+    reported = []
+    for k in range(1000):  # the condition persists for 1000 cycles
+        latch.extend(mon.check(k * 0.001, [2.0, 1.0], [0.0, 0.0]))
+        reported += latch.take_new()
+    assert [f.key for f in reported] == [("j1", "hard_limit")]
+    assert reported[0].t == 0.0  # the first occurrence is kept
+    assert latch.is_latched("j1", FaultReason.HARD_LIMIT) and latch.level is FaultLevel.ERROR
+    # a different fault is new
+    assert latch.raise_fault(Fault("j2", FaultReason.VELOCITY_LIMIT, t=2.0))
+    assert [f.key for f in latch.take_new()] == [("j2", "velocity_limit")]
+    cleared = latch.clear()
+    assert len(cleared) == 2 and len(latch) == 0 and latch.level is FaultLevel.OK
+    # after the reset the same fault is reported again
+    latch.extend(mon.check(5.0, [2.0, 1.0]))
+    assert [f.key for f in latch.take_new()] == [("j1", "hard_limit")]
+
+
+def test_fault_message_names_joint_reason_value_limit():
+    f = Fault("left_knee", FaultReason.HARD_LIMIT, t=1.25, value=0.3, limit=0.1)
+    msg = f.message()
+    for part in ("left_knee", "hard_limit", "0.3", "0.1", "1.2500"):
+        assert part in msg
+
+
+# --- watchdogs -----------------------------------------------------------------------------
+def test_watchdog_measures_elapsed_time():
+    dog = Watchdog(0.01)
+    assert dog.status(0.0) is WatchdogStatus.WAITING and not dog.ok(0.0)
+    dog.feed(1.0)
+    assert dog.ok(1.0099)
+    assert dog.status(1.0101) is WatchdogStatus.EXPIRED
+    assert dog.age(1.0101) == pytest.approx(0.0101)
+    # many checks without a feed do not change the age: only the clock does
+    for _ in range(10000):
+        dog.status(1.005)
+    assert dog.ok(1.005)
+    assert dog.age(0.5) == 0.0  # clock ran backwards
+
+
+def test_command_watchdogs_gate_stale_joint_to_zero():
+    dogs = CommandWatchdogs(["j1", "j2"], 0.01)
+    u, faults = dogs.gate(0.0, [3.0, 4.0])
+    np.testing.assert_allclose(u, [0.0, 0.0])  # never commanded: zero, but not a fault
+    assert faults == []
+    dogs.feed("j1", 0.0)
+    dogs.feed("j2", 0.0)
+    u, faults = dogs.gate(0.005, [3.0, 4.0])
+    np.testing.assert_allclose(u, [3.0, 4.0])
+    dogs.feed("j1", 0.010)
+    u, faults = dogs.gate(0.0150, [3.0, 4.0])
+    np.testing.assert_allclose(u, [3.0, 0.0])
+    assert [f.key for f in faults] == [("j2", "command_timeout")]
+    assert faults[0].value == pytest.approx(0.015) and faults[0].limit == 0.01
+
+
+# --- e-stop machine and ramp ---------------------------------------------------------------
+def test_smoothstep_and_ramp_in_without_jump():
+    assert smoothstep(-1) == 0.0 and smoothstep(0.5) == 0.5 and smoothstep(2) == 1.0
+    q0 = np.array([0.3, -0.2])
+    ramp = RampIn(10.0, q0, 1.0)
+    np.testing.assert_allclose(ramp.blend(10.0, [1.0, 1.0]), q0)  # starts at q0 exactly
+    ts = np.arange(10.0, 11.5, 0.001)
+    r = np.array([[0.5 + 0.3 * np.sin(t), 0.1] for t in ts])
+    out = np.array([ramp.blend(t, ri) for t, ri in zip(ts, r, strict=True)])
+    steps = np.abs(np.diff(out, axis=0))
+    assert steps.max() < 0.002  # ~1.5 * |r - q0| / T * dt at most: no jump
+    np.testing.assert_allclose(out[ts >= 11.0], r[ts >= 11.0])  # then follows r exactly
+
+
+def test_estop_state_machine_transitions():
+    m = EstopStateMachine(ramp_time=0.5)
+    assert m.state is SafetyState.RUNNING and m.input_scale(0.0) == 1.0
+    assert not m.reset(0.0, [0.0])  # reset while running: nothing to do
+    assert m.estop("test") and not m.estop("again")
+    assert m.state is SafetyState.ESTOP and m.input_scale(1.0) == 0.0
+    assert m.update(100.0) is SafetyState.ESTOP  # stays until reset
+    assert m.reset(2.0, [0.1])
+    assert m.state is SafetyState.RAMP_IN
+    assert m.input_scale(2.0) == 0.0 and 0.0 < m.input_scale(2.25) < 1.0
+    assert m.update(2.4) is SafetyState.RAMP_IN
+    assert m.update(2.5) is SafetyState.RUNNING and m.input_scale(2.6) == 1.0
+    assert (m.n_estops, m.n_resets) == (1, 1)
+
+
+# --- plant supervisor ----------------------------------------------------------------------
+def test_plant_supervisor_command_timeout_zeroes_input_and_latches():
+    sup = PlantSupervisor(LIMITS, SafetyConfig(command_timeout=0.01, ramp_time=0.2))
+    q, dq = [0.0, 1.0], [0.0, 0.0]
+    for k in range(20):  # both PID nodes alive for 20 ms
+        t = k * 0.001
+        sup.on_command("j1", t)
+        sup.on_command("j2", t)
+        u = sup.filter_input(t, q, dq, [1.0, 2.0])
+        np.testing.assert_allclose(u, [1.0, 2.0])
+    t_dead = 0.019
+    first_zero = None
+    for k in range(20, 60):  # j2's node dies: only j1 commands
+        t = k * 0.001
+        sup.on_command("j1", t)
+        u = sup.filter_input(t, q, dq, [1.0, 2.0])
+        if first_zero is None and u[1] == 0.0:
+            first_zero = t
+    assert first_zero is not None and first_zero - t_dead <= 0.0111
+    assert sup.state is SafetyState.ESTOP  # ERROR fault -> whole graph safe
+    np.testing.assert_allclose(u, [0.0, 0.0])
+    new = sup.latch.take_new()
+    assert [f.key for f in new] == [("j2", "command_timeout")]
+    assert sup.latch.take_new() == []  # reported once
+    kv = dict(sup.diagnostic_values(0.06))
+    assert kv["safety_state"] == "ESTOP" and kv["faults_latched"] == "1"
+    assert float(kv["j2.command_age_s"]) == pytest.approx(0.041, abs=1e-9)
+
+
+def test_plant_supervisor_estop_reset_ramp_in_without_jump():
+    sup = PlantSupervisor(
+        LIMITS, SafetyConfig(command_timeout=0.01, ramp_time=0.1), watchdogs=False
+    )
+    q = [0.2, 1.0]
+    u_cmd = np.array([5.0, -3.0])
+    assert np.allclose(sup.filter_input(0.0, q, [0, 0], u_cmd), u_cmd)
+    ok, msg = sup.estop()
+    assert ok and "ESTOP" in msg
+    us = [sup.filter_input(0.001 * k, q, [0, 0], u_cmd) for k in range(1, 100)]
+    assert np.all(np.array(us) == 0.0)  # zero input held
+    assert sup.latch.is_latched("all", FaultReason.ESTOP)
+    ok, msg = sup.reset(0.1, q)
+    assert ok and sup.state is SafetyState.RAMP_IN and len(sup.latch) == 0
+    ramp = np.array([sup.filter_input(0.1 + 0.001 * k, q, [0, 0], u_cmd) for k in range(150)])
+    assert np.all(ramp[0] == 0.0)  # the input starts from zero: no jump
+    assert np.abs(np.diff(ramp, axis=0)).max() <= 1.5 * np.abs(u_cmd).max() * 0.001 / 0.1 + 1e-12
+    np.testing.assert_allclose(ramp[-1], u_cmd)
+    assert sup.state is SafetyState.RUNNING
+
+
+def test_plant_supervisor_reset_refused_outside_hard_limits_or_when_running():
+    sup = PlantSupervisor(LIMITS, watchdogs=False)
+    ok, msg = sup.reset(0.0, [0.0, 1.0])
+    assert not ok and "RUNNING" in msg
+    sup.filter_input(0.0, [2.0, 1.0], [0.0, 0.0], [1.0, 1.0])  # hard limit -> ESTOP
+    assert sup.state is SafetyState.ESTOP
+    ok, msg = sup.reset(0.1, [2.0, 1.0])
+    assert not ok and "j1" in msg and "hard_limit" in msg
+    assert sup.state is SafetyState.ESTOP
+    ok, _ = sup.reset(0.2, [1.0, 1.0])
+    assert ok
+
+
+def test_plant_supervisor_non_finite_command_is_zeroed():
+    sup = PlantSupervisor(LIMITS, watchdogs=False)
+    u = sup.filter_input(0.0, [0.0, 1.0], [0.0, 0.0], [np.nan, np.inf])
+    np.testing.assert_array_equal(u, [0.0, 0.0])
+
+
+# --- controller guard ----------------------------------------------------------------------
+def test_controller_guard_stale_state_and_reference_limit():
+    g = ControllerGuard(J1, SafetyConfig(state_timeout=0.01, ramp_time=0.2))
+    assert not g.state_fresh(0.0)  # no state yet: do not command
+    assert g.latch.take_new() == []
+    g.on_state(1.0)
+    assert g.state_fresh(1.005)
+    assert not g.state_fresh(1.02)
+    assert not g.state_fresh(1.03)
+    new = g.latch.take_new()
+    assert [f.key for f in new] == [("j1", "state_stale")] and g.n_stale == 2
+    r, v, clamped = g.limit_reference(0.0, 3.0, 1.0)
+    assert clamped and r == pytest.approx(J1.soft_max) and v == 0.0
+
+
+def test_controller_guard_ramp_after_reset_starts_at_measured_position():
+    g = ControllerGuard(J1, SafetyConfig(ramp_time=0.2))
+    g.limit_reference(0.0, 1.0)
+    g.start_ramp(5.0, 0.1)
+    rs = [g.limit_reference(5.0 + 0.001 * k, 1.0)[0] for k in range(800)]
+    assert rs[0] == pytest.approx(0.1)
+    assert np.abs(np.diff(rs)).max() <= J1.v_max * 0.001 + 1e-12  # rate-limited, no jump
+    assert rs[-1] == pytest.approx(1.0)
+
+
+def test_controller_guard_tracking_fault_reported_once():
+    g = ControllerGuard(J1)
+    new = []
+    for k in range(2000):
+        new += g.check_tracking(k * 0.001, 0.5)
+    assert [f.key for f in new] == [("j1", "tracking_error")]
+    assert new[0].t == pytest.approx(0.501)
