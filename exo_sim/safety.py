@@ -86,6 +86,13 @@ class FaultReason(StrEnum):
 #: Joint name used for faults that concern the whole graph (e-stop request).
 GRAPH = "all"
 
+#: Defaults of the node graph (see docs/safety.md).
+DEFAULT_HARD_MARGIN = 0.05  # rad beyond the ROM before a hard-limit fault
+DEFAULT_VELOCITY_FAULT_FACTOR = 2.0  # measured |dq| > 2 v_max is a fault
+DEFAULT_TRACKING_THRESHOLD = 0.5  # rad
+DEFAULT_TRACKING_WINDOW = 1.0  # s
+DEFAULT_RAMP_TIME = 1.0  # s
+
 
 @dataclass(frozen=True)
 class Fault:
@@ -206,16 +213,24 @@ class FaultLatch:
 class JointSafetyLimits:
     """Safety limits of one joint.
 
+    Three nested bands, from the inside out::
+
+        soft ROM  [q_min + soft_margin, q_max - soft_margin]   references are clamped here
+        ROM       [q_min, q_max]                               the joint's range of motion
+        hard      [q_min - hard_margin, q_max + hard_margin]   leaving it is a fault
+
     Attributes
     ----------
     name : str
         Joint name.
     q_min, q_max : float
-        Hard range of motion, rad. Leaving it is a ``hard_limit`` fault.
+        Range of motion, rad.
     v_max : float
         Reference velocity limit, rad/s (the reference limiter never exceeds it).
     soft_margin : float
-        References are clamped to ``[q_min + soft_margin, q_max - soft_margin]``, rad.
+        rad inside the ROM for references (0: references may reach the ROM bounds).
+    hard_margin : float
+        rad beyond the ROM before a ``hard_limit`` fault (tolerance for overshoot/noise).
     v_fault : float
         Measured-velocity fault limit, rad/s (``velocity_limit`` fault above it).
     tracking_threshold : float
@@ -228,7 +243,8 @@ class JointSafetyLimits:
     q_min: float
     q_max: float
     v_max: float
-    soft_margin: float = 0.05
+    soft_margin: float = 0.0
+    hard_margin: float = 0.0
     v_fault: float = math.inf
     tracking_threshold: float = 0.5
     tracking_window: float = 1.0
@@ -244,6 +260,7 @@ class JointSafetyLimits:
         check_range(f"{p}.v_max", self.v_max, 1e-9, 1e6)
         half = 0.5 * (self.q_max - self.q_min)
         check_range(f"{p}.soft_margin", self.soft_margin, 0.0, half * 0.999)
+        check_range(f"{p}.hard_margin", self.hard_margin, 0.0, 10.0)
         if not (isinstance(self.v_fault, float | int) and self.v_fault > 0):
             raise ConfigError(
                 f"{p}.v_fault", f"= {self.v_fault} is outside the allowed range (0, inf]"
@@ -261,15 +278,26 @@ class JointSafetyLimits:
         """Upper bound of references, rad."""
         return self.q_max - self.soft_margin
 
+    @property
+    def hard_min(self) -> float:
+        """Lower hard limit (fault below), rad."""
+        return self.q_min - self.hard_margin
+
+    @property
+    def hard_max(self) -> float:
+        """Upper hard limit (fault above), rad."""
+        return self.q_max + self.hard_margin
+
     @classmethod
     def from_joint_limits(
         cls,
         limits,
         *,
-        soft_margin: float | None = None,
-        velocity_fault_factor: float = 2.0,
-        tracking_threshold: float = 0.5,
-        tracking_window: float = 1.0,
+        soft_margin: float = 0.0,
+        hard_margin: float = DEFAULT_HARD_MARGIN,
+        velocity_fault_factor: float = DEFAULT_VELOCITY_FAULT_FACTOR,
+        tracking_threshold: float = DEFAULT_TRACKING_THRESHOLD,
+        tracking_window: float = DEFAULT_TRACKING_WINDOW,
     ) -> JointSafetyLimits:
         """Build from an ``exo_sim.plants.base.JointLimits`` (duck-typed).
 
@@ -277,8 +305,8 @@ class JointSafetyLimits:
         ----------
         limits
             Any object with ``name``, ``q_min``, ``q_max`` and ``v_max``.
-        soft_margin : float, optional
-            rad; default 2 % of the range of motion, at most 0.05 rad.
+        soft_margin, hard_margin : float
+            rad; see the class attributes.
         velocity_fault_factor : float
             ``v_fault = velocity_fault_factor * v_max`` (inf if ``v_max`` is inf).
         tracking_threshold, tracking_window : float
@@ -286,8 +314,6 @@ class JointSafetyLimits:
         """
         q_min, q_max = float(limits.q_min), float(limits.q_max)
         v_max = float(limits.v_max)
-        if soft_margin is None:
-            soft_margin = min(0.02 * (q_max - q_min), 0.05)
         check_range(
             f"safety.{limits.name}.velocity_fault_factor", velocity_fault_factor, 1.0, 100.0
         )
@@ -298,6 +324,7 @@ class JointSafetyLimits:
             q_max=q_max,
             v_max=v_max if math.isfinite(v_max) else 1e6,
             soft_margin=float(soft_margin),
+            hard_margin=float(hard_margin),
             v_fault=float(v_fault),
             tracking_threshold=float(tracking_threshold),
             tracking_window=float(tracking_window),
@@ -337,7 +364,7 @@ class SafetyConfig:
 
     command_timeout: float = 0.010
     state_timeout: float = 0.010
-    ramp_time: float = 1.0
+    ramp_time: float = DEFAULT_RAMP_TIME
     estop_on_fault: bool = True
 
     def __post_init__(self) -> None:
@@ -500,8 +527,8 @@ class LimitMonitor:
     def __init__(self, limits: Sequence[JointSafetyLimits]) -> None:
         self.limits = tuple(limits)
         self.names = tuple(lim.name for lim in self.limits)
-        self.q_min = np.array([lim.q_min for lim in self.limits])
-        self.q_max = np.array([lim.q_max for lim in self.limits])
+        self.q_min = np.array([lim.hard_min for lim in self.limits])
+        self.q_max = np.array([lim.hard_max for lim in self.limits])
         self.v_fault = np.array([lim.v_fault for lim in self.limits])
 
     def check(self, t: float, q, dq=None) -> list[Fault]:
@@ -523,7 +550,7 @@ class LimitMonitor:
                         t=t,
                         value=qi,
                         limit=float(self.q_min[i]),
-                        detail="below q_min",
+                        detail="below the hard limit",
                     )
                 )
             elif qi > self.q_max[i]:
@@ -534,7 +561,7 @@ class LimitMonitor:
                         t=t,
                         value=qi,
                         limit=float(self.q_max[i]),
-                        detail="above q_max",
+                        detail="above the hard limit",
                     )
                 )
         if dq is not None:
@@ -567,52 +594,65 @@ class TrackingErrorMonitor:
         Joint names.
     thresholds, windows : array_like
         Per joint, rad and s.
+    release : array_like
+        Per joint, s (default 0). An exceedance only ends once ``|e|`` has stayed at or
+        below the threshold for longer than ``release``; with ``release > 0`` a growing
+        oscillation, whose ``|e|`` dips below the threshold at every zero crossing, is
+        still seen as one exceedance. 0 gives the strict reading (any dip ends it).
 
     Notes
     -----
-    The monitor remembers, per joint, the time at which ``|e|`` last went above the
-    threshold; it trips when ``t - since > window``. Samples may arrive at any rate or
+    The monitor remembers, per joint, the time at which the exceedance began; it trips when
+    ``t - since > window`` while the exceedance lasts. Samples may arrive at any rate or
     irregularly; only the times matter. A non-finite error counts as above the threshold.
-    If time runs backwards (clock reset), the exceedance restarts.
+    If time runs backwards (clock reset), every exceedance restarts.
     """
 
-    def __init__(self, names: Sequence[str], thresholds, windows) -> None:
+    def __init__(self, names: Sequence[str], thresholds, windows, release=0.0) -> None:
         self.names = tuple(names)
         n = len(self.names)
         self.thresholds = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).copy()
         self.windows = np.broadcast_to(np.asarray(windows, dtype=float), (n,)).copy()
+        self.release = np.broadcast_to(np.asarray(release, dtype=float), (n,)).copy()
         for i, name in enumerate(self.names):
             check_range(f"safety.{name}.tracking_threshold", self.thresholds[i], 1e-9, 1e3)
             check_range(f"safety.{name}.tracking_window", self.windows[i], 0.0, 1e4)
+            check_range(f"safety.{name}.tracking_release", self.release[i], 0.0, 1e4)
         self.since = np.full(n, np.nan)
+        self.last_above = np.full(n, np.nan)
         self._t_last = -math.inf
 
     @classmethod
-    def from_limits(cls, limits: Sequence[JointSafetyLimits]) -> TrackingErrorMonitor:
+    def from_limits(cls, limits: Sequence[JointSafetyLimits], release=0.0) -> TrackingErrorMonitor:
         """Build from the per-joint tracking settings of ``limits``."""
         return cls(
             [lim.name for lim in limits],
             [lim.tracking_threshold for lim in limits],
             [lim.tracking_window for lim in limits],
+            release,
         )
 
     def reset(self) -> None:
         """Forget every exceedance (after a reset)."""
         self.since[:] = np.nan
+        self.last_above[:] = np.nan
         self._t_last = -math.inf
 
     def update(self, t: float, e) -> list[Fault]:
         """Feed the errors ``e`` (rad) at time ``t``; return the faults of this sample."""
         t = float(t)
         if t < self._t_last:
-            self.since[:] = np.nan
+            self.reset()
         self._t_last = t
         e = np.asarray(e, dtype=float).reshape(self.thresholds.shape)
         mag = np.where(np.isfinite(e), np.abs(e), np.inf)
         above = mag > self.thresholds
-        self.since = np.where(above, np.where(np.isnan(self.since), t, self.since), np.nan)
+        self.last_above = np.where(above, t, self.last_above)
+        with np.errstate(invalid="ignore"):
+            lasting = above | (t - self.last_above <= self.release) & (self.release > 0)
+        self.since = np.where(lasting, np.where(np.isnan(self.since), t, self.since), np.nan)
         faults = []
-        for i in np.flatnonzero(above & (t - self.since > self.windows)):
+        for i in np.flatnonzero(lasting & (t - self.since > self.windows)):
             faults.append(
                 Fault(
                     self.names[i],
@@ -785,7 +825,7 @@ class EstopStateMachine:
         s of the ramp-in after a reset.
     """
 
-    def __init__(self, ramp_time: float = 1.0) -> None:
+    def __init__(self, ramp_time: float = DEFAULT_RAMP_TIME) -> None:
         self.ramp_time = float(check_range("safety.ramp_time", ramp_time, 0.0, 60.0))
         self.state = SafetyState.RUNNING
         self.ramp: RampIn | None = None

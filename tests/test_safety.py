@@ -71,14 +71,24 @@ def test_limits_reject_bad_config_naming_field_and_range():
         SafetyConfig(command_timeout=0.0)
 
 
-def test_from_joint_limits_duck_typed():
+def test_from_joint_limits_duck_typed_and_nested_bands():
     class JL:
         name, q_min, q_max, v_max = "knee", -1.5, 0.1, 5.0
 
-    lim = JointSafetyLimits.from_joint_limits(JL(), velocity_fault_factor=2.0)
-    assert lim.soft_min == pytest.approx(-1.5 + 0.02 * 1.6)
-    assert lim.soft_max == pytest.approx(0.1 - 0.02 * 1.6)
-    assert lim.v_fault == pytest.approx(10.0)
+    lim = JointSafetyLimits.from_joint_limits(JL(), soft_margin=0.02, hard_margin=0.05)
+    assert lim.soft_min == pytest.approx(-1.48) and lim.soft_max == pytest.approx(0.08)
+    assert lim.hard_min == pytest.approx(-1.55) and lim.hard_max == pytest.approx(0.15)
+    assert lim.v_fault == pytest.approx(10.0)  # default factor 2
+    default = JointSafetyLimits.from_joint_limits(JL())
+    assert default.soft_min == JL.q_min and default.hard_max == pytest.approx(0.15)
+
+
+def test_hard_margin_is_a_tolerance_beyond_the_rom():
+    lim = JointSafetyLimits("k", -1.0, 0.1, 5.0, hard_margin=0.05)
+    mon = LimitMonitor([lim])
+    assert mon.check(0.0, [0.14]) == []  # beyond the ROM but inside the tolerance
+    (f,) = mon.check(0.0, [0.16])
+    assert f.key == ("k", "hard_limit") and f.limit == pytest.approx(0.15)
 
 
 def test_default_command_timeout_is_a_few_periods_with_floor():
@@ -204,6 +214,19 @@ def test_tracking_monitor_resets_when_error_drops_and_is_per_joint():
     mon.reset()
     assert mon.update(0.0, [np.nan, 0.0]) == []
     assert [f.joint for f in mon.update(0.6, [np.nan, 0.0])] == ["j1"]
+
+
+def test_tracking_monitor_release_catches_a_growing_oscillation():
+    # |e| = a(t)|sin(2 pi 2 t)|, a growing: dips below the threshold at every zero crossing
+    ts = np.arange(0.0, 3.0, 0.001)
+    e = 0.3 * np.exp(ts) * np.sin(2 * np.pi * 2.0 * ts)
+    strict = TrackingErrorMonitor(["j"], 0.4, 0.5)
+    held = TrackingErrorMonitor(["j"], 0.4, 0.5, release=0.3)
+    strict_trips = [t for t, ei in zip(ts, e, strict=True) if strict.update(t, [ei])]
+    held_trips = [t for t, ei in zip(ts, e, strict=True) if held.update(t, [ei])]
+    assert strict_trips == []  # each lobe lasts < 0.25 s
+    first_above = ts[np.argmax(np.abs(e) > 0.4)]
+    assert held_trips and held_trips[0] == pytest.approx(first_above + 0.5, abs=0.002)
 
 
 # --- fault latch ---------------------------------------------------------------------------
