@@ -304,9 +304,7 @@ def controller_state_to_array(msg: Float64MultiArray) -> np.ndarray:
     """Return the 9 controller-state values, checking the layout label."""
     dims = msg.layout.dim
     if len(dims) != 1 or dims[0].label != CONTROLLER_STATE_LABEL:
-        raise ConfigError(
-            "controller_state.layout", f"label must be {CONTROLLER_STATE_LABEL!r}"
-        )
+        raise ConfigError("controller_state.layout", f"label must be {CONTROLLER_STATE_LABEL!r}")
     n = len(CONTROLLER_STATE_FIELDS)
     if len(msg.data) != n:
         raise ConfigError("controller_state.data", f"has {len(msg.data)} values, expected {n}")
@@ -321,14 +319,14 @@ def controller_state_to_dict(msg: Float64MultiArray) -> dict[str, float]:
 # --- diagnostics ---------------------------------------------------------------------------
 def diagnostic_status(
     name: str,
-    level: int,
+    level: int | bytes,
     message: str,
     values: Mapping[str, object] | None = None,
     hardware_id: str = "",
 ) -> DiagnosticStatus:
     """Return a ``diagnostic_msgs/DiagnosticStatus``; values are written with ``str``."""
     st = DiagnosticStatus()
-    st.level = bytes([int(level)])
+    st.level = level if isinstance(level, bytes) else bytes([int(level)])
     st.name = name
     st.message = message
     st.hardware_id = hardware_id
