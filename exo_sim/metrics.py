@@ -27,6 +27,7 @@ from exo_sim.errors import ConfigError, check_finite, check_range
 __all__ = [
     "StepInfo",
     "disturbance_overshoot",
+    "error_settling_time",
     "iae",
     "ise",
     "itae",
@@ -41,6 +42,7 @@ __all__ = [
     "sensitivity_peak",
     "settling_time",
     "step_info",
+    "tracking_overshoot",
 ]
 
 NORMALISATION_DELTA = 0.99  # 000_… eq. 23
@@ -243,6 +245,51 @@ def step_info(
         peak_time=t_arr[k_peak],
         steady_state_error=sp - yl[..., -1],
     )
+
+
+# --------------------------------------------------------------------------- tracking metrics
+
+
+def tracking_overshoot(y, r, axis: int = -1) -> np.ndarray:
+    """Peak excursion of ``y`` beyond the range of the reference ``r``, % of that range.
+
+    For trajectory tracking (exercise, gait), where a single setpoint does not exist:
+    ``100 · max(0, max y − max r, min r − min y) / (max r − min r)``. NaN where the
+    reference is constant.
+
+    Parameters
+    ----------
+    y : array_like, shape (..., n)
+        Response.
+    r : array_like, broadcastable to ``y``
+        Reference.
+    axis : int
+        Time axis.
+    """
+    y = _time_last(y, axis)
+    r = np.broadcast_to(_time_last(r, axis, "r"), y.shape)
+    r_hi, r_lo = np.max(r, axis=-1), np.min(r, axis=-1)
+    span = r_hi - r_lo
+    exc = np.maximum(np.max(y, axis=-1) - r_hi, r_lo - np.min(y, axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(span > 0.0, 100.0 * np.maximum(exc, 0.0) / span, np.nan)
+
+
+def error_settling_time(t, e, band, axis: int = -1) -> np.ndarray:
+    """Time of the last exit of ``|e|`` from ``[0, band)``, s (sample after the last exit).
+
+    ``t[0]`` if ``|e|`` never reaches ``band``; NaN if ``|e| ≥ band`` at the last sample.
+    ``band`` (same units as ``e``, broadcast over the batch axes) is e.g. 2 % of the
+    reference range for tracking.
+    """
+    e = np.abs(_time_last(e, axis, "e"))
+    t = _time(t, e.shape[-1])
+    band = np.asarray(check_finite("band", band), dtype=float)
+    out = e >= (band[..., None] if band.ndim else band)
+    n = e.shape[-1]
+    last = n - 1 - np.argmax(out[..., ::-1], axis=-1)
+    ts = np.where(last >= n - 1, np.nan, t[np.minimum(last + 1, n - 1)])
+    return np.where(np.any(out, axis=-1), ts, t[0])
 
 
 # --------------------------------------------------------------------------- error integrals

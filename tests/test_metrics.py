@@ -180,3 +180,22 @@ def test_bad_inputs_raise_config_error():
         m.settling_time(t, t, 1.0, 0.0, threshold=-0.1)
     with pytest.raises(ConfigError, match="t_disturbance"):
         m.disturbance_overshoot(t, t, 1.0, 5.0, 1.0)
+
+
+def test_tracking_overshoot_and_error_settling_time():
+    t = np.linspace(0.0, 10.0, 10001)
+    r = 0.5 * (1.0 - np.cos(t))  # spans [0, 1]
+    excess = 0.05 * np.exp(-t) * np.sin(5.0 * t)
+    y = r + excess
+    exc = max((y - 1.0).max(), -y.min(), 0.0)
+    assert m.tracking_overshoot(y, r) == pytest.approx(100.0 * exc)
+    assert m.tracking_overshoot(r, r) == 0.0
+    assert np.isnan(m.tracking_overshoot(r, np.ones_like(r)))
+    # |e| = 0.05 e^{-t}|sin 5t|: the last exit from a 0.01 band is before ln(5) s
+    ts = m.error_settling_time(t, r - y, 0.01)
+    assert 0.5 < ts < np.log(5.0) + 1e-3
+    assert np.all(np.abs(excess[t >= ts]) < 0.01)
+    assert m.error_settling_time(t, np.zeros_like(t), 0.01) == 0.0
+    assert np.isnan(m.error_settling_time(t, np.ones_like(t), 0.01))
+    batch = m.tracking_overshoot(np.stack([y, r]).T, np.stack([r, r]).T, axis=0)
+    assert batch.shape == (2,) and batch[1] == 0.0
