@@ -187,8 +187,8 @@ def test_tracking_overshoot_and_error_settling_time():
     r = 0.5 * (1.0 - np.cos(t))  # spans [0, 1]
     excess = 0.05 * np.exp(-t) * np.sin(5.0 * t)
     y = r + excess
-    exc = max((y - 1.0).max(), -y.min(), 0.0)
-    assert m.tracking_overshoot(y, r) == pytest.approx(100.0 * exc)
+    exc = max(y.max() - r.max(), r.min() - y.min(), 0.0)
+    assert m.tracking_overshoot(y, r) == pytest.approx(100.0 * exc / np.ptp(r))
     assert m.tracking_overshoot(r, r) == 0.0
     assert np.isnan(m.tracking_overshoot(r, np.ones_like(r)))
     # |e| = 0.05 e^{-t}|sin 5t|: the last exit from a 0.01 band is before ln(5) s
