@@ -101,6 +101,9 @@ _NODE_KEYS = ("executable", "parameters", "params_file", "remappings", "required
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _PARAM_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _TOPIC_RE = re.compile(r"^~?/?[A-Za-z_][A-Za-z0-9_/]*$")
+#: Executables whose ``mode`` parameter is not the stepping mode (lockstep | realtime).
+_MODE_CHOICES: dict[str, tuple[str, ...]] = {"trajectory": ("exercise", "gait")}
+_MODE_MEANING = {"trajectory": "its reference kind"}
 
 ParamValue = bool | int | float | str | list[bool] | list[int] | list[float] | list[str]
 
@@ -291,17 +294,38 @@ def _flatten_parameters(field_name: str, params: object) -> dict[str, ParamValue
     return out
 
 
-def _check_known_parameters(field_name: str, params: Mapping[str, ParamValue]) -> None:
-    """Range-check the parameters every node shares (robot, rate_hz, mode, use_sim_time)."""
+def _check_known_parameters(
+    field_name: str,
+    params: Mapping[str, ParamValue],
+    executable: str | None = None,
+    inherited: Iterable[str] = (),
+) -> None:
+    """Range-check the parameters nodes share (robot, rate_hz, mode, use_sim_time).
+
+    ``mode`` is the stepping mode (``lockstep`` | ``realtime``) everywhere except for the
+    ``trajectory`` node, where it is the reference kind (``gait`` | ``exercise``).
+    ``inherited`` names the parameters that came from the ``global`` section (for messages).
+    """
+    inherited = set(inherited)
+
+    def origin(name: str) -> str:
+        return " (inherited from global)" if name in inherited else ""
+
     if "robot" in params and params["robot"] not in NODE_ROBOTS:
         raise ConfigError(
             f"{field_name}.robot",
-            f"= {params['robot']!r} is not one of {', '.join(NODE_ROBOTS)}",
+            f"= {params['robot']!r}{origin('robot')} is not one of {', '.join(NODE_ROBOTS)}",
         )
-    if "mode" in params and params["mode"] not in MODES:
-        raise ConfigError(
-            f"{field_name}.mode", f"= {params['mode']!r} is not one of {', '.join(MODES)}"
-        )
+    if "mode" in params:
+        choices = _MODE_CHOICES.get(executable or "", MODES)
+        if params["mode"] not in choices:
+            hint = ""
+            if executable in _MODE_CHOICES:
+                hint = f"; the {executable} node's mode is {_MODE_MEANING[executable]}, set it"
+            raise ConfigError(
+                f"{field_name}.mode",
+                f"= {params['mode']!r}{origin('mode')} is not one of {', '.join(choices)}{hint}",
+            )
     if "rate_hz" in params:
         rate = params["rate_hz"]
         if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate <= 1e5:
@@ -385,8 +409,10 @@ def _parse_node(
             f"= {executable!r} is not one of {', '.join(NODE_EXECUTABLES)}",
         )
     own = _flatten_parameters(f"{field_name}.parameters", raw.get("parameters"))
-    _check_known_parameters(f"{field_name}.parameters", own)
     params = {**global_params, **own}
+    _check_known_parameters(
+        f"{field_name}.parameters", params, executable, inherited=set(global_params) - set(own)
+    )
     if executable == "pid_controller":
         joint = params.get("joint")
         if joint is None:

@@ -32,10 +32,12 @@ nodes:
   trajectory:
     executable: trajectory
     parameters:
-      reference: gait
-      gait_frequency: 3.141592653589793   # f in rad/s (eqs. 41-44): 2 s stride
+      mode: gait                     # the trajectory's mode is its reference kind
+      gait_freq: 3.141592653589793   # f in rad/s (eqs. 41-44): 2 s stride
 
 # Started only with `exo-launch --record`.
 recorder:
-  executable: recorder
   required: false
+  parameters:
+    output_dir: bags
+    time_source: sim   # lockstep: log time = sim time (use auto or wall in real time)

@@ -28,12 +28,14 @@ nodes:
   trajectory:
     executable: trajectory
     parameters:
-      reference: exercise
+      mode: exercise   # the trajectory's mode is its reference kind
       exercise: abduction
       form: sine
       range_deg: [0.0, 90.0]
       freq_hz: 0.25
 
 recorder:
-  executable: recorder
   required: false
+  parameters:
+    output_dir: bags
+    time_source: sim   # lockstep: log time = sim time (use auto or wall in real time)
