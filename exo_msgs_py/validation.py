@@ -22,6 +22,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from exo_sim.errors import ConfigError
+
 __all__ = [
     "DropReason",
     "Verdict",
@@ -29,6 +31,9 @@ __all__ = [
     "check_command",
     "check_trajectory",
     "DropCounters",
+    "DroppedMessage",
+    "require",
+    "verdict_of",
     "fault_status",
     "counters_status",
 ]
@@ -202,6 +207,30 @@ def check_trajectory(
         if not verdict:
             return verdict
     return _OK
+
+
+class DroppedMessage(ConfigError):
+    """Raised by :func:`require` for a bad message; carries the :class:`Verdict`.
+
+    It is a :class:`~exo_sim.errors.ConfigError`, so a node's guarded callback that drops
+    messages on ``ConfigError`` drops it too, and can count it by ``verdict.reason``.
+    """
+
+    def __init__(self, topic: str, verdict: Verdict) -> None:
+        self.verdict = verdict
+        super().__init__(topic, f"dropped ({verdict.reason}): {verdict.detail}")
+
+
+def require(topic: str, verdict: Verdict) -> None:
+    """Raise :class:`DroppedMessage` unless ``verdict`` is ok."""
+    if not verdict.ok:
+        raise DroppedMessage(topic, verdict)
+
+
+def verdict_of(exc: Exception) -> Verdict:
+    """The :class:`Verdict` of a drop: the carried one, or MALFORMED with the message."""
+    v = getattr(exc, "verdict", None)
+    return v if isinstance(v, Verdict) else Verdict(False, DropReason.MALFORMED, str(exc))
 
 
 class DropCounters:

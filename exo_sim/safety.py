@@ -22,7 +22,7 @@ fault once, not once per cycle.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, MutableMapping, Sequence
 from dataclasses import dataclass, replace
 from enum import Enum, IntEnum, StrEnum
 
@@ -54,6 +54,7 @@ __all__ = [
     "ControllerGuard",
     "default_command_timeout",
     "default_state_timeout",
+    "apply_discovery_default",
 ]
 
 
@@ -1088,3 +1089,29 @@ class ControllerGuard:
 def with_overrides(limits: JointSafetyLimits, **kw) -> JointSafetyLimits:
     """Copy of ``limits`` with some fields replaced (validated again)."""
     return replace(limits, **kw)
+
+
+# --------------------------------------------------------------------------------------
+# Network isolation
+# --------------------------------------------------------------------------------------
+DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
+    """Make DDS discovery localhost-only unless the user chose a range.
+
+    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` in ``env`` (e.g. ``os.environ``, before
+    ``rclpy.init``) when neither it nor the deprecated ``ROS_LOCALHOST_ONLY`` is set, so that
+    another machine on the network does not discover (and cannot command) the joints by
+    default. An explicit ``SUBNET``, ``OFF`` or ``SYSTEM_DEFAULT`` is kept; ``ROS_STATIC_PEERS``
+    still works with ``LOCALHOST`` (see docs/safety.md).
+
+    Returns
+    -------
+    bool
+        True if the default was applied.
+    """
+    if env.get(DISCOVERY_RANGE_VAR, "").strip() or env.get("ROS_LOCALHOST_ONLY", "").strip():
+        return False
+    env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    return True

@@ -28,6 +28,7 @@ from exo_sim.safety import (
     TrackingErrorMonitor,
     Watchdog,
     WatchdogStatus,
+    apply_discovery_default,
     clamp_to_rom,
     default_command_timeout,
     rate_limit,
@@ -418,3 +419,15 @@ def test_controller_guard_tracking_fault_reported_once():
         new += g.check_tracking(k * 0.001, 0.5)
     assert [f.key for f in new] == [("j1", "tracking_error")]
     assert new[0].t == pytest.approx(0.501)
+
+
+# --- network isolation ---------------------------------------------------------------------
+def test_discovery_default_localhost_only_unless_chosen():
+    env: dict[str, str] = {}
+    assert apply_discovery_default(env) and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    assert not apply_discovery_default(env) and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    env = {"ROS_LOCALHOST_ONLY": "1"}  # deprecated variable respected, not combined
+    assert not apply_discovery_default(env) and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
+    env = {"ROS_STATIC_PEERS": "192.168.0.7"}  # static peers work with LOCALHOST
+    assert apply_discovery_default(env) and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"

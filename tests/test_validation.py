@@ -132,3 +132,17 @@ def test_fault_and_counter_statuses():
     assert st.level == DiagnosticStatus.WARN and "1 message" in st.message
     kv = {k.key: k.value for k in st.values}
     assert kv["dropped./exo/reference.non_finite"] == "1" and kv["steps"] == "5"
+
+
+def test_require_raises_a_config_error_carrying_the_verdict():
+    from exo_msgs_py.validation import DroppedMessage, require, verdict_of
+    from exo_sim.errors import ConfigError
+
+    require("/joint_states", check_joint_state(js(LLE, [0.0] * 4), LLE))  # ok: no raise
+    with pytest.raises(ConfigError) as info:
+        require("/joint_states", check_joint_state(js(LLE, [0.0] * 3), LLE))
+    assert isinstance(info.value, DroppedMessage)
+    assert verdict_of(info.value).reason is DropReason.WRONG_LENGTH
+    assert "/joint_states" in str(info.value) and "wrong_length" in str(info.value)
+    other = verdict_of(ConfigError("reference.points", "must hold one point"))
+    assert other.reason is DropReason.MALFORMED and "reference.points" in other.detail
