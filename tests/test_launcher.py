@@ -1,0 +1,703 @@
+"""Tests of ``exo-launch`` (exo_ros/launcher.py).
+
+Three layers:
+
+* pure: config parsing and validation, command construction (no processes, no ROS);
+* process management with tiny dummy nodes (real processes, real signals): the dummies are
+  Python scripts installed under the node executable names in a temporary ``--bin-dir``,
+  so the real ``exo-launch`` CLI is exercised end to end: log prefixing, Ctrl-C forwarding,
+  escalation to SIGTERM/SIGKILL, dead-node report, grandchild and parent-death cleanup;
+* a real launch of the LLE graph (D's nodes over DDS, isolated by tests/conftest.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
+
+from exo_ros import launcher
+from exo_ros.launcher import (
+    CONFIG_DIR,
+    NodeSpec,
+    apply_overrides,
+    bundled_configs,
+    format_param_value,
+    graph_commands,
+    load_config,
+    node_command,
+    parse_config,
+)
+from exo_sim.errors import ConfigError
+
+BIN = Path(sys.executable).parent
+EXO_LAUNCH = str(BIN / "exo-launch")
+READY_CONFIGS = ("lle_gait", "rax1_rotation", "rax1_abduction", "rax1_flexion")
+
+
+# ---------------------------------------------------------------------------------------------
+# pure: bundled configs and gains files
+# ---------------------------------------------------------------------------------------------
+
+
+def test_every_ready_config_is_bundled_and_valid() -> None:
+    configs = bundled_configs()
+    assert set(READY_CONFIGS) <= set(configs)
+    for name in READY_CONFIGS:
+        cfg = load_config(name)
+        names = [n.name for n in cfg.nodes]
+        assert names[0] == "plant_sim"
+        assert "trajectory" in names
+        robot = cfg.global_parameters["robot"]
+        joints = launcher.ROBOT_JOINTS[robot]
+        assert sorted(n for n in names if n.startswith("pid_")) == sorted(
+            f"pid_{j}" for j in joints
+        )
+        for spec in cfg.nodes:
+            assert spec.params_files and all(p.is_file() for p in spec.params_files)
+            if spec.executable == "pid_controller":
+                assert spec.name == f"pid_{spec.parameters['joint']}"
+
+
+def test_lle_gait_config_content() -> None:
+    cfg = load_config("lle_gait")
+    assert cfg.global_parameters == {"robot": "lle", "rate_hz": 1000.0, "mode": "lockstep"}
+    traj = next(n for n in cfg.nodes if n.name == "trajectory")
+    assert traj.parameters["mode"] == "gait"  # node value overrides the global stepping mode
+    assert traj.parameters["gait_freq"] == pytest.approx(math.pi)
+    assert cfg.recorder.executable == "recorder" and not cfg.recorder.required
+
+
+@pytest.mark.parametrize(
+    ("name", "exercise"),
+    [("rax1_rotation", "rotation"), ("rax1_abduction", "abduction"), ("rax1_flexion", "flexion")],
+)
+def test_rax1_exercise_configs(name: str, exercise: str) -> None:
+    cfg = load_config(name)
+    traj = next(n for n in cfg.nodes if n.name == "trajectory")
+    assert traj.parameters["mode"] == "exercise"
+    assert traj.parameters["exercise"] == exercise
+    assert traj.parameters["range_deg"] == [0.0, 90.0]
+    assert traj.parameters["freq_hz"] == 0.25
+
+
+def _ros_params(path: Path) -> dict:
+    return yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
+
+
+def test_lle_gains_are_table8_through_from_filtered() -> None:
+    """lle_abbo_gains.yaml = paper 001 Table 8 converted by PIDGains.from_filtered, exactly."""
+    from exo_sim.pid import PIDGains
+
+    table8 = {"hip": (0.633, 3.8251, 6.9418, 38.6768), "knee": (0.3141, 1.3625, 2.7641, 68.1906)}
+    params = _ros_params(CONFIG_DIR / "lle_abbo_gains.yaml")
+    for joint in ("left_hip", "left_knee", "right_hip", "right_knee"):
+        expected = PIDGains.from_filtered(*table8[joint.split("_")[1]]).as_array()
+        got = np.array([params["gains"][joint][g] for g in ("kp", "ki", "kd", "b", "c", "n")])
+        np.testing.assert_array_equal(got, expected)
+    assert (params["u_min"], params["u_max"]) == (-12.0, 12.0)
+
+
+def test_rax1_gains_are_abc_iae_tables_6_7() -> None:
+    params = _ros_params(CONFIG_DIR / "rax1_abc_gains.yaml")
+    assert params["gains"]["j1"] == {
+        "kp": 10.0, "ki": 9.9485, "kd": 5.8094, "b": 0.9521, "c": 0.9198, "n": 100.0
+    }  # fmt: skip
+    assert params["gains"]["j2"] == {
+        "kp": 7.229, "ki": 10.0, "kd": 0.5594, "b": 0.9999, "c": 0.7415, "n": 200.0
+    }  # fmt: skip
+    from exo_sim.pid import PIDGains
+
+    for joint in ("j1", "j2"):  # inside the validator's bounds
+        values = [params["gains"][joint][g] for g in ("kp", "ki", "kd", "b", "c", "n")]
+        PIDGains.from_array(values, joint)
+
+
+# ---------------------------------------------------------------------------------------------
+# pure: command construction
+# ---------------------------------------------------------------------------------------------
+
+
+def test_node_command_layout(tmp_path: Path) -> None:
+    f1, f2 = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    spec = NodeSpec(
+        name="pid_j1",
+        executable="pid_controller",
+        parameters={"joint": "j1", "rate_hz": 500.0, "flag": True, "n": 3, "v": [1.0, 2.5]},
+        params_files=(f1, f2),
+        remappings=(("/joint_states", "/sim/joint_states"),),
+    )
+    cmd = node_command(spec, bin_dir="/opt/x/bin")
+    assert cmd == [
+        "/opt/x/bin/pid_controller", "--ros-args", "-r", "__node:=pid_j1",
+        "--params-file", str(f1), "--params-file", str(f2),
+        "-p", "joint:=j1", "-p", "rate_hz:=500.0", "-p", "flag:=true", "-p", "n:=3",
+        "-p", "v:=[1.0, 2.5]",
+        "-r", "/joint_states:=/sim/joint_states",
+    ]  # fmt: skip
+
+
+def test_global_parameters_merged_and_node_overrides() -> None:
+    cfg = parse_config(
+        {
+            "global": {"robot": "rax1", "rate_hz": 200, "mode": "realtime"},
+            "nodes": {
+                "plant_sim": {"parameters": {"rate_hz": 100.0, "initial_positions": [0.1, 0.2]}},
+                "pid_j2": {"executable": "pid_controller", "parameters": {"joint": "j2"}},
+            },
+        }
+    )
+    plant, pid = cfg.nodes
+    assert plant.executable == "plant_sim"  # default: the node name
+    assert plant.parameters == {
+        "robot": "rax1", "rate_hz": 100.0, "mode": "realtime", "initial_positions": [0.1, 0.2]
+    }  # fmt: skip
+    assert pid.parameters["rate_hz"] == 200 and pid.parameters["joint"] == "j2"
+
+
+def test_nested_parameters_flatten_to_dotted_names() -> None:
+    cfg = parse_config(
+        {
+            "nodes": {
+                "pid_left_hip": {
+                    "executable": "pid_controller",
+                    "parameters": {"joint": "left_hip", "gains": {"left_hip": {"kp": 2.0}}},
+                }
+            }
+        }
+    )
+    assert cfg.nodes[0].parameters == {"joint": "left_hip", "gains.left_hip.kp": 2.0}
+
+
+def test_record_adds_recorder_first() -> None:
+    cfg = load_config("rax1_flexion")
+    plain = graph_commands(cfg, "/b")
+    recorded = graph_commands(cfg, "/b", record=True)
+    assert len(recorded) == len(plain) + 1
+    spec, cmd = recorded[0]
+    assert spec.name == "recorder" and cmd[0] == "/b/recorder"
+    assert "time_source:=sim" in cmd
+
+
+def test_overrides_set_nested_values() -> None:
+    data = {"global": {"rate_hz": 1000.0}, "nodes": {"plant_sim": None}}
+    apply_overrides(
+        data, ["global.rate_hz=500", "nodes.plant_sim.parameters.duration=2.5", "global.x=abc"]
+    )
+    assert data["global"] == {"rate_hz": 500, "x": "abc"}
+    assert data["nodes"]["plant_sim"] == {"parameters": {"duration": 2.5}}
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        apply_overrides(data, ["global.rate_hz"])
+    with pytest.raises(ConfigError, match="cannot set inside global.rate_hz"):
+        apply_overrides(data, ["global.rate_hz.x=1"])
+
+
+scalars = st.one_of(
+    st.booleans(),
+    st.integers(min_value=-(2**62), max_value=2**62),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.text(
+        alphabet=st.characters(codec="utf-8", exclude_categories=("Cs", "Cc", "Zl", "Zp")),
+        min_size=1,
+        max_size=20,
+    ).filter(lambda s: s.strip() == s),
+)
+
+
+@given(
+    value=st.one_of(
+        scalars, st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=5)
+    )
+)
+def test_format_param_value_round_trips_through_yaml(value: object) -> None:
+    """rcl parses ``-p name:=value`` as YAML: the type and the value must survive."""
+    text = format_param_value(value)  # type: ignore[arg-type]
+    back = yaml.safe_load(text)
+    assert type(back) is type(value)
+    assert back == value
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(1000.0, "1000.0"), (1e-05, "1e-05"), (True, "true"), ("lle", "lle"), ("true", "'true'"),
+     ("10", "'10'"), ("", "''"), ("a b", "a b"), ("x: y", "'x: y'"), ([1, 2], "[1, 2]"),
+     (["a", "b"], "[a, b]")],
+)  # fmt: skip
+def test_format_param_value_examples(value: object, text: str) -> None:
+    assert format_param_value(value) == text  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------------------------
+# pure: validation errors name the field
+# ---------------------------------------------------------------------------------------------
+
+
+def _base() -> dict:
+    return {
+        "global": {"robot": "lle", "rate_hz": 1000.0, "mode": "lockstep"},
+        "params_file": "lle_abbo_gains.yaml",
+        "nodes": {
+            "plant_sim": None,
+            "pid_left_hip": {"executable": "pid_controller", "parameters": {"joint": "left_hip"}},
+            "trajectory": {"parameters": {"mode": "gait"}},
+        },
+    }
+
+
+BAD_CONFIGS = [
+    ("nodez", lambda d: d.update(nodez={}), "nodez is not a config section"),
+    ("no nodes", lambda d: d.pop("nodes"), "nodes must be a non-empty mapping"),
+    ("empty nodes", lambda d: d.update(nodes={}), "nodes must be a non-empty mapping"),
+    ("bad node name", lambda d: d["nodes"].update({"9pid": None}), "nodes.9pid is not a valid"),
+    ("unknown executable", lambda d: d["nodes"].update(foo={"executable": "foo"}),
+     "nodes.foo.executable = 'foo' is not one of plant_sim"),
+    ("missing executable", lambda d: d["nodes"].update(foo={}), "nodes.foo.executable is missing"),
+    ("unknown node field", lambda d: d["nodes"]["plant_sim"] is None and d["nodes"].update(
+        plant_sim={"param": {}}), "nodes.plant_sim.param is not a node field"),
+    ("pid without joint", lambda d: d["nodes"]["pid_left_hip"].pop("parameters"),
+     "nodes.pid_left_hip.parameters.joint is missing"),
+    ("joint of another robot", lambda d: d["nodes"]["pid_left_hip"]["parameters"].update(
+        joint="j1"), "nodes.pid_left_hip.parameters.joint = 'j1' is not a joint of robot 'lle'"),
+    ("bad robot", lambda d: d["global"].update(robot="lle2"),
+     "global.robot = 'lle2' is not one of lle, rax1, rax1_linear"),
+    ("negative rate", lambda d: d["global"].update(rate_hz=-5.0),
+     r"global.rate_hz = -5.0 is outside the allowed range \(0, 100000\]"),
+    ("bool rate", lambda d: d["global"].update(rate_hz=True), "global.rate_hz = True"),
+    ("bad mode", lambda d: d["global"].update(mode="fast"),
+     "global.mode = 'fast' is not one of lockstep, realtime"),
+    ("trajectory inherits stepping mode", lambda d: d["nodes"].update(trajectory=None),
+     "nodes.trajectory.parameters.mode = 'lockstep' \\(inherited from global\\) is not one of "
+     "exercise, gait"),
+    ("use_sim_time not bool", lambda d: d["global"].update(use_sim_time="yes"),
+     "global.use_sim_time = 'yes' must be true or false"),
+    ("nan", lambda d: d["global"].update(x=float("nan")), "global.x = nan must be finite"),
+    ("empty list", lambda d: d["global"].update(x=[]), "global.x = \\[\\] is an empty list"),
+    ("mixed list", lambda d: d["global"].update(x=[1, "a"]), "global.x = .* mixes types"),
+    ("nested list", lambda d: d["global"].update(x=[[1]]), "global.x = .* list of scalars"),
+    ("bad param name", lambda d: d["global"].update({"a-b": 1}), "global.a-b is not a valid"),
+    ("params file missing", lambda d: d.update(params_file="nope.yaml"),
+     "params_file = 'nope.yaml' does not exist"),
+    ("params file not ROS", lambda d: d.update(params_file="lle_gait.yaml"),
+     "params_file = 'lle_gait.yaml': .* is not a ROS parameters file"),
+    ("required not bool", lambda d: d["nodes"].update(plant_sim={"required": "no"}),
+     "nodes.plant_sim.required = 'no' must be true or false"),
+    ("bad remap", lambda d: d["nodes"].update(plant_sim={"remappings": {"/a": "b c"}}),
+     "nodes.plant_sim.remappings./a = 'b c' is not a valid ROS name"),
+    ("all disabled", lambda d: d.update(nodes={"plant_sim": {"enabled": False}}),
+     "nodes has no enabled node"),
+    ("not a mapping", lambda d: d.clear(), "nodes must be a non-empty mapping"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("label", "mutate", "message"), BAD_CONFIGS, ids=[b[0] for b in BAD_CONFIGS]
+)
+def test_malformed_config_names_the_field(label: str, mutate, message: str) -> None:
+    data = _base()
+    mutate(data)
+    with pytest.raises(ConfigError, match=message):
+        parse_config(data, base_dir=CONFIG_DIR)
+
+
+def test_disabled_node_is_left_out() -> None:
+    data = _base()
+    data["nodes"]["trajectory"]["enabled"] = False
+    assert [n.name for n in parse_config(data, CONFIG_DIR).nodes] == ["plant_sim", "pid_left_hip"]
+
+
+def test_duplicate_node_in_yaml_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "dup.yaml"
+    path.write_text("nodes:\n  plant_sim: {}\n  plant_sim: {}\n")
+    with pytest.raises(ConfigError, match="plant_sim is given twice"):
+        load_config(path)
+
+
+def test_unknown_config_name_lists_bundled() -> None:
+    with pytest.raises(ConfigError, match="bundled: .*lle_gait"):
+        load_config("no_such_graph")
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI without processes
+# ---------------------------------------------------------------------------------------------
+
+
+def _run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [EXO_LAUNCH, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def test_help_explains() -> None:
+    res = _run_cli("--help")
+    assert res.returncode == 0
+    for word in ("--duration", "--record", "--dry-run", "--set", "SIGINT", "lle_gait", "exit"):
+        assert word in res.stdout
+
+
+def test_dry_run_prints_every_command() -> None:
+    res = _run_cli("lle_gait", "--dry-run", "--record", "--set", "global.rate_hz=500")
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if not ln.startswith("#")]
+    assert len(lines) == 7  # recorder, plant, 4 PID, trajectory
+    assert all("--ros-args -r __node:=" in ln and "rate_hz:=500" in ln for ln in lines)
+    assert any(f"{BIN}/pid_controller" in ln and "joint:=right_knee" in ln for ln in lines)
+
+
+def test_malformed_config_exits_2_naming_the_field(tmp_path: Path) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text("global: {rate_hz: 0}\nnodes: {plant_sim: {}}\n")
+    res = _run_cli(str(path))
+    assert res.returncode == 2
+    assert "global.rate_hz = 0 is outside the allowed range (0, 100000]" in res.stderr
+    res = _run_cli(str(path), "--duration", "-1")
+    assert res.returncode == 2 and "--duration" in res.stderr
+
+
+def test_list_configs() -> None:
+    res = _run_cli("--list-configs")
+    assert res.returncode == 0
+    assert [ln.split()[0] for ln in res.stdout.splitlines()] == sorted(bundled_configs())
+
+
+# ---------------------------------------------------------------------------------------------
+# process management with dummy nodes
+# ---------------------------------------------------------------------------------------------
+
+DUMMY = textwrap.dedent(
+    """\
+    #!{python}
+    # Dummy node: behaves as asked by its -p parameters; reports what happens on stdout.
+    import os, signal, subprocess, sys, time
+    args = sys.argv[1:]
+    params = {{}}
+    name = "?"
+    for i, a in enumerate(args):
+        if a == "-p":
+            k, _, v = args[i + 1].partition(":=")
+            params[k] = v
+        if a == "-r" and args[i + 1].startswith("__node:="):
+            name = args[i + 1].split(":=")[1]
+    def on_signal(sig, _frame):
+        print(f"{{name}} got {{signal.Signals(sig).name}}", flush=True)
+        if params.get("ignore", "") != "true":
+            sys.exit(0)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    if params.get("grandchild") == "true":
+        g = subprocess.Popen(["sleep", "120"])
+        print(f"grandchild pid {{g.pid}}", flush=True)
+    print(f"{{name}} pid {{os.getpid()}} args {{' '.join(args)}}", flush=True)
+    sys.stdout.write(f"{{name}} partial ")
+    sys.stdout.flush()
+    time.sleep(0.05)
+    print("line", flush=True)
+    print(f"{{name}} says hello on stderr", file=sys.stderr, flush=True)
+    t_exit = float(params.get("exit_after", "1e9"))
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < t_exit:
+        time.sleep(0.02)
+    print(f"{{name}} exiting with {{params.get('code', '0')}}", flush=True)
+    sys.exit(int(params.get("code", "0")))
+    """
+)
+
+
+@pytest.fixture()
+def dummy_bin(tmp_path: Path) -> Path:
+    """A --bin-dir whose node executables are the dummy node."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for exe in launcher.NODE_EXECUTABLES:
+        path = bin_dir / exe
+        path.write_text(DUMMY.format(python=sys.executable))
+        path.chmod(0o755)
+    return bin_dir
+
+
+def _write_config(tmp_path: Path, nodes: dict) -> Path:
+    path = tmp_path / "graph.yaml"
+    path.write_text(yaml.safe_dump({"global": {"robot": "rax1"}, "nodes": nodes}))
+    return path
+
+
+def _alive(pid: int) -> bool:
+    """True if ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _pids(text: str, label: str = r"[\w]+") -> list[int]:
+    """Process ids the dummy nodes print as ``<label> pid <n>``."""
+    return [int(m) for m in re.findall(rf"(?:{label}) pid (\d+)", text)]
+
+
+class Launch:
+    """``exo-launch`` in a subprocess (own session), with its output collected."""
+
+    def __init__(self, *args: str, tmp_path: Path) -> None:
+        self.out_path = tmp_path / "launch.out"
+        self.err_path = tmp_path / "launch.err"
+        self._out = open(self.out_path, "w")
+        self._err = open(self.err_path, "w")
+        self.proc = subprocess.Popen(
+            [EXO_LAUNCH, *args], stdout=self._out, stderr=self._err, start_new_session=True
+        )
+
+    def text(self) -> tuple[str, str]:
+        return self.out_path.read_text(), self.err_path.read_text()
+
+    def wait_for(self, needle: str, timeout: float = 30.0, count: int = 1) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            out, err = self.text()
+            if (out + err).count(needle) >= count:
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        out, err = self.text()
+        raise AssertionError(f"{needle!r} x{count} not seen\nstdout:\n{out}\nstderr:\n{err}")
+
+    def wait(self, timeout: float = 30.0) -> int:
+        try:
+            return self.proc.wait(timeout=timeout)
+        finally:
+            self._out.close()
+            self._err.close()
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+
+
+@pytest.fixture()
+def launch(tmp_path: Path):
+    """Factory of :class:`Launch`; kills whatever is left at the end of the test."""
+    started: list[Launch] = []
+
+    def start(*args: str) -> Launch:
+        lh = Launch(*args, tmp_path=tmp_path)
+        started.append(lh)
+        return lh
+
+    yield start
+    for lh in started:
+        lh.kill()
+
+
+def test_ctrl_c_is_forwarded_and_logs_are_prefixed(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(
+        tmp_path,
+        {
+            "plant_sim": None,
+            "pid_j1": {"executable": "pid_controller", "parameters": {"joint": "j1"}},
+        },
+    )
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin))
+    lh.wait_for("says hello on stderr", count=2)
+    t0 = time.monotonic()
+    os.kill(lh.proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal delivers to the launcher
+    assert lh.wait(timeout=20) == 0
+    assert time.monotonic() - t0 < 5.0
+    out, err = lh.text()
+    # every line carries its node's prefix, a line written in two parts stays whole
+    assert "[plant_sim] plant_sim partial line" in out
+    assert "[pid_j1]    pid_j1 partial line" in out
+    assert "[pid_j1]    pid_j1 says hello on stderr" in err
+    assert "-r __node:=pid_j1 -p robot:=rax1 -p joint:=j1" in out
+    for name in ("plant_sim", "pid_j1"):
+        assert re.search(rf"^\[{name}\] +{name} got SIGINT$", out, re.M)
+    assert "received SIGINT" in err and "graph stopped cleanly" in err
+    pids = _pids(out, "plant_sim|pid_j1")
+    assert len(pids) == 2 and not any(_alive(p) for p in pids)
+
+
+def test_stubborn_node_gets_sigterm_then_sigkill(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(tmp_path, {"plant_sim": {"parameters": {"ignore": True}}})
+    lh = launch(
+        str(cfg), "--bin-dir", str(dummy_bin), "--duration", "1.5",
+        "--sigint-timeout", "0.5", "--sigterm-timeout", "0.5",
+    )  # fmt: skip
+    assert lh.wait(timeout=20) == 0
+    out, err = lh.text()
+    assert "plant_sim got SIGINT" in out and "plant_sim got SIGTERM" in out
+    assert "--duration 1.5 s elapsed" in err
+    assert "SIGKILL to plant_sim" in err and "killed by SIGKILL" in err
+    assert not any(_alive(p) for p in _pids(out))
+
+
+def test_second_ctrl_c_escalates_at_once(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(tmp_path, {"plant_sim": {"parameters": {"ignore": True}}})
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--sigint-timeout", "30")
+    lh.wait_for("says hello")
+    os.kill(lh.proc.pid, signal.SIGINT)
+    lh.wait_for("plant_sim got SIGINT")
+    t0 = time.monotonic()
+    os.kill(lh.proc.pid, signal.SIGINT)
+    lh.wait_for("plant_sim got SIGTERM")
+    os.kill(lh.proc.pid, signal.SIGINT)
+    assert lh.wait(timeout=20) == 0
+    assert time.monotonic() - t0 < 10.0
+    _, err = lh.text()
+    assert err.count("escalating") == 2 and "killed by SIGKILL" in err
+
+
+def test_dead_required_node_is_reported_and_stops_the_graph(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(
+        tmp_path,
+        {
+            "plant_sim": None,
+            "pid_j2": {
+                "executable": "pid_controller",
+                "parameters": {"joint": "j2", "exit_after": 0.5, "code": 3},
+            },
+        },
+    )
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--duration", "60")
+    assert lh.wait(timeout=30) == 1
+    out, err = lh.text()
+    assert "node 'pid_j2' (pid" in err and "died: exit code 3" in err
+    assert "required node 'pid_j2' stopped" in err
+    assert "plant_sim got SIGINT" in out  # the rest of the graph was shut down
+    assert "graph stopped with failed nodes: pid_j2 (exit code 3)" in err
+    assert not any(_alive(p) for p in _pids(out))
+
+
+def test_optional_node_death_keeps_the_graph(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(
+        tmp_path,
+        {
+            "plant_sim": None,
+            "trajectory": {
+                "required": False,
+                "parameters": {"mode": "exercise", "exit_after": 0.2, "code": 4},
+            },
+        },
+    )
+    t0 = time.monotonic()
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--duration", "3")
+    assert lh.wait(timeout=30) == 1  # a node failed, but the graph ran to the end
+    assert time.monotonic() - t0 > 2.5
+    out, err = lh.text()
+    assert "node 'trajectory'" in err and "died: exit code 4" in err
+    assert "--duration 3 s elapsed" in err and "plant_sim got SIGINT" in out
+
+
+def test_keep_going_ignores_required(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(tmp_path, {"plant_sim": None, "tuner": {"parameters": {"exit_after": 0.2}}})
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--duration", "2", "--keep-going")
+    assert lh.wait(timeout=30) == 0  # exit code 0 on its own is not a failure
+    _, err = lh.text()
+    assert "node 'tuner'" in err and "exited: exit code 0" in err
+    assert "--duration 2 s elapsed" in err
+
+
+def test_grandchildren_do_not_survive(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(tmp_path, {"plant_sim": {"parameters": {"grandchild": True}}})
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--duration", "1")
+    assert lh.wait(timeout=30) == 0
+    out, _ = lh.text()
+    grandchildren = _pids(out, "grandchild")
+    assert len(grandchildren) == 1, out
+    grandchild = grandchildren[0]
+    deadline = time.monotonic() + 5
+    while _alive(grandchild) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(grandchild)
+
+
+def test_nodes_die_with_a_killed_launcher(tmp_path, dummy_bin, launch) -> None:
+    """SIGKILL of the launcher itself: the parent-death signal stops every node (Linux)."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux-only")
+    cfg = _write_config(
+        tmp_path, {"plant_sim": None, "pid_j1": {"executable": "pid_controller",
+                                                  "parameters": {"joint": "j1"}}}
+    )  # fmt: skip
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin))
+    lh.wait_for("says hello", count=2)
+    pids = _pids(lh.text()[0], "plant_sim|pid_j1")
+    assert len(pids) == 2
+    os.kill(lh.proc.pid, signal.SIGKILL)  # the launcher only, not its process group
+    lh.wait(timeout=10)
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in pids)
+
+
+def test_missing_executable_is_reported(tmp_path) -> None:
+    cfg = _write_config(tmp_path, {"plant_sim": None})
+    res = _run_cli(str(cfg), "--bin-dir", str(tmp_path / "nowhere"))
+    assert res.returncode == 1
+    assert "executable not found" in res.stderr and "plant_sim" in res.stderr
+
+
+def test_runner_in_process_reports_exit_codes(tmp_path) -> None:
+    """GraphRunner with arbitrary commands (the API the CLI uses), captured streams."""
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    commands = [
+        (NodeSpec("a", "x"),
+         [sys.executable, "-c", "import time; print('one'); print('two'); time.sleep(3)"]),
+        (NodeSpec("bb", "x", required=False),
+         [sys.executable, "-c", "import sys; print('oops', file=sys.stderr); sys.exit(5)"]),
+    ]  # fmt: skip
+    runner = launcher.GraphRunner(commands, stdout=out, stderr=err, colour=False)
+    assert runner.run(duration=30) == 1
+    assert out.getvalue().splitlines() == ["[a]  one", "[a]  two"]
+    assert "[bb] oops" in err.getvalue()
+    assert runner.exit_codes == {"a": 0, "bb": 5}
+    assert runner.failures == [("bb", 5)]
+    assert "required node 'a' stopped" in err.getvalue()
+
+
+# ---------------------------------------------------------------------------------------------
+# a real graph: D's nodes over DDS
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.timeout(240)
+def test_real_lle_graph_runs_and_stops(tmp_path, launch) -> None:
+    """exo-launch lle_gait: the plant runs 500 lockstep steps, exits, the graph stops."""
+    trace = tmp_path / "trace.npz"
+    lh = launch(
+        "lle_gait",
+        "--set", "nodes.plant_sim.parameters.duration=0.5",
+        "--set", f"nodes.plant_sim.parameters.trace_file={trace}",
+        "--duration", "180", "--sigint-timeout", "3", "--sigterm-timeout", "2",
+    )  # fmt: skip
+    code = lh.wait(timeout=220)
+    out, err = lh.text()
+    logs = out + err
+    assert code == 0, logs[-4000:]
+    for name in ("plant_sim", "pid_left_hip", "pid_left_knee", "pid_right_hip",
+                 "pid_right_knee", "trajectory"):  # fmt: skip
+        assert f"[{name}]" in logs, f"no output from {name}"
+    assert "node 'plant_sim' (pid" in err and "exited: exit code 0" in err
+    assert "required node 'plant_sim' stopped" in err
+    data = np.load(trace)
+    assert data["q"].shape == (500, 4)
+    assert list(data["joints"]) == ["left_hip", "left_knee", "right_hip", "right_knee"]
+    assert np.all(np.isfinite(data["q"]))
+    assert np.any(data["u"] != 0.0)  # the PID nodes answered with real commands
+    pids = [int(p) for p in re.findall(r"started '\w+' \(pid (\d+)\)", err)]
+    assert len(pids) == 6 and not any(_alive(p) for p in pids)
