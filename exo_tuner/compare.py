@@ -1,0 +1,181 @@
+"""The ``compare`` protocol: N independent runs per algorithm on one problem.
+
+For every algorithm: final cost and the papers' metrics of each run's best gains (mean ± sd),
+its convergence curve, the iteration reaching 80 % of its final improvement; across
+algorithms: one-way ANOVA p-values and the ``000_…`` eq. 23 normalised average of the
+Table 8 columns. Run ``r`` of every algorithm uses the same seed (common random numbers are
+irrelevant across algorithms, but it keeps a run reproducible by ``(seed, r)``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from exo_sim.errors import ConfigError
+
+from .api import minimise, parse_algorithm
+from .optimisers.base import check_int
+from .stats import anova_p, convergence_iteration, summary
+
+#: Columns of 000_ Table 8 (smaller is better) used by the normalised average.
+TABLE8_COLUMNS = ("cost", "overshoot", "rise_time", "settling_time", "disturbance_overshoot",
+                  "ms")
+
+
+@dataclass
+class RunRecord:
+    """One run: seed, best x, its cost, gains, history, budget used, metrics."""
+
+    algorithm: str
+    seed: int
+    x: np.ndarray
+    cost: float
+    gains: np.ndarray | None
+    history: np.ndarray
+    nfev: int
+    wall_time: float
+    convergence_iteration: int | None
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class AlgorithmSummary:
+    """All runs of one algorithm and their statistics."""
+
+    algorithm: str
+    runs: list[RunRecord]
+    cost: dict[str, float]
+    convergence_iteration: dict[str, float]
+    metrics: dict[str, dict[str, float]]
+    mean_curve: np.ndarray
+
+
+@dataclass
+class CompareResult:
+    """Outcome of :func:`compare`."""
+
+    problem: dict
+    algorithms: list[AlgorithmSummary]
+    anova_p_cost: float
+    anova_p: dict[str, float]
+    normalised_average: dict[str, float]
+    settings: dict
+
+
+def normalised_averages(rows: dict[str, dict[str, float]],
+                        columns: Sequence[str] = TABLE8_COLUMNS) -> dict[str, float]:
+    """Eq. 23 normalised average of each row over ``columns`` (those finite in every row)."""
+    from exo_sim.metrics import normalised_average
+
+    names = list(rows)
+    cols = [c for c in columns
+            if all(np.isfinite(rows[n].get(c, np.nan)) for n in names)]
+    if not names or not cols:
+        return {n: float("nan") for n in names}
+    table = np.array([[rows[n][c] for c in cols] for n in names], dtype=float)
+    return dict(zip(names, map(float, normalised_average(table)), strict=True))
+
+
+def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0,
+            iterations: int | None = None, population: int | None = None,
+            max_nfev: int | None = None, metrics: bool = True,
+            progress: Callable[[str, int, object], object] | None = None,
+            settings: dict | None = None) -> CompareResult:
+    """Run every algorithm ``runs`` times on ``problem``.
+
+    Parameters
+    ----------
+    problem : TuningProblem or object with ``objective``, ``bounds`` (and optionally
+        ``gains``, ``metrics``, ``describe``)
+    algorithms : sequence of str
+        Names from :data:`exo_tuner.ALGORITHM_NAMES`.
+    runs : int
+        Independent runs per algorithm (``001_…`` Table 7: 10).
+    seed : int
+        Run ``r`` uses seed ``seed + r``.
+    iterations, population, max_nfev : int, optional
+        Same for every algorithm; default each algorithm's published settings.
+    metrics : bool
+        Compute ``problem.metrics`` of each run's best x.
+    progress : callable, optional
+        ``progress(algorithm, run, IntermediateResult)`` after every iteration; return
+        ``True`` to stop that run.
+    settings : dict, optional
+        ``{algorithm: {setting: value}}`` passed to the optimisers.
+
+    Returns
+    -------
+    CompareResult
+    """
+    runs = check_int("runs", runs, 1, 10_000)
+    seed = check_int("seed", seed, 0)
+    if not algorithms:
+        raise ConfigError("algorithms", "is empty, expected at least one algorithm")
+    for a in algorithms:
+        parse_algorithm(a)
+    settings = settings or {}
+    out = []
+    t0 = time.perf_counter()
+    for algo in algorithms:
+        records = []
+        for r in range(runs):
+            cb = None if progress is None else (lambda info, a=algo, r=r: progress(a, r, info))
+            res = minimise(problem.objective, problem.bounds, algo, iterations=iterations,
+                           population=population, seed=seed + r, max_nfev=max_nfev,
+                           callback=cb, **dict(settings.get(algo, {})))
+            conv = (convergence_iteration(res.history)
+                    if np.isfinite(res.history).any() else None)
+            gains = problem.gains(res.x) if hasattr(problem, "gains") else None
+            met = problem.metrics(res.x) if metrics and hasattr(problem, "metrics") else {}
+            records.append(RunRecord(algo, seed + r, res.x, res.cost, gains, res.history,
+                                     res.nfev, res.wall_time, conv, met))
+        hist = np.array([rec.history for rec in records], dtype=float)
+        met_names = sorted({k for rec in records for k, v in rec.metrics.items()
+                            if isinstance(v, float)})
+        out.append(AlgorithmSummary(
+            algorithm=algo, runs=records, cost=summary([rec.cost for rec in records]),
+            convergence_iteration=summary([np.nan if rec.convergence_iteration is None
+                                           else rec.convergence_iteration
+                                           for rec in records]),
+            metrics={m: summary([rec.metrics.get(m, np.nan) for rec in records])
+                     for m in met_names},
+            mean_curve=np.mean(np.where(np.isfinite(hist), hist, np.nan), axis=0)
+            if hist.ndim == 2 else np.array([])))
+    p_cost = anova_p([[rec.cost for rec in s.runs] for s in out])
+    common = set.intersection(*(set(s.metrics) for s in out)) if out else set()
+    p_met = {m: anova_p([[rec.metrics[m] for rec in s.runs] for s in out])
+             for m in sorted(common)}
+    rows = {s.algorithm: {"cost": s.cost["mean"],
+                          **{m: v["mean"] for m, v in s.metrics.items()}} for s in out}
+    norm = normalised_averages(rows)
+    desc = problem.describe() if hasattr(problem, "describe") else {}
+    return CompareResult(problem=desc, algorithms=out, anova_p_cost=p_cost, anova_p=p_met,
+                         normalised_average=norm,
+                         settings=dict(runs=runs, seed=seed, iterations=iterations,
+                                       population=population, max_nfev=max_nfev,
+                                       wall_time=time.perf_counter() - t0))
+
+
+def format_table(res: CompareResult) -> str:
+    """Plain-text summary: mean ± sd of cost and the main metrics, p-values."""
+    cols = ("overshoot", "settling_time", "ae", "rmse", "ms")
+    head = f"{'algorithm':22s} {'cost mean ± sd':>24s} {'iter80':>7s} " + " ".join(
+        f"{c:>18s}" for c in cols) + f" {'norm.avg':>9s}"
+    lines = [head]
+    for s in res.algorithms:
+        cells = []
+        for c in cols:
+            m = s.metrics.get(c)
+            cells.append(f"{m['mean']:9.4g} ± {m['sd']:<6.2g}" if m else f"{'-':>18s}")
+        lines.append(f"{s.algorithm:22s} {s.cost['mean']:12.6g} ± {s.cost['sd']:<9.3g} "
+                     f"{s.convergence_iteration['mean']:7.1f} " + " ".join(cells)
+                     + f" {res.normalised_average.get(s.algorithm, np.nan):9.4f}")
+    lines.append(f"one-way ANOVA p-value (final cost): {res.anova_p_cost:.4g}")
+    for m in ("ae", "rmse"):
+        if m in res.anova_p:
+            lines.append(f"one-way ANOVA p-value ({m}): {res.anova_p[m]:.4g}")
+    return "\n".join(lines)
