@@ -55,6 +55,9 @@ __all__ = [
     "default_command_timeout",
     "default_state_timeout",
     "apply_discovery_default",
+    "pid_loop_matrix",
+    "loop_growth_rate",
+    "plant_loop_growth_rate",
 ]
 
 
@@ -92,6 +95,7 @@ DEFAULT_HARD_MARGIN = 0.05  # rad beyond the ROM before a hard-limit fault
 DEFAULT_VELOCITY_FAULT_FACTOR = 2.0  # measured |dq| > 2 v_max is a fault
 DEFAULT_TRACKING_THRESHOLD = 0.5  # rad
 DEFAULT_TRACKING_WINDOW = 1.0  # s
+DEFAULT_TRACKING_RELEASE = 0.25  # s |e| must stay below the threshold to end an exceedance
 DEFAULT_RAMP_TIME = 1.0  # s
 
 
@@ -238,6 +242,8 @@ class JointSafetyLimits:
         ``|r - y|`` above this, rad, for longer than ``tracking_window``, is a fault.
     tracking_window : float
         s of elapsed clock time.
+    tracking_release : float
+        s; see :class:`TrackingErrorMonitor` (0 = any dip below the threshold ends it).
     """
 
     name: str
@@ -249,6 +255,7 @@ class JointSafetyLimits:
     v_fault: float = math.inf
     tracking_threshold: float = 0.5
     tracking_window: float = 1.0
+    tracking_release: float = 0.0
 
     def __post_init__(self) -> None:
         p = f"safety.{self.name}"
@@ -268,6 +275,7 @@ class JointSafetyLimits:
             )
         check_range(f"{p}.tracking_threshold", self.tracking_threshold, 1e-9, 1e3)
         check_range(f"{p}.tracking_window", self.tracking_window, 0.0, 1e4)
+        check_range(f"{p}.tracking_release", self.tracking_release, 0.0, 1e4)
 
     @property
     def soft_min(self) -> float:
@@ -299,6 +307,7 @@ class JointSafetyLimits:
         velocity_fault_factor: float = DEFAULT_VELOCITY_FAULT_FACTOR,
         tracking_threshold: float = DEFAULT_TRACKING_THRESHOLD,
         tracking_window: float = DEFAULT_TRACKING_WINDOW,
+        tracking_release: float = DEFAULT_TRACKING_RELEASE,
     ) -> JointSafetyLimits:
         """Build from an ``exo_sim.plants.base.JointLimits`` (duck-typed).
 
@@ -329,6 +338,7 @@ class JointSafetyLimits:
             v_fault=float(v_fault),
             tracking_threshold=float(tracking_threshold),
             tracking_window=float(tracking_window),
+            tracking_release=float(tracking_release),
         )
 
 
@@ -538,6 +548,13 @@ class LimitMonitor:
         Non-finite positions or velocities are reported as ``non_finite`` faults.
         """
         q = np.asarray(q, dtype=float)
+        if dq is None:
+            dq_ok = True
+        else:
+            dq = np.asarray(dq, dtype=float)
+            dq_ok = bool(np.all(np.abs(dq) <= self.v_fault))  # False for NaN
+        if dq_ok and bool(np.all((q >= self.q_min) & (q <= self.q_max))):
+            return []  # fast path: the common case costs two vector comparisons
         faults: list[Fault] = []
         for i, name in enumerate(self.names):
             qi = float(q[i])
@@ -566,7 +583,6 @@ class LimitMonitor:
                     )
                 )
         if dq is not None:
-            dq = np.asarray(dq, dtype=float)
             for i, name in enumerate(self.names):
                 vi = float(dq[i])
                 if not math.isfinite(vi):
@@ -1115,3 +1131,71 @@ def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
         return False
     env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
     return True
+
+
+# --------------------------------------------------------------------------------------
+# Stability of a gain set (linearised loop of one joint, the discrete PID of exo_sim.pid)
+# --------------------------------------------------------------------------------------
+def pid_loop_matrix(A, B, C, joint: int, gains, dt: float) -> np.ndarray:
+    """Discrete closed-loop matrix of one joint under the ``exo_sim.pid`` law, r = 0.
+
+    The plant ``dx/dt = A x + B u, y = C x`` is discretised with a zero-order hold over
+    ``dt``. Only input/output ``joint`` is closed; the other inputs are held at their
+    operating point. The controller is :func:`exo_sim.pid.pid_step` without saturation::
+
+        u_k = -Kp y_k + I_k + D_k
+        I_{k+1} = I_k - Ki dt y_k
+        D_k = (D_{k-1} - Kd N (y_k - y_{k-1})) / (1 + N dt)
+
+    Returns
+    -------
+    np.ndarray
+        ``M`` with ``z_{k+1} = M z_k``, ``z = [x, I, D_{k-1}, y_{k-1}]`` (without ``I`` when
+        ``Ki = 0``).
+    """
+    from scipy.linalg import expm
+
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)[:, [joint]]
+    C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])[[joint], :]
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = A
+    aug[:n, n:] = B
+    e = expm(aug * dt)
+    Ad, Bd = e[:n, :n], e[:n, n:]
+    kp, ki, kd, _b, _c, nf = (float(v) for v in np.asarray(gains, dtype=float)[:6])
+    a = 1.0 / (1.0 + nf * dt)
+    # rows: u_k and D_k as functions of z_k
+    d_row = np.hstack([-a * kd * nf * C, [[0.0, a, a * kd * nf]]])
+    u_row = np.hstack([-kp * C, [[1.0, 0.0, 0.0]]]) + d_row
+    M = np.zeros((n + 3, n + 3))
+    M[:n, :] = np.hstack([Ad, np.zeros((n, 3))]) + Bd @ u_row
+    M[n, :] = np.hstack([-ki * dt * C, [[1.0, 0.0, 0.0]]])
+    M[n + 1, :] = d_row
+    M[n + 2, :n] = C
+    if ki == 0.0:  # the integrator is then a constant, decoupled mode (eigenvalue 1): drop it
+        keep = [i for i in range(n + 3) if i != n]
+        M = M[np.ix_(keep, keep)]
+    return M
+
+
+def loop_growth_rate(A, B, C, joint: int, gains, dt: float) -> float:
+    """``ln(rho) / dt`` (1/s) of :func:`pid_loop_matrix`: < 0 stable, > 0 unstable.
+
+    A growth rate of ``s`` multiplies the amplitude of the slowest mode by ``e^s`` per second.
+    """
+    rho = float(np.max(np.abs(np.linalg.eigvals(pid_loop_matrix(A, B, C, joint, gains, dt)))))
+    return math.log(max(rho, 1e-300)) / dt
+
+
+def plant_loop_growth_rate(plant, joint: int, gains, dt: float, q0=None) -> float:
+    """:func:`loop_growth_rate` of ``plant`` linearised at rest at ``q0`` (default: the
+    ROM point nearest 0), with the plant's ``linearise``/``equilibrium_*`` methods."""
+    if q0 is None:
+        q0 = [min(max(0.0, lim.q_min), lim.q_max) for lim in plant.limits]
+    q0 = np.asarray(q0, dtype=float)
+    x0 = plant.equilibrium_state(q0)
+    u0 = plant.equilibrium_input(q0)
+    A, B, C, _ = plant.linearise(x0, u0)
+    return loop_growth_rate(A, B, C, joint, gains, dt)

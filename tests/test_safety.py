@@ -31,6 +31,8 @@ from exo_sim.safety import (
     apply_discovery_default,
     clamp_to_rom,
     default_command_timeout,
+    loop_growth_rate,
+    pid_loop_matrix,
     rate_limit,
     smoothstep,
 )
@@ -431,3 +433,59 @@ def test_discovery_default_localhost_only_unless_chosen():
     assert not apply_discovery_default(env) and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
     env = {"ROS_STATIC_PEERS": "192.168.0.7"}  # static peers work with LOCALHOST
     assert apply_discovery_default(env) and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+# --- stability of a gain set ---------------------------------------------------------------
+def _ss(num, den):
+    from scipy.signal import tf2ss
+
+    A, B, C, _ = tf2ss(num, den)
+    return A, B, C
+
+
+def test_loop_growth_rate_matches_the_ultimate_gain_of_a_third_order_lag():
+    # 1/(s+1)^3 under P control: continuous ultimate gain Ku = 8 (phase -180 deg at sqrt 3)
+    A, B, C = _ss([1.0], [1.0, 3.0, 3.0, 1.0])
+    rates = {
+        kp: loop_growth_rate(A, B, C, 0, [kp, 0, 0, 1, 1, 100], 0.001)
+        for kp in (4.0, 7.9, 8.1, 12.0)
+    }
+    assert rates[4.0] < rates[7.9] < 0.0 < rates[8.1] < rates[12.0]
+
+
+def test_loop_growth_rate_of_the_rax1_linear_model():
+    # eq. 9 (MODELS.md section 2), the paper's ABC gains are stable, pure I on the double
+    # integrator is violently unstable, P alone on it is (slightly, discretely) unstable
+    a1, b1, c1 = _ss([31.66], [1.0, 0.0, 5.551e-13])
+    a2, b2, c2 = _ss([6.376], [1.0, 0.0, 25.86])
+    g1 = [10.0, 9.9485, 5.8094, 0.9521, 0.9198, 100.0]
+    g2 = [7.229, 10.0, 0.5594, 0.9999, 0.7415, 200.0]
+    assert loop_growth_rate(a1, b1, c1, 0, g1, 0.001) < -0.5
+    assert loop_growth_rate(a2, b2, c2, 0, g2, 0.001) < -0.5
+    assert loop_growth_rate(a1, b1, c1, 0, [0.0, 1e4, 0.0, 1, 1, 100], 0.001) > 10.0
+    assert 0.0 < loop_growth_rate(a1, b1, c1, 0, [10.0, 0, 0, 1, 1, 100], 0.001) < 0.5
+
+
+def test_pid_loop_matrix_reproduces_the_pid_kernel_step_by_step():
+    # simulate z_{k+1} = M z_k and the exo_sim.pid kernel on the ZOH-discretised plant
+    from scipy.linalg import expm
+
+    from exo_sim.pid import PIDConfig, PIDController
+
+    A, B, C = _ss([6.376], [1.0, 0.0, 25.86])
+    g = [7.229, 10.0, 0.5594, 0.9999, 0.7415, 200.0]
+    dt = 0.001
+    M = pid_loop_matrix(A, B, C, 0, g, dt)
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n:] = A, B
+    e = expm(aug * dt)
+    ctrl = PIDController(g, dt, PIDConfig(-1e9, 1e9, "none", 0.0), "j2")
+    x = np.array([0.0, 0.3])  # displaced plant, controller at rest at y = 0 (I = D = 0)
+    ctrl.reset(0.0)
+    z = np.concatenate([x, [0.0, 0.0, 0.0]])
+    for _ in range(200):
+        u = ctrl.step(0.0, float((C @ x)[0])).u
+        x = e[:n, :n] @ x + e[:n, n:].ravel() * u
+        z = M @ z
+        np.testing.assert_allclose(z[:n], x, rtol=1e-9, atol=1e-12)
