@@ -421,9 +421,11 @@ def rate_limit(
         The limited positions and a boolean mask of the joints that were limited.
     """
     step = np.asarray(v_max, dtype=float) * max(float(dt), 0.0)
-    delta = np.asarray(target, dtype=float) - previous
+    target = np.asarray(target, dtype=float)
+    delta = target - previous
     limited = np.abs(delta) > step
-    return previous + np.clip(delta, -step, step), limited
+    # unlimited joints get the target itself (bit-exact), not previous + (target - previous)
+    return np.where(limited, previous + np.clip(delta, -step, step), target), limited
 
 
 def smoothstep(a: float) -> float:

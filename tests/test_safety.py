@@ -489,3 +489,13 @@ def test_pid_loop_matrix_reproduces_the_pid_kernel_step_by_step():
         x = e[:n, :n] @ x + e[:n, n:].ravel() * u
         z = M @ z
         np.testing.assert_allclose(z[:n], x, rtol=1e-9, atol=1e-12)
+
+
+def test_limiter_passes_a_feasible_reference_bit_exactly():
+    # the node graph must equal the offline simulation when no limit is active
+    lim = ReferenceLimiter(LIMITS)
+    t = np.arange(0.0, 2.0, 0.001)
+    r = np.stack([0.3 + 0.2 * np.sin(t), 1.0 + 0.1 * np.cos(3 * t)], axis=1)
+    out = np.array([lim.apply(ti, ri).pos for ti, ri in zip(t, r, strict=True)])
+    assert np.array_equal(out, r)
+    assert lim.n_clamped == 0 and lim.n_rate_limited == 0
