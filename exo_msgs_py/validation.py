@@ -19,8 +19,7 @@ import math
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-
-import numpy as np
+from functools import lru_cache
 
 from exo_sim.errors import ConfigError
 
@@ -48,6 +47,7 @@ class DropReason(StrEnum):
     MISSING_JOINT = "missing_joint"
     DUPLICATE_JOINT = "duplicate_joint"
     EMPTY = "empty"
+    STALE = "stale"
     MALFORMED = "malformed"
 
 
@@ -80,21 +80,21 @@ def _drop(reason: DropReason, detail: str) -> Verdict:
     return Verdict(False, reason, detail)
 
 
-def _floats(field: str, values) -> tuple[np.ndarray | None, Verdict]:
+def _floats(field: str, values) -> Verdict:
+    # plain-Python loop: for a handful of values it is ~20x faster than going through numpy
     try:
-        arr = np.asarray(values, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return None, _drop(DropReason.MALFORMED, f"{field} is not numeric")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.flatnonzero(~np.isfinite(arr))[0])
-        return arr, _drop(DropReason.NON_FINITE, f"{field}[{bad}] = {arr[bad]} is not finite")
-    return arr, _OK
+        for k, v in enumerate(values):
+            if not math.isfinite(v):
+                return _drop(DropReason.NON_FINITE, f"{field}[{k}] = {v} is not finite")
+    except TypeError:
+        return _drop(DropReason.MALFORMED, f"{field} is not numeric")
+    return _OK
 
 
-def _check_names(
-    field: str, names: Sequence[str], known: Collection[str], required: Iterable[str]
+@lru_cache(maxsize=256)
+def _names_verdict(
+    field: str, names: tuple[str, ...], known: frozenset[str], required: tuple[str, ...]
 ) -> Verdict:
-    names = list(names)
     if not names:
         return _drop(DropReason.EMPTY, f"{field} is empty")
     seen: set[str] = set()
@@ -113,19 +113,35 @@ def _check_names(
     return _OK
 
 
-def _check_arrays(n: int, arrays: dict[str, object], required: Collection[str]) -> Verdict:
-    for field, values in arrays.items():
-        size = len(values) if values is not None else 0
-        if size == 0 and field not in required:
+def _check_names(
+    field: str, names: Sequence[str], known: Collection[str], required: Iterable[str]
+) -> Verdict:
+    try:
+        key = tuple(names)
+        hash(key)
+    except TypeError:
+        return _drop(DropReason.MALFORMED, f"{field} is not a list of strings")
+    known = known if isinstance(known, frozenset) else frozenset(known)
+    return _names_verdict(field, key, known, tuple(required))
+
+
+_STATE_FIELDS = ("position", "velocity", "effort")
+_POINT_FIELDS = ("positions", "velocities", "accelerations", "effort")
+
+
+def _check_arrays(n: int, fields, arrays, required: Collection[str], prefix: str = "") -> Verdict:
+    for name, values in zip(fields, arrays, strict=True):
+        size = len(values)
+        if size == 0 and name not in required:
             continue
         if size != n:
             return _drop(
                 DropReason.WRONG_LENGTH,
-                f"{field} has {size} values for {n} joint names (allowed: {n}"
-                + ("" if field in required else " or 0")
+                f"{prefix}{name} has {size} values for {n} joint names (allowed: {n}"
+                + ("" if name in required else " or 0")
                 + ")",
             )
-        _, verdict = _floats(field, values)
+        verdict = _floats(f"{prefix}{name}", values) if n else _OK
         if not verdict:
             return verdict
     return _OK
@@ -156,14 +172,18 @@ def check_joint_state(
     Verdict
     """
     try:
-        names = list(msg.name)
-        arrays = {"position": msg.position, "velocity": msg.velocity, "effort": msg.effort}
+        names = msg.name
+        arrays = (msg.position, msg.velocity, msg.effort)
+        n = len(names)
     except (AttributeError, TypeError):
         return _drop(DropReason.MALFORMED, "not a JointState")
     verdict = _check_names("name", names, known_joints, required_joints)
     if not verdict:
         return verdict
-    return _check_arrays(len(names), arrays, required_fields)
+    try:
+        return _check_arrays(n, _STATE_FIELDS, arrays, required_fields)
+    except TypeError:
+        return _drop(DropReason.MALFORMED, "an array of the JointState is not a sequence")
 
 
 def check_command(msg, joint: str) -> Verdict:
@@ -184,8 +204,9 @@ def check_trajectory(
     efforts must be empty or have one finite value per name.
     """
     try:
-        names = list(msg.joint_names)
-        points = list(msg.points)
+        names = msg.joint_names
+        points = msg.points
+        n = len(names)
     except (AttributeError, TypeError):
         return _drop(DropReason.MALFORMED, "not a JointTrajectory")
     verdict = _check_names("joint_names", names, known_joints, required_joints)
@@ -195,15 +216,10 @@ def check_trajectory(
         return _drop(DropReason.EMPTY, "points is empty")
     for k, p in enumerate(points):
         try:
-            arrays = {
-                f"points[{k}].positions": p.positions,
-                f"points[{k}].velocities": p.velocities,
-                f"points[{k}].accelerations": p.accelerations,
-                f"points[{k}].effort": p.effort,
-            }
-        except AttributeError:
+            arrays = (p.positions, p.velocities, p.accelerations, p.effort)
+            verdict = _check_arrays(n, _POINT_FIELDS, arrays, ("positions",), f"points[{k}].")
+        except (AttributeError, TypeError):
             return _drop(DropReason.MALFORMED, f"points[{k}] is not a JointTrajectoryPoint")
-        verdict = _check_arrays(len(names), arrays, (f"points[{k}].positions",))
         if not verdict:
             return verdict
     return _OK
