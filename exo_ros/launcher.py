@@ -28,6 +28,7 @@ Graph config format (see ``exo_ros/config/*.yaml`` for the ready ones)::
     nodes:                                       # required, at least one node
       pid_left_hip:                              # node name (ROS name: [A-Za-z_][A-Za-z0-9_]*)
         executable: pid_controller               # default: the node name, if it is one
+        arguments: [--executor, single]          # optional non-ROS arguments
         parameters: {joint: left_hip}            # nested mappings flatten to dotted names
         params_file: extra.yaml                  # optional, after the global one
         remappings: {/from: /to}                 # optional
@@ -97,7 +98,15 @@ RECORDER_EXECUTABLE = "recorder"
 RECORDER_NODE = "recorder"
 
 _TOP_KEYS = ("description", "global", "params_file", "nodes", "recorder")
-_NODE_KEYS = ("executable", "parameters", "params_file", "remappings", "required", "enabled")
+_NODE_KEYS = (
+    "executable",
+    "arguments",
+    "parameters",
+    "params_file",
+    "remappings",
+    "required",
+    "enabled",
+)
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _PARAM_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _TOPIC_RE = re.compile(r"^~?/?[A-Za-z_][A-Za-z0-9_/]*$")
@@ -131,6 +140,8 @@ class NodeSpec:
         ``-r from:=to`` arguments.
     required : bool
         If the node exits on its own, the launcher shuts the graph down.
+    arguments : tuple of str
+        Non-ROS command-line arguments, placed before ``--ros-args``.
     """
 
     name: str
@@ -139,6 +150,7 @@ class NodeSpec:
     params_files: tuple[Path, ...] = ()
     remappings: tuple[tuple[str, str], ...] = ()
     required: bool = True
+    arguments: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -444,7 +456,17 @@ def _parse_node(
                 )
         remaps.append((src, dst))
     required = _check_bool(f"{field_name}.required", raw.get("required", True))
+    arguments = raw.get("arguments") or []
+    if not isinstance(arguments, list) or not all(
+        isinstance(a, str | int | float) and not isinstance(a, bool) for a in arguments
+    ):
+        raise ConfigError(f"{field_name}.arguments", f"= {arguments!r} must be a list of strings")
+    if any(str(a) == "--ros-args" for a in arguments):
+        raise ConfigError(
+            f"{field_name}.arguments", "must not contain --ros-args (use parameters/remappings)"
+        )
     return NodeSpec(
+        arguments=tuple(str(a) for a in arguments),
         name=name,
         executable=executable,
         parameters=params,
@@ -653,12 +675,12 @@ def node_command(spec: NodeSpec, bin_dir: str | os.PathLike[str] | None = None) 
     Returns
     -------
     list of str
-        ``[<bin_dir>/<executable>, '--ros-args', '-r', '__node:=<name>',
+        ``[<bin_dir>/<executable>, <arguments>..., '--ros-args', '-r', '__node:=<name>',
         '--params-file', <file>..., '-p', '<name>:=<value>'..., '-r', '<from>:=<to>'...]``;
         explicit parameters come after the params files, so they win.
     """
     base = Path(bin_dir) if bin_dir is not None else Path(sys.executable).parent
-    cmd = [str(base / spec.executable), "--ros-args", "-r", f"__node:={spec.name}"]
+    cmd = [str(base / spec.executable), *spec.arguments, "--ros-args", "-r", f"__node:={spec.name}"]
     for path in spec.params_files:
         cmd += ["--params-file", str(path)]
     for name, value in spec.parameters.items():
@@ -1098,7 +1120,7 @@ def _build_parser() -> argparse.ArgumentParser:
             "config format: see `python -m pydoc exo_ros.launcher` or exo_ros/config/*.yaml.\n"
             "Sections: description, global (parameters for every node: robot, rate_hz, mode,\n"
             "use_sim_time, ...), params_file (ROS parameters YAML, e.g. the gains exo-tune\n"
-            "writes), nodes (<name>: {executable, parameters, params_file, remappings,\n"
+            "writes), nodes (<name>: {executable, arguments, parameters, params_file, remappings,\n"
             "required, enabled}), recorder (the node --record adds).\n"
             "\n"
             "exit status: 0 clean; 1 a node failed to start or died before the shutdown;\n"

@@ -138,10 +138,11 @@ def test_node_command_layout(tmp_path: Path) -> None:
         parameters={"joint": "j1", "rate_hz": 500.0, "flag": True, "n": 3, "v": [1.0, 2.5]},
         params_files=(f1, f2),
         remappings=(("/joint_states", "/sim/joint_states"),),
+        arguments=("--executor", "single"),
     )
     cmd = node_command(spec, bin_dir="/opt/x/bin")
     assert cmd == [
-        "/opt/x/bin/pid_controller", "--ros-args", "-r", "__node:=pid_j1",
+        "/opt/x/bin/pid_controller", "--executor", "single", "--ros-args", "-r", "__node:=pid_j1",
         "--params-file", str(f1), "--params-file", str(f2),
         "-p", "joint:=j1", "-p", "rate_hz:=500.0", "-p", "flag:=true", "-p", "n:=3",
         "-p", "v:=[1.0, 2.5]",
@@ -295,6 +296,10 @@ BAD_CONFIGS = [
      "nodes.plant_sim.required = 'no' must be true or false"),
     ("bad remap", lambda d: d["nodes"].update(plant_sim={"remappings": {"/a": "b c"}}),
      "nodes.plant_sim.remappings./a = 'b c' is not a valid ROS name"),
+    ("arguments not a list", lambda d: d["nodes"].update(plant_sim={"arguments": "-x"}),
+     "nodes.plant_sim.arguments = '-x' must be a list of strings"),
+    ("ros args in arguments", lambda d: d["nodes"].update(plant_sim={"arguments": ["--ros-args"]}),
+     "nodes.plant_sim.arguments must not contain --ros-args"),
     ("all disabled", lambda d: d.update(nodes={"plant_sim": {"enabled": False}}),
      "nodes has no enabled node"),
     ("not a mapping", lambda d: d.clear(), "nodes must be a non-empty mapping"),
@@ -675,25 +680,38 @@ def test_runner_in_process_reports_exit_codes(tmp_path) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
+LLE_NODES = ("plant_sim", "pid_left_hip", "pid_left_knee", "pid_right_hip", "pid_right_knee",
+             "trajectory")  # fmt: skip
+
+
 @pytest.mark.timeout(240)
-def test_real_lle_graph_runs_and_stops(tmp_path, launch) -> None:
-    """exo-launch lle_gait: the plant runs 500 lockstep steps, exits, the graph stops."""
+@pytest.mark.parametrize("executor", ["single", "events"])
+def test_real_lle_graph_runs_and_stops(tmp_path, launch, executor: str) -> None:
+    """exo-launch lle_gait: the plant runs 500 lockstep steps, exits, the graph stops cleanly.
+
+    Run with each rclpy executor the nodes offer (``--executor``, D's nodes/common.py).
+    """
     trace = tmp_path / "trace.npz"
+    sets = []
+    for name in LLE_NODES:
+        sets += ["--set", f"nodes.{name}.arguments=[--executor, {executor}]"]
     lh = launch(
-        "lle_gait",
+        "lle_gait", *sets,
         "--set", "nodes.plant_sim.parameters.duration=0.5",
         "--set", f"nodes.plant_sim.parameters.trace_file={trace}",
-        "--duration", "180", "--sigint-timeout", "3", "--sigterm-timeout", "2",
+        "--duration", "90", "--sigint-timeout", "5", "--sigterm-timeout", "2",
     )  # fmt: skip
-    code = lh.wait(timeout=220)
+    code = lh.wait(timeout=200)
     out, err = lh.text()
     logs = out + err
     assert code == 0, logs[-4000:]
-    for name in ("plant_sim", "pid_left_hip", "pid_left_knee", "pid_right_hip",
-                 "pid_right_knee", "trajectory"):  # fmt: skip
+    for name in LLE_NODES:
         assert f"[{name}]" in logs, f"no output from {name}"
-    assert "node 'plant_sim' (pid" in err and "exited: exit code 0" in err
+    assert re.search(r"node 'plant_sim' \(pid \d+\) exited: exit code 0", err), logs[-4000:]
     assert "required node 'plant_sim' stopped" in err
+    for name in LLE_NODES[1:]:  # stopped by the forwarded SIGINT, without escalation
+        assert f"node '{name}' stopped (exit code 0)" in err, logs[-4000:]
+    assert "SIGKILL" not in err
     data = np.load(trace)
     assert data["q"].shape == (500, 4)
     assert list(data["joints"]) == ["left_hip", "left_knee", "right_hip", "right_knee"]
