@@ -11,8 +11,9 @@ Quick use::
 No ROS import anywhere in this package.
 """
 
+from . import problems
 from .api import ALGORITHM_NAMES, minimise, parse_algorithm, tune
 from .optimisers import IntermediateResult, OptimiseResult
 
 __all__ = ["ALGORITHM_NAMES", "IntermediateResult", "OptimiseResult", "minimise",
-           "parse_algorithm", "tune"]
+           "parse_algorithm", "problems", "tune"]

@@ -140,7 +140,20 @@ class TuningProblem:
                          for g in G], dtype=float)
 
     def objective(self, X) -> np.ndarray:
-        """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible."""
+        """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible.
+
+        Identical rows (frequent once a population has converged, or with candidates
+        clipped onto a bound) are simulated once.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U, inv = np.unique(X, axis=0, return_inverse=True)
+        if U.shape[0] < X.shape[0]:
+            return self._objective(U)[inv.reshape(-1)]
+        return self._objective(X)
+
+    __call__ = objective
+
+    def _objective(self, X) -> np.ndarray:
         c = self.costs(X)
         cost = np.array(getattr(c, self.objective_name)[:, self.joint_index], dtype=float)
         cost[np.asarray(c.unstable, dtype=bool)] = np.inf
@@ -148,11 +161,9 @@ class TuningProblem:
             ok = np.isfinite(cost)
             if ok.any():
                 ms = np.full(cost.shape, np.inf)
-                ms[ok] = self.sensitivity_peaks(np.atleast_2d(X)[ok])
+                ms[ok] = self.sensitivity_peaks(X[ok])
                 cost[~(ms <= self.ms_max)] = np.inf
         return cost
-
-    __call__ = objective
 
     def simulate(self, x, *, t_final: float | None = None):
         """Full time series (:class:`exo_sim.closed_loop.ClosedLoopResult`) of one candidate."""
