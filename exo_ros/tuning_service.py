@@ -1,0 +1,795 @@
+"""Pure logic of the ``tuner`` node (no ROS import): settings, problems, checks, push, summary.
+
+The node (:mod:`exo_ros.nodes.tuner`) only moves values between ROS and these functions:
+
+1. :func:`settings_from_params` validates the node's parameters into :class:`TunerSettings`.
+2. :func:`plant_info_from_params` turns the parameters read from the running ``plant_sim``
+   (robot, rate, initial state, controlled joints) into :class:`PlantInfo`;
+   :func:`check_joints` checks the joints to tune against it.
+3. :func:`run_tuning` builds one :class:`exo_tuner.problems.TuningProblem` per joint on that
+   model and rate (:func:`build_problem`), runs :func:`exo_tuner.tune` with a progress and
+   cancel callback, and evaluates the new gains and the gains in use on the same objective.
+4. :func:`pre_push_checks` decides whether the gains may be pushed (stable on the linearised
+   loop, ``Ms <= ms_max``, better than the gains in use).
+5. :func:`push_all_or_nothing` pushes with a caller-supplied setter and restores the nodes
+   already changed if one rejects or does not answer.
+6. :func:`build_summary` / :func:`save_results` give the JSON summary and the params YAML.
+
+See ``docs/tuning-service.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exo_sim.errors import ConfigError, check_choice, check_range
+
+#: Gain vector layout (``docs/architecture.md``).
+GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
+#: Gains of a joint without a PID node (``plant_sim`` applies u = 0 to it): output 0.
+ZERO_GAINS = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 100.0])
+#: ``plant_sim`` robot -> (``make_problem`` robot, model).
+PROBLEM_MODEL: dict[str, tuple[str, str | None]] = {
+    "lle": ("lle", None),
+    "rax1": ("rax1", "nonlinear"),
+    "rax1_linear": ("rax1", "linear"),
+}
+#: Joints of every robot ``plant_sim`` accepts, in plant order.
+ROBOT_JOINTS: dict[str, tuple[str, ...]] = {
+    "lle": ("left_hip", "left_knee", "right_hip", "right_knee"),
+    "rax1": ("j1", "j2"),
+    "rax1_linear": ("j1", "j2"),
+}
+ALL_JOINTS: tuple[str, ...] = ("left_hip", "left_knee", "right_hip", "right_knee", "j1", "j2")
+REFERENCES: tuple[str, ...] = ("step", "exercise", "gait")
+#: Parameters read from ``plant_sim`` (unset ones come back as None).
+PLANT_PARAMS: tuple[str, ...] = ("robot", "rate_hz", "mode", "initial_positions",
+                                 "initial_velocities", "controlled_joints", "inductance")
+
+
+def _algorithm_names() -> tuple[str, ...]:
+    from exo_tuner import ALGORITHM_NAMES
+
+    return tuple(ALGORITHM_NAMES)
+
+
+def _objective_names() -> tuple[str, ...]:
+    from exo_tuner.problems import OBJECTIVES
+
+    return tuple(OBJECTIVES)
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class SettingSpec:
+    """One tuner parameter: default, description, validator ``value -> value``."""
+
+    default: Any
+    description: str
+    check: Callable[[str, Any], Any]
+
+
+def _int_in(lo: int, hi: int) -> Callable[[str, Any], int]:
+    def check(name: str, value: Any) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ConfigError(name, f"= {value!r} must be an integer in [{lo}, {hi}]")
+        if not lo <= int(value) <= hi:
+            raise ConfigError(name, f"= {value} is outside the allowed range [{lo}, {hi}]")
+        return int(value)
+
+    return check
+
+
+def _float_in(lo: float, hi: float, zero_ok: bool = False) -> Callable[[str, Any], float]:
+    def check(name: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            raise ConfigError(name, f"= {value!r} must be a number in [{lo:g}, {hi:g}]")
+        if zero_ok and float(value) == 0.0:
+            return 0.0
+        return float(check_range(name, float(value), lo, hi))
+
+    return check
+
+
+def _choice(choices: Callable[[], Sequence[str]]) -> Callable[[str, Any], str]:
+    def check(name: str, value: Any) -> str:
+        return check_choice(name, value, choices())
+
+    return check
+
+
+def _check_joints_param(name: str, value: Any) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, (list, tuple)):
+        raise ConfigError(name, f"= {value!r} must be a list of joint names")
+    joints = tuple(str(j) for j in value)
+    for j in joints:
+        if j not in ALL_JOINTS:
+            raise ConfigError(name, f"holds {j!r}, not a joint of any robot "
+                              f"(one of {', '.join(ALL_JOINTS)})")
+    if len(set(joints)) != len(joints):
+        raise ConfigError(name, f"= {list(joints)} lists a joint twice")
+    return joints
+
+
+def _check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(name, f"= {value!r} must be true or false")
+    return value
+
+
+def _check_str(name: str, value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ConfigError(name, f"= {value!r} must be a non-empty path")
+    return value
+
+
+#: Every tuner parameter (name -> spec). Ranges are the allowed ranges quoted in errors.
+SETTINGS: dict[str, SettingSpec] = {
+    "algorithm": SettingSpec("pso", "optimiser: abc, pso, abbo, abbo[blend], ga, bbo, ...",
+                             _choice(_algorithm_names)),
+    "objective": SettingSpec("iae", "cost of the tuned joint: ise, iae, itse, itae, rmse",
+                             _choice(_objective_names)),
+    "reference": SettingSpec("step", "reference of the objective: step, exercise (RAX-1), "
+                             "gait (LLE)", _choice(lambda: REFERENCES)),
+    "joints": SettingSpec([""], "joints to tune ([''] or [] = every joint with a PID node)",
+                          _check_joints_param),
+    "population": SettingSpec(20, "population size [2, 1000]", _int_in(2, 1000)),
+    "iterations": SettingSpec(30, "iterations [1, 100000]", _int_in(1, 100000)),
+    "seed": SettingSpec(1, "random seed [0, 2147483647]", _int_in(0, 2**31 - 1)),
+    "ms_max": SettingSpec(2.0, "largest sensitivity peak Ms allowed [1, 100]",
+                          _float_in(1.0, 100.0)),
+    "push": SettingSpec(True, "push the gains to the PID nodes if every check passes",
+                        _check_bool),
+    "t_final": SettingSpec(0.0, "horizon of the objective, s (0 = problem default) [0.001, 600]",
+                           _float_in(1e-3, 600.0, zero_ok=True)),
+    "step": SettingSpec(0.0, "step size, rad (0 = problem default) [-10, 10]",
+                        _float_in(-10.0, 10.0, zero_ok=True)),
+    "results_dir": SettingSpec("tuner_results", "folder of the summaries and params YAML",
+                               _check_str),
+    "service_timeout": SettingSpec(5.0, "timeout of every call to another node, s [0.1, 120]",
+                                   _float_in(0.1, 120.0)),
+}
+
+
+@dataclass(frozen=True)
+class TunerSettings:
+    """Validated tuner settings (see :data:`SETTINGS` for meaning and ranges)."""
+
+    algorithm: str
+    objective: str
+    reference: str
+    joints: tuple[str, ...]
+    population: int
+    iterations: int
+    seed: int
+    ms_max: float
+    push: bool
+    t_final: float
+    step: float
+    results_dir: str
+    service_timeout: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly copy."""
+        return {name: (list(v) if isinstance(v, tuple) else v)
+                for name, v in self.__dict__.items()}
+
+
+def check_setting(name: str, value: Any) -> Any:
+    """Validate one tuner parameter; return the normalised value.
+
+    Raises
+    ------
+    ConfigError
+        Naming the parameter, the value and the allowed range or choices.
+    """
+    if name not in SETTINGS:
+        raise ConfigError(name, f"is not a tuner setting (one of {', '.join(SETTINGS)})")
+    if name == "joints" and isinstance(value, (list, tuple)):
+        value = [j for j in value if j != ""]
+    return SETTINGS[name].check(name, value)
+
+
+def settings_from_params(params: Mapping[str, Any]) -> TunerSettings:
+    """Build :class:`TunerSettings` from the node's parameter values (missing = default)."""
+    values = {name: check_setting(name, params.get(name, spec.default))
+              for name, spec in SETTINGS.items()}
+    return TunerSettings(**values)
+
+
+# --------------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class PlantInfo:
+    """What the tuner needs from the running ``plant_sim``.
+
+    Attributes
+    ----------
+    robot : str
+        ``lle`` | ``rax1`` | ``rax1_linear``.
+    rate_hz : float
+    mode : str
+    joints : tuple of str
+        Every joint of the robot, plant order.
+    controlled : tuple of str
+        Joints with a PID node (the others get u = 0).
+    q0, dq0 : ndarray
+        Initial positions (rad) and velocities (rad/s), plant order.
+    inductance : str
+        LLE armature reading (``mH`` unless ``plant_sim`` says otherwise).
+    """
+
+    robot: str
+    rate_hz: float
+    mode: str
+    joints: tuple[str, ...]
+    controlled: tuple[str, ...]
+    q0: np.ndarray
+    dq0: np.ndarray
+    inductance: str = "mH"
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.rate_hz
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly copy."""
+        return dict(robot=self.robot, rate_hz=self.rate_hz, mode=self.mode,
+                    joints=list(self.joints), controlled=list(self.controlled),
+                    initial_positions=self.q0.tolist(), initial_velocities=self.dq0.tolist(),
+                    inductance=self.inductance)
+
+
+def plant_info_from_params(values: Mapping[str, Any]) -> PlantInfo:
+    """Turn the parameters read from ``plant_sim`` into :class:`PlantInfo`.
+
+    Parameters
+    ----------
+    values : mapping
+        ``{name: python value or None}`` for :data:`PLANT_PARAMS`.
+
+    Raises
+    ------
+    ConfigError
+        ``plant_sim.<name>`` when a value is missing or outside what the tuner supports.
+    """
+    robot = values.get("robot")
+    if robot is None:
+        raise ConfigError("plant_sim.robot", "is not set: cannot tell which model to tune on")
+    robot = check_choice("plant_sim.robot", robot, tuple(PROBLEM_MODEL))
+    rate = values.get("rate_hz")
+    if rate is None:
+        raise ConfigError("plant_sim.rate_hz", "is not set: cannot tell the control rate")
+    rate = float(check_range("plant_sim.rate_hz", float(rate), 1.0, 20000.0))
+    joints = ROBOT_JOINTS[robot]
+    n = len(joints)
+
+    def vec(name: str) -> np.ndarray:
+        v = values.get(name)
+        if v is None:
+            return np.zeros(n)
+        arr = np.asarray(list(v), dtype=float)
+        if arr.shape != (n,):
+            raise ConfigError(f"plant_sim.{name}", f"has {arr.size} values, expected {n}")
+        return arr
+
+    ctl = values.get("controlled_joints")
+    controlled = joints if ctl is None else tuple(j for j in joints if j in list(ctl))
+    inductance = values.get("inductance") or "mH"
+    return PlantInfo(robot=robot, rate_hz=rate, mode=str(values.get("mode") or "lockstep"),
+                     joints=joints, controlled=controlled, q0=vec("initial_positions"),
+                     dq0=vec("initial_velocities"), inductance=str(inductance))
+
+
+def check_joints(settings: TunerSettings, info: PlantInfo) -> tuple[str, ...]:
+    """Return the joints to tune (``settings.joints`` or every controlled joint).
+
+    Raises
+    ------
+    ConfigError
+        ``joints`` naming a joint the running robot does not have or that has no PID node.
+    """
+    joints = settings.joints or info.controlled
+    if not joints:
+        raise ConfigError("joints", f"is empty and plant_sim ({info.robot}) controls no joint")
+    for j in joints:
+        if j not in info.joints:
+            raise ConfigError("joints", f"holds {j!r}, not a joint of the running robot "
+                              f"{info.robot!r} (one of {', '.join(info.joints)})")
+        if j not in info.controlled:
+            raise ConfigError("joints", f"holds {j!r}, which plant_sim does not control "
+                              f"(controlled_joints = {list(info.controlled)})")
+    if settings.reference == "gait" and info.robot != "lle":
+        raise ConfigError("reference", f"= 'gait' needs the LLE; plant_sim runs {info.robot!r} "
+                          "(use step or exercise)")
+    if settings.reference == "exercise" and info.robot == "lle":
+        raise ConfigError("reference", "= 'exercise' is a RAX-1 shoulder exercise; plant_sim "
+                          "runs 'lle' (use step or gait)")
+    return tuple(joints)
+
+
+def problem_joints(robot: str, joint: str) -> tuple[str, ...]:
+    """Joints of the plant of the tuning problem of ``joint`` (the LLE leg, or j1, j2)."""
+    if robot == "lle":
+        side = joint.split("_")[0]
+        return (f"{side}_hip", f"{side}_knee")
+    return ROBOT_JOINTS[robot]
+
+
+def gains_from_params(joint: str, values: Mapping[str, Any]) -> np.ndarray:
+    """(6,) gains of ``joint`` from ``{'gains.<joint>.kp': ..., ...}`` read from its node.
+
+    Raises
+    ------
+    ConfigError
+        If a gain is missing or not a number.
+    """
+    out = np.empty(6)
+    for i, g in enumerate(GAIN_NAMES):
+        name = f"gains.{joint}.{g}"
+        v = values.get(name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"pid_{joint}.{name}", f"= {v!r} is not a finite number")
+        out[i] = float(v)
+    return out
+
+
+def gains_to_params(joint: str, gains: Sequence[float]) -> dict[str, float]:
+    """``{'gains.<joint>.kp': ..., ...}`` of (6,) gains."""
+    return {f"gains.{joint}.{g}": float(v) for g, v in zip(GAIN_NAMES, gains, strict=True)}
+
+
+def gains_dict(gains: Sequence[float]) -> dict[str, float]:
+    """``{'kp': ..., ..., 'n': ...}``."""
+    return {g: float(v) for g, v in zip(GAIN_NAMES, gains, strict=True)}
+
+
+# --------------------------------------------------------------------------- problems
+def robustness_available() -> bool:
+    """True if :mod:`exo_sim.robustness` (Ms, linearised stability) can be imported.
+
+    Without it the search runs without the Ms constraint and the ``stable``/``ms`` checks
+    fail, so nothing can be pushed.
+    """
+    try:
+        from exo_sim import robustness  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def build_problem(settings: TunerSettings, info: PlantInfo, joint: str,
+                  gain_set: Mapping[str, np.ndarray]):
+    """The tuning problem of ``joint`` on the running plant's model, rate and initial state.
+
+    Parameters
+    ----------
+    settings : TunerSettings
+    info : PlantInfo
+    joint : str
+    gain_set : mapping
+        Gains in use (or already tuned) of every controlled joint; the other joints of the
+        problem's plant are held by their gains here, or by :data:`ZERO_GAINS` if they have no
+        PID node (``plant_sim`` gives them u = 0).
+
+    Returns
+    -------
+    exo_tuner.problems.TuningProblem
+    """
+    from exo_tuner.problems import make_problem
+
+    robot, model = PROBLEM_MODEL[info.robot]
+    names = problem_joints(info.robot, joint)
+    hold = np.array([gain_set.get(j, ZERO_GAINS) if j in info.controlled else ZERO_GAINS
+                     for j in names], dtype=float)
+    kw: dict[str, Any] = dict(reference=settings.reference, model=model, dt=info.dt,
+                              ms_max=settings.ms_max if robustness_available() else None,
+                              hold_gains=hold)
+    if settings.t_final:
+        kw["t_final"] = settings.t_final
+    if settings.step:
+        kw["step"] = settings.step
+    if robot == "lle":
+        kw["inductance"] = info.inductance
+    prob = make_problem(robot, joint, settings.objective, **kw)
+    if tuple(prob.plant.joint_names) != names:  # the contract of problem_joints
+        raise ConfigError("joint", f"= {joint!r}: problem plant joints "
+                          f"{prob.plant.joint_names} differ from {names}")
+    _apply_initial_state(prob, info)
+    return prob
+
+
+def _apply_initial_state(prob, info: PlantInfo) -> None:
+    """Start the problem where ``plant_sim`` starts (its initial positions and velocities)."""
+    idx = [info.joints.index(j) for j in prob.plant.joint_names]
+    q0, dq0 = info.q0[idx], info.dq0[idx]
+    if not (np.any(q0) or np.any(dq0)):
+        return
+    prob.x0 = np.asarray(prob.plant.initial_state(q0, dq0), dtype=float)
+    n = prob.r.shape[0]
+    if prob.reference == "step":
+        r = np.tile(q0, (n, 1))
+        r[:, prob.joint_index] += prob.settings["step"]
+        prob.r = r
+    elif prob.reference == "exercise":
+        from exo_sim.references import ExerciseReference, ShoulderExercise
+
+        exo = ShoulderExercise(exercise=prob.settings["exercise"], form=prob.settings["form"],
+                               repetitions=1, joint=prob.joint)
+        ref = ExerciseReference(exo, tuple(q0), prob.plant.joint_names)
+        prob.r = np.ascontiguousarray(ref.sample(prob.t)[0])
+    # gait: the reference does not depend on the start
+
+
+def evaluate_gains(prob, gains_all: np.ndarray, ms_max: float) -> dict[str, Any]:
+    """Metrics of a full gain set ``(n_joints, 6)`` on ``prob``'s tuned joint.
+
+    ``cost`` is the objective (the tracking cost alone, no Ms constraint), then ``ise``,
+    ``iae``, ``itse``, ``itae``, ``rmse``, ``me``, ``ae``, ``overshoot``, ``rise_time``,
+    ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged), and, on the loop
+    linearised at the initial position, ``stable`` and ``ms`` (``None`` when
+    :mod:`exo_sim.robustness` is not available, with ``robustness_error``).
+    """
+    from exo_sim.closed_loop import simulate_costs
+
+    G = np.asarray(gains_all, dtype=float)[None]
+    c = simulate_costs(prob.plant, G, prob.r, prob.dt, prob.x0)
+    j = prob.joint_index
+    out: dict[str, Any] = {}
+    for k, v in c.as_dict().items():
+        v = np.asarray(v)
+        out[k] = bool(v[0]) if v.ndim == 1 else float(v[0, j])
+    out["cost"] = out[prob.objective_name] if not out["unstable"] else math.inf
+    q0 = np.asarray(prob.plant.positions(prob.x0), dtype=float)
+    try:
+        from exo_sim import robustness
+    except ImportError as exc:
+        out.update(stable=None, ms=None, robustness_error=f"exo_sim.robustness: {exc}")
+        return out
+    try:
+        out["stable"] = bool(robustness.closed_loop_stable(prob.plant, prob.joint, G[0], q0))
+        ms = float(robustness.sensitivity_peak(prob.plant, prob.joint, G[0], q0))
+        out["ms"] = ms
+    except Exception as exc:  # noqa: BLE001 - reported, and the checks then fail
+        out.update(stable=out.get("stable"), ms=None, robustness_error=f"{type(exc).__name__}: "
+                   f"{exc}")
+    return out
+
+
+# --------------------------------------------------------------------------- tuning
+@dataclass
+class JointResult:
+    """Outcome of one joint: tuned gains, optimiser result, metrics new and in use."""
+
+    joint: str
+    gains: np.ndarray | None
+    gains_in_use: np.ndarray
+    nfev: int = 0
+    nit: int = 0
+    wall_time: float = 0.0
+    message: str = ""
+    success: bool = False
+    metrics: dict[str, Any] = field(default_factory=dict)
+    metrics_in_use: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class TuningOutcome:
+    """Outcome of :func:`run_tuning`."""
+
+    joints: dict[str, JointResult]
+    cancelled: bool
+    wall_time: float
+    problems: dict[str, dict] = field(default_factory=dict)
+
+    @property
+    def nfev(self) -> int:
+        """Evaluations over every joint."""
+        return sum(r.nfev for r in self.joints.values())
+
+    def new_gain_set(self, in_use: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Gains in use with the tuned joints replaced by their new gains."""
+        out = {k: np.asarray(v, dtype=float) for k, v in in_use.items()}
+        for j, r in self.joints.items():
+            if r.gains is not None:
+                out[j] = r.gains
+        return out
+
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
+               gains_in_use: Mapping[str, np.ndarray], *,
+               on_progress: ProgressFn | None = None,
+               should_stop: Callable[[], bool] | None = None) -> TuningOutcome:
+    """Tune ``joints`` one after the other, then evaluate the final gain set.
+
+    Each joint's problem holds the other joints at the gains in use, or at the new gains of a
+    joint tuned before it. ``on_progress`` receives a dict after every iteration
+    (``joint``, ``joint_index``, ``n_joints``, ``iteration``, ``iterations``, ``best_cost``,
+    ``evaluations`` (this run, all joints), ``elapsed`` (s since the start)).
+    ``should_stop`` is polled after every iteration; ``True`` stops the run (``cancelled``).
+    """
+    import exo_tuner
+
+    t0 = time.monotonic()
+    current = {k: np.asarray(v, dtype=float) for k, v in gains_in_use.items()}
+    results: dict[str, JointResult] = {}
+    problems: dict[str, dict] = {}
+    done_nfev = 0
+    cancelled = False
+    stop = should_stop or (lambda: False)
+    for ji, joint in enumerate(joints):
+        if stop():
+            cancelled = True
+            break
+        prob = build_problem(settings, info, joint, current)
+        problems[joint] = prob.describe()
+
+        def callback(it, _joint=joint, _ji=ji, _base=done_nfev) -> bool:
+            if on_progress is not None:
+                on_progress(dict(state="running", joint=_joint, joint_index=_ji,
+                                 n_joints=len(joints), iteration=int(it.iteration),
+                                 iterations=settings.iterations, best_cost=float(it.cost),
+                                 evaluations=int(_base + it.nfev),
+                                 elapsed=time.monotonic() - t0))
+            return bool(stop())
+
+        res = exo_tuner.tune(prob, settings.algorithm, iterations=settings.iterations,
+                             population=settings.population, seed=settings.seed,
+                             callback=callback)
+        done_nfev += int(res.nfev)
+        jr = JointResult(joint=joint, gains=None, gains_in_use=current[joint].copy(),
+                         nfev=int(res.nfev), nit=int(res.nit), wall_time=float(res.wall_time),
+                         message=str(res.message), success=bool(res.success))
+        results[joint] = jr
+        if res.message == "stopped by the callback" and stop():
+            cancelled = True
+            break
+        if res.success:
+            jr.gains = np.asarray(res.gains, dtype=float)
+            current[joint] = jr.gains
+    if not cancelled:
+        for joint, jr in results.items():
+            prob = build_problem(settings, info, joint, current)
+            names = prob.plant.joint_names
+            new = prob.hold_gains.copy()
+            old = np.array([gains_in_use.get(j, ZERO_GAINS) if j in info.controlled
+                            else ZERO_GAINS for j in names], dtype=float)
+            if jr.gains is not None:
+                jr.metrics = evaluate_gains(prob, new, settings.ms_max)
+            jr.metrics_in_use = evaluate_gains(prob, old, settings.ms_max)
+    return TuningOutcome(joints=results, cancelled=cancelled,
+                         wall_time=time.monotonic() - t0, problems=problems)
+
+
+# --------------------------------------------------------------------------- checks
+@dataclass(frozen=True)
+class Check:
+    """One pre-push check of one joint."""
+
+    check: str          # 'found', 'stable', 'ms', 'better'
+    joint: str
+    passed: bool
+    detail: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly copy."""
+        return dict(check=self.check, joint=self.joint, passed=self.passed, detail=self.detail)
+
+
+def pre_push_checks(outcome: TuningOutcome, ms_max: float, objective: str) -> list[Check]:
+    """The checks that must all pass before any push, for every tuned joint.
+
+    * ``found``: the optimiser found gains with a finite cost;
+    * ``stable``: the closed loop with the new gains is stable on the linearised model;
+    * ``ms``: ``Ms <= ms_max`` on that loop;
+    * ``better``: the new gains' cost is lower than the gains in use on the same objective.
+    """
+    out: list[Check] = []
+    for joint, r in outcome.joints.items():
+        if r.gains is None:
+            out.append(Check("found", joint, False, f"no gains with a finite {objective} "
+                             f"({r.message})"))
+            continue
+        out.append(Check("found", joint, True, f"{r.nit} iterations, {r.nfev} evaluations"))
+        m, old = r.metrics, r.metrics_in_use
+        stable = m.get("stable")
+        if stable is None:
+            out.append(Check("stable", joint, False, "cannot verify the linearised loop: "
+                             + str(m.get("robustness_error", "no result"))))
+        else:
+            out.append(Check("stable", joint, bool(stable) and not m.get("unstable", False),
+                             "closed loop stable on the linearised model" if stable else
+                             "closed loop unstable on the linearised model"))
+        ms = m.get("ms")
+        if ms is None or not math.isfinite(ms):
+            out.append(Check("ms", joint, False, f"Ms = {ms} (needs a finite Ms <= {ms_max:g})"))
+        else:
+            out.append(Check("ms", joint, ms <= ms_max,
+                             f"Ms = {ms:.4g} {'<=' if ms <= ms_max else '>'} ms_max = "
+                             f"{ms_max:g}"))
+        new_c, old_c = m.get("cost", math.inf), old.get("cost", math.inf)
+        better = math.isfinite(new_c) and new_c < old_c
+        out.append(Check("better", joint, better,
+                         f"{objective} new = {new_c:.6g} {'<' if better else '>='} in use = "
+                         f"{old_c:.6g}"))
+    return out
+
+
+def failed_checks(checks: Sequence[Check]) -> list[Check]:
+    """The checks that failed."""
+    return [c for c in checks if not c.passed]
+
+
+# --------------------------------------------------------------------------- push
+@dataclass(frozen=True)
+class PushTarget:
+    """One PID node to push to: new and previous parameter values."""
+
+    node: str
+    joint: str
+    new: dict[str, float]
+    old: dict[str, float]
+
+
+@dataclass
+class PushReport:
+    """What :func:`push_all_or_nothing` did."""
+
+    ok: bool = False
+    changed: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    restored: list[str] = field(default_factory=list)
+    restore_failed: dict[str, str] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly copy."""
+        return dict(attempted=True, ok=self.ok, changed=list(self.changed),
+                    failed=dict(self.failed), restored=list(self.restored),
+                    restore_failed=dict(self.restore_failed))
+
+    def describe(self) -> str:
+        """One sentence for the response."""
+        if self.ok:
+            return f"pushed to {', '.join(self.changed)}"
+        parts = [f"push failed at {n}: {why}" for n, why in self.failed.items()]
+        if self.restored:
+            parts.append(f"restored the previous gains on {', '.join(self.restored)}")
+        if self.restore_failed:
+            parts.append("could NOT restore " + ", ".join(
+                f"{n} ({why})" for n, why in self.restore_failed.items()))
+        if not self.restored and not self.restore_failed:
+            parts.append("no node was changed")
+        return "; ".join(parts)
+
+
+#: ``setter(node, params) -> (accepted, reason)``; raises ``TimeoutError`` if no answer.
+Setter = Callable[[str, dict[str, float]], tuple[bool, str]]
+
+
+def push_all_or_nothing(targets: Sequence[PushTarget], setter: Setter) -> PushReport:
+    """Push every target in order; on the first rejection or timeout restore the others.
+
+    The node that failed is restored too (a node may have applied some parameters of the
+    request, or answered too late), then every node already changed, in reverse order.
+    """
+    report = PushReport()
+    failed: PushTarget | None = None
+    for t in targets:
+        try:
+            ok, reason = setter(t.node, t.new)
+        except TimeoutError as exc:
+            ok, reason = False, f"no answer ({exc})"
+        if not ok:
+            failed = t
+            report.failed[t.node] = reason or "rejected"
+            break
+        report.changed.append(t.node)
+    if failed is None:
+        report.ok = True
+        return report
+    changed = [t for t in targets if t.node in report.changed]
+    for t in [failed, *reversed(changed)]:
+        try:
+            ok, reason = setter(t.node, t.old)
+        except TimeoutError as exc:
+            ok, reason = False, f"no answer ({exc})"
+        if t is failed:
+            continue  # best effort: it was never reported as changed
+        if ok:
+            report.restored.append(t.node)
+        else:
+            report.restore_failed[t.node] = reason or "rejected"
+    return report
+
+
+# --------------------------------------------------------------------------- summary
+def jsonable(v: Any) -> Any:
+    """JSON-safe copy of ``v``: numpy scalars/arrays to Python, inf/NaN to ``None``."""
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    return v
+
+
+def build_summary(status: str, message: str, *, settings: TunerSettings | None = None,
+                  info: PlantInfo | None = None, outcome: TuningOutcome | None = None,
+                  checks: Sequence[Check] = (), push: PushReport | None = None,
+                  extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON summary of a tune call (the Trigger response's ``message``).
+
+    ``status``: ``pushed``, ``tuned`` (push false), ``checks_failed``, ``push_failed``,
+    ``cancelled``, ``refused``, ``error``. Non-finite numbers become ``null``.
+    """
+    out: dict[str, Any] = {"status": status, "message": message}
+    if settings is not None:
+        out.update(algorithm=settings.algorithm, objective=settings.objective,
+                   reference=settings.reference, settings=settings.as_dict())
+    if info is not None:
+        out["plant"] = info.as_dict()
+    if outcome is not None:
+        joints = {}
+        for j, r in outcome.joints.items():
+            joints[j] = dict(
+                gains=None if r.gains is None else gains_dict(r.gains),
+                gains_in_use=gains_dict(r.gains_in_use),
+                cost=r.metrics.get("cost"), cost_in_use=r.metrics_in_use.get("cost"),
+                ms=r.metrics.get("ms"), ms_in_use=r.metrics_in_use.get("ms"),
+                metrics=r.metrics, metrics_in_use=r.metrics_in_use, evaluations=r.nfev,
+                iterations=r.nit, wall_time=r.wall_time, optimiser_message=r.message)
+        out["joints"] = joints
+        costs = [r.metrics.get("cost") for r in outcome.joints.values()]
+        out["cost"] = (float(sum(costs)) if costs and all(c is not None for c in costs)
+                       else None)
+        out["evaluations"] = outcome.nfev
+        out["wall_time"] = outcome.wall_time
+        out["problems"] = outcome.problems
+    out["checks"] = [c.as_dict() for c in checks]
+    out["push"] = push.as_dict() if push is not None else dict(attempted=False)
+    if extra:
+        out.update(extra)
+    return jsonable(out)
+
+
+def save_results(results_dir: str | Path, summary: Mapping[str, Any],
+                 gains: Mapping[str, np.ndarray] | None) -> dict[str, str]:
+    """Write ``summary.json`` and (if ``gains``) ``gains.yaml`` to a fresh run folder.
+
+    The YAML is :func:`exo_tuner.io.write_ros_params` (``pid_<joint>: ros__parameters``),
+    loadable with ``--params-file`` by the PID nodes. Returns ``{'dir', 'summary',
+    'params'}`` paths.
+    """
+    from exo_tuner.io import write_json, write_ros_params
+
+    base = Path(results_dir)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run = base / stamp
+    k = 1
+    while run.exists():
+        k += 1
+        run = base / f"{stamp}-{k}"
+    run.mkdir(parents=True)
+    paths = {"dir": str(run.resolve()), "summary": str((run / "summary.json").resolve())}
+    if gains:
+        paths["params"] = str(write_ros_params(run / "gains.yaml", dict(gains)).resolve())
+    write_json(run / "summary.json", {**summary, "results": paths})
+    return paths
