@@ -29,11 +29,15 @@ __all__ = [
     "EXERCISES",
     "RAX1_JOINT_ROM",
     "SHOULDER_ROM",
+    "START_TOLERANCE",
     "RangeOfMotion",
     "exercise_rom",
     "joint_rom",
 ]
 
+
+#: Distance outside the ROM (rad) at which a start position is still accepted and clipped.
+START_TOLERANCE = 1e-6
 
 @dataclass(frozen=True)
 class RangeOfMotion:
@@ -69,22 +73,28 @@ class RangeOfMotion:
         q = np.asarray(q, dtype=float)
         return bool(np.all((q >= self.q_min - tol) & (q <= self.q_max + tol)))
 
-    def check(self, field: str, q) -> float:
-        """Return ``q`` (rad) if inside the ROM, else raise :class:`ConfigError`.
+    def check(self, field: str, q, tol: float = START_TOLERANCE) -> float:
+        """Return ``q`` (rad) clipped onto the ROM if within ``tol`` of it, else raise.
 
-        The message names ``field``, the value in rad and deg, and the ROM in deg.
+        ``tol`` (rad) absorbs measurement noise on a joint resting at a ROM limit; the
+        returned value is always inside ``[q_min, q_max]``.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``field``, the value in rad and deg, and the ROM in deg.
         """
         try:
             qf = float(q)
         except (TypeError, ValueError) as exc:
             raise ConfigError(field, f"= {q!r} is not a number") from exc
-        if not (np.isfinite(qf) and self.contains(qf)):
+        if not (np.isfinite(qf) and self.contains(qf, tol)):
             raise ConfigError(
                 field,
                 f"= {qf:g} rad ({np.rad2deg(qf):g} deg) is outside the {self.exercise} "
                 f"range of motion [{self.q_min_deg:g}, {self.q_max_deg:g}] deg",
             )
-        return qf
+        return min(max(qf, self.q_min), self.q_max)
 
 
 EXERCISES: tuple[str, ...] = ("rotation", "abduction", "flexion")

@@ -256,3 +256,10 @@ def test_exercise_reference_scalar_equals_vector_and_holds_other_joint():
         ExerciseReference(ex, q_start=(2.0, 0.0))  # j1 at 115 deg: outside rotation ROM
     with pytest.raises(ConfigError, match="exercise.joint"):
         ExerciseReference(ShoulderExercise("flexion"), (0.0,), joint_names=("j1",))
+
+
+def test_q_start_within_noise_of_rom_limit_is_clipped_not_rejected():
+    ex = ShoulderExercise("abduction", "sine")
+    pos, _ = ex.sample(np.linspace(0.0, 5.0, 501), -1e-7)  # encoder noise below 0 deg
+    assert pos.min() >= 0.0
+    assert pos[0] == 0.0
