@@ -1,17 +1,29 @@
 # Two commands do all the set-up on a fresh clone:
 #   make demo   - the main job (creates/reuses .venv by itself)
-#   make test   - the whole test suite (creates/reuses .venv by itself)
+#   make test   - the whole test suite: ruff, then pytest (creates/reuses .venv by itself)
+#
+# The venv is (re)installed when pyproject.toml, setup.py or one of the files installed as
+# data (the `ros2 run` layout in ros/, exo_ros/config, exo_ros/launch) is newer than the stamp.
+# Variables: PYTHON (interpreter that creates the venv), ARGS (extra pytest / exo-demo
+# arguments), TEST_TIMEOUT (cap on the whole pytest run, default 80m; each test also has
+# the pytest-timeout limit of pyproject.toml).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_TIMEOUT ?= 80m
+INSTALL_DEPS := pyproject.toml setup.py ros/package.xml ros/resource/exo_ros \
+	$(wildcard ros/lib/exo_ros/*) $(wildcard exo_ros/config/*.yaml) \
+	$(wildcard exo_ros/launch/*.launch.py)
 
 .PHONY: demo test lint bench clean venv
 
-$(STAMP): pyproject.toml
+$(STAMP): $(INSTALL_DEPS)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	test -x $(VENV)/lib/exo_ros/plant_sim \
+		|| { echo "ros2 run layout missing in $(VENV)/lib/exo_ros (data-files not installed)"; exit 1; }
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -19,9 +31,11 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/exo-demo $(ARGS)
 
+# ruff first (fast), then every test; any failure, error or timeout fails the target.
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q $(ARGS)
+	timeout --signal=INT --kill-after=60 $(TEST_TIMEOUT) \
+		$(BIN)/python -m pytest -q --durations=15 $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
