@@ -36,6 +36,7 @@ import json
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -82,8 +83,8 @@ class TunerNode(ExoNode):
         self._busy = threading.Lock()
         self._cancel = threading.Event()
         self._stopping = threading.Event()
-        self._clients: dict[tuple[str, str], Any] = {}
-        self._clients_lock = threading.Lock()
+        self._remote_clients: dict[tuple[str, str], Any] = {}
+        self._remote_lock = threading.Lock()
         self.run_state: dict[str, Any] = {"state": "idle"}
         self.runs = 0
         self.pub_progress = self.create_publisher(String, PROGRESS_TOPIC, PROGRESS_QOS)
@@ -113,12 +114,12 @@ class TunerNode(ExoNode):
     # -- calls to other nodes ----------------------------------------------------------------
     def _client(self, node: str, srv: str, srv_type: type):
         key = (node, srv)
-        with self._clients_lock:
-            cli = self._clients.get(key)
+        with self._remote_lock:
+            cli = self._remote_clients.get(key)
             if cli is None:
                 cli = self.create_client(srv_type, f"/{node}/{srv}",
                                          callback_group=self.client_group)
-                self._clients[key] = cli
+                self._remote_clients[key] = cli
         return cli
 
     def call(self, node: str, srv: str, srv_type: type, request: Any, timeout: float) -> Any:
@@ -206,7 +207,8 @@ class TunerNode(ExoNode):
                 kind = "" if isinstance(exc, (ConfigError, TimeoutError)) else \
                     f"{type(exc).__name__}: "
                 summary = ts.build_summary("error", f"{kind}{exc}; nothing pushed")
-                self.get_logger().error(f"tune failed: {kind}{exc}")
+                detail = "" if not kind else "\n" + traceback.format_exc()
+                self.get_logger().error(f"tune failed: {kind}{exc}{detail}")
             response.success = summary["status"] in SUCCESS_STATUSES
             response.message = json.dumps(summary, allow_nan=False)
             self.publish_progress({"state": summary["status"], "message": summary["message"],

@@ -1,0 +1,265 @@
+"""The ``tuner`` node (issue 5) in a running lockstep graph of real processes over DDS.
+
+Graph: ``plant_sim`` (LLE, lockstep, 500 Hz, the left leg controlled), ``pid_left_hip``,
+``pid_left_knee`` (deliberately weak gains) and ``tuner``. The ``trajectory`` node is started
+only after the push: until then the lockstep plant waits at step 0 (the PID nodes need the
+reference of t_0), so the session recorded after the push starts from the same initial state,
+on the same model, rate and gait reference as the tuner's objective, and its tracking error
+(IAE from ``/exo/<joint>/controller_state``) must equal the tuner's predicted cost.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from graph_helpers import GraphClient, NodeGroup, isolated_env
+
+from exo_ros import tuning_service as ts
+from exo_sim.errors import ConfigError
+
+pytestmark = pytest.mark.timeout(240)
+
+RATE = 500.0
+DT = 1.0 / RATE
+T_FINAL = 0.3
+N_STEPS = int(round(T_FINAL * RATE))
+JOINTS = ("left_hip", "left_knee")
+#: Gains in use before tuning: stable but weak, so that the tuner finds better ones.
+WEAK = {"left_hip": [0.3, 0.5, 0.01, 1.0, 1.0, 38.0], "left_knee": [0.2, 0.3, 0.01, 1.0, 1.0, 68.0]}
+GAIN_KEYS = ts.GAIN_NAMES
+
+
+def pid_params(joint: str) -> dict[str, Any]:
+    params: dict[str, Any] = {"robot": "lle", "joint": joint, "rate_hz": RATE}
+    params.update({f"gains.{joint}.{g}": float(v) for g, v in zip(GAIN_KEYS, WEAK[joint],
+                                                                    strict=True)})
+    return params
+
+
+def gains_of(client: GraphClient, joint: str) -> list[float]:
+    names = [f"gains.{joint}.{g}" for g in GAIN_KEYS]
+    values = client.get_parameters(f"pid_{joint}", names)
+    return [values[n] for n in names]
+
+
+def trigger_async(client: GraphClient, service: str, timeout: float = 30.0):
+    """Call a ``std_srvs/Trigger`` service; return its future."""
+    from std_srvs.srv import Trigger
+
+    cli = client.node.create_client(Trigger, service)
+    assert cli.wait_for_service(timeout_sec=timeout), f"{service} not available"
+    return cli.call_async(Trigger.Request())
+
+
+def wait_future(future, timeout: float, what: str):
+    end = time.monotonic() + timeout
+    while not future.done():
+        if time.monotonic() > end:
+            raise TimeoutError(f"no answer to {what} within {timeout} s")
+        time.sleep(0.01)
+    return future.result()
+
+
+def trigger(client: GraphClient, service: str, timeout: float = 120.0):
+    return wait_future(trigger_async(client, service), timeout, service)
+
+
+def progress(client: GraphClient) -> list[dict[str, Any]]:
+    return [json.loads(m.data) for m in client.messages("/tuner/progress")]
+
+
+def start_graph(g: NodeGroup, results: Path, duration: float) -> None:
+    g.start("plant_sim", {"robot": "lle", "rate_hz": RATE, "duration": duration,
+                          "controlled_joints": list(JOINTS), "wait_log_period": 30.0})
+    for j in JOINTS:
+        g.start("pid_controller", pid_params(j), name=f"pid_{j}")
+    g.start("tuner", {"results_dir": str(results), "service_timeout": 3.0,
+                      "reference": "gait", "t_final": T_FINAL, "objective": "iae",
+                      "algorithm": "pso", "population": 8, "iterations": 3,
+                      "joints": list(JOINTS)})
+
+
+def wait_graph(g: NodeGroup, c: GraphClient) -> None:
+    for name in ("plant_sim", "pid_left_hip", "pid_left_knee", "tuner"):
+        try:
+            c.wait_for_node(name, 90.0)
+        except TimeoutError as exc:
+            raise TimeoutError(f"{exc}\n{g.logs()}") from exc
+    # every parameter service is up before the tests talk to it
+    c.get_parameters("plant_sim", ["robot"], timeout=60.0)
+    for j in JOINTS:
+        c.get_parameters(f"pid_{j}", [f"gains.{j}.kp"], timeout=60.0)
+    c.get_parameters("tuner", ["algorithm"], timeout=60.0)
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    """The lockstep graph without trajectory (the plant waits at step 0)."""
+    from std_msgs.msg import Float64MultiArray, String
+
+    tmp = tmp_path_factory.mktemp("tuner_graph")
+    with NodeGroup(env=isolated_env(), log_dir=tmp / "logs") as g, \
+            GraphClient("tuner_test_client") as c:
+        c.collect("/tuner/progress", String)
+        for j in JOINTS:
+            c.collect(f"/exo/{j}/controller_state", Float64MultiArray)
+        start_graph(g, tmp / "results", T_FINAL)
+        wait_graph(g, c)
+        yield g, c, tmp
+
+
+# --------------------------------------------------------------------------- pure settings
+def test_settings_errors_name_the_field_and_the_range() -> None:
+    with pytest.raises(ConfigError, match=r"algorithm = 'nope' is not one of abc, pso"):
+        ts.check_setting("algorithm", "nope")
+    with pytest.raises(ConfigError, match=r"iterations = 0 is outside the allowed range "
+                                          r"\[1, 100000\]"):
+        ts.check_setting("iterations", 0)
+    with pytest.raises(ConfigError, match=r"joints holds 'left_ankle', not a joint"):
+        ts.check_setting("joints", ["left_ankle"])
+    with pytest.raises(ConfigError, match=r"ms_max = 0.5 is outside the allowed range"):
+        ts.check_setting("ms_max", 0.5)
+    s = ts.settings_from_params({"joints": ["j2"], "iterations": 3})
+    info = ts.plant_info_from_params({"robot": "lle", "rate_hz": 1000.0})
+    with pytest.raises(ConfigError, match=r"joints holds 'j2', not a joint of the running "
+                                          r"robot 'lle'"):
+        ts.check_joints(s, info)
+    assert ts.check_joints(ts.settings_from_params({}), info) == info.joints
+
+
+# --------------------------------------------------------------------------- graph tests
+def test_bad_settings_get_clear_errors(graph) -> None:
+    g, c, _ = graph
+    results = c.set_parameters("tuner", {"algorithm": "nope", "iterations": 0,
+                                         "joints": ["left_ankle"]})
+    reasons = [r.reason for r in results]
+    assert [r.successful for r in results] == [False, False, False]
+    assert "algorithm = 'nope' is not one of abc, pso, abbo" in reasons[0]
+    assert reasons[1] == "iterations = 0 is outside the allowed range [1, 100000]"
+    assert "joints holds 'left_ankle', not a joint of any robot" in reasons[2]
+    assert c.get_parameters("tuner", ["algorithm", "iterations"]) == {"algorithm": "pso",
+                                                                      "iterations": 3}
+    # a joint the running robot does not have: accepted as a name, refused by the call
+    assert c.set_parameters("tuner", {"joints": ["j1"]})[0].successful
+    try:
+        r = trigger(c, "/tuner/tune")
+    finally:
+        assert c.set_parameters("tuner", {"joints": list(JOINTS)})[0].successful
+    summary = json.loads(r.message)
+    assert not r.success and summary["status"] == "error"
+    assert "joints holds 'j1', not a joint of the running robot 'lle'" in summary["message"]
+    assert [gains_of(c, j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
+
+
+def test_concurrent_call_is_refused_and_cancel_stops_without_push(graph) -> None:
+    g, c, _ = graph
+    assert all(r.successful for r in c.set_parameters("tuner", {"iterations": 100000}))
+    n0 = len(progress(c))
+    try:
+        first = trigger_async(c, "/tuner/tune")
+        c.wait_for(lambda: sum(p["state"] == "running" for p in progress(c)[n0:]) >= 2, 120.0,
+                   "two progress messages")
+        t0 = time.monotonic()
+        second = trigger(c, "/tuner/tune", timeout=30.0)
+        refused_in = time.monotonic() - t0
+        assert not second.success
+        refused = json.loads(second.message)
+        assert refused["status"] == "refused"
+        assert "already in progress" in refused["message"]
+        assert "/tuner/cancel" in refused["message"]
+        # the node keeps answering parameter calls while it tunes
+        t0 = time.monotonic()
+        assert c.get_parameters("tuner", ["iterations"])["iterations"] == 100000
+        params_in = time.monotonic() - t0
+        cancel = trigger(c, "/tuner/cancel", timeout=30.0)
+        assert cancel.success, cancel.message
+        at_cancel = max(p["iteration"] for p in progress(c)[n0:] if p["state"] == "running")
+        resp = wait_future(first, 60.0, "the cancelled tune")
+    finally:
+        c.set_parameters("tuner", {"iterations": 3})
+    summary = json.loads(resp.message)
+    assert not resp.success and summary["status"] == "cancelled", summary["message"]
+    assert summary["push"] == {"attempted": False}
+    running = [p for p in progress(c)[n0:] if p["state"] == "running"]
+    # stopped within one iteration of the cancel (the callback runs after every iteration)
+    assert max(p["iteration"] for p in running) <= at_cancel + 1
+    assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
+               for p in running)
+    assert progress(c)[-1]["state"] == "cancelled"
+    assert [gains_of(c, j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
+    print(f"refused in {refused_in:.3f} s, parameters answered in {params_in:.3f} s, "
+          f"cancelled at iteration {at_cancel}")
+
+
+def test_tune_pushes_and_session_error_equals_predicted_cost(graph) -> None:
+    g, c, tmp = graph
+    r = trigger(c, "/tuner/tune", timeout=150.0)
+    summary = json.loads(r.message)
+    assert r.success and summary["status"] == "pushed", json.dumps(summary, indent=1)[:3000]
+    assert all(ch["passed"] for ch in summary["checks"])
+    assert {ch["check"] for ch in summary["checks"]} == {"found", "stable", "ms", "better"}
+    assert summary["plant"]["robot"] == "lle" and summary["plant"]["rate_hz"] == RATE
+    assert sorted(summary["push"]["changed"]) == ["pid_left_hip", "pid_left_knee"]
+    for j in JOINTS:
+        js = summary["joints"][j]
+        new = [js["gains"][k] for k in GAIN_KEYS]
+        assert gains_of(c, j) == new  # the PID node's parameters changed to the new gains
+        assert new != WEAK[j]
+        assert js["cost"] < js["cost_in_use"]
+        assert js["ms"] <= summary["settings"]["ms_max"]
+        assert js["evaluations"] > 0
+    # results folder: the same summary and a params YAML the PID nodes can load
+    saved = json.loads(Path(summary["results"]["summary"]).read_text())
+    assert saved["joints"] == summary["joints"]
+    params = yaml.safe_load(Path(summary["results"]["params"]).read_text())
+    for j in JOINTS:
+        block = params[f"pid_{j}"]["ros__parameters"]
+        assert [block[f"gains.{j}.{k}"] for k in GAIN_KEYS] == gains_of(c, j)
+
+    # the session after the push: same model, rate, reference and initial state
+    g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait"})
+    assert g.wait_exit("plant_sim", 150.0) == 0
+    topic = "/exo/{}/controller_state"
+    c.wait_for(lambda: all(len(c.messages(topic.format(j))) >= N_STEPS for j in JOINTS), 30.0,
+               "the controller states of the session")
+    for j in JOINTS:
+        data = np.array([m.data for m in c.messages(topic.format(j))])
+        assert data.shape == (N_STEPS, 9)
+        np.testing.assert_allclose(data[:, 0], np.arange(N_STEPS) * DT, rtol=0, atol=1e-9)
+        iae = float(np.sum(np.abs(data[:, 3])) * DT)
+        predicted = summary["joints"][j]["cost"]
+        print(f"{j}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
+              f"in use {summary['joints'][j]['cost_in_use']:.6g}")
+        assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
+
+
+def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> None:
+    from std_msgs.msg import String
+
+    with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
+            GraphClient("tuner_kill_client") as c:
+        c.collect("/tuner/progress", String)
+        start_graph(g, tmp_path / "results", 0.0)
+        wait_graph(g, c)
+        assert all(r.successful for r in c.set_parameters("tuner", {"iterations": 30}))
+        first = trigger_async(c, "/tuner/tune")
+        c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)), 120.0,
+                   "the tuning to start")
+        g["pid_left_knee"].proc.kill()  # SIGKILL: no goodbye on DDS
+        g["pid_left_knee"].proc.wait(10.0)
+        resp = wait_future(first, 150.0, "the tune with a killed PID node")
+        summary = json.loads(resp.message)
+        assert not resp.success
+        assert summary["status"] == "push_failed", json.dumps(summary, indent=1)[:3000]
+        assert "pid_left_knee" in summary["push"]["failed"]
+        assert "pid_left_knee" in summary["message"]
+        # the node already changed (if any) was restored: the left hip keeps its gains
+        assert summary["push"]["restore_failed"] == {}
+        assert gains_of(c, "left_hip") == WEAK["left_hip"]
+        print(summary["message"])
