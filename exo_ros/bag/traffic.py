@@ -1,0 +1,167 @@
+"""Synthetic traffic shaped like the LLE lockstep graph, for recorder tests and benchmarks.
+
+Per step k (t_k = k / rate) it publishes, with the graph's names, types and QoS
+(``exo_msgs_py``): ``/clock``, ``/joint_states``, ``/exo/reference``, and per joint
+``/exo/<joint>/command`` and ``/exo/<joint>/controller_state``: 3 + 2·n_joints messages
+(11 for the LLE). ``/diagnostics`` goes out once per simulated second. The content is a
+deterministic function of k (gait reference, a lagging "actual" position), so two runs
+publish identical streams.
+
+Run ``python -m exo_ros.bag.traffic --rate 1000 --duration 5``: it waits until every topic
+has a subscriber (``--wait-subscribers``), publishes as fast as the rate allows, and
+prints one JSON line ``{"sent": {topic: count}, "elapsed_s": ..., "rate_msgs_s": ...}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
+STATE_LABEL = "t,reference,feedback,error,p,i,d,output,saturated"
+
+
+def _qos() -> tuple[Any, Any, Any]:
+    from exo_msgs_py import qos
+
+    return qos.DATA_QOS, qos.CLOCK_QOS, qos.DIAGNOSTICS_QOS
+
+
+def gait(t: float) -> list[float]:
+    """Gait reference of ``001_…`` eqs. 41–44 with f = π (left_hip, left_knee, ...)."""
+    f = math.pi
+    return [
+        max(-0.17 * math.sin(f * t + math.pi), 0.35 * math.sin(f * t)),
+        min(0.0, 0.7 * math.sin(f * t + math.pi)),
+        max(-0.17 * math.sin(f * t), 0.35 * math.sin(f * t + math.pi)),
+        min(0.0, 0.7 * math.sin(f * t)),
+    ]
+
+
+class Traffic:
+    """Publishers and message builders of the synthetic graph.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node that owns the publishers.
+    joints : sequence of str
+        Joint names.
+    """
+
+    def __init__(self, node: Any, joints: tuple[str, ...] = JOINTS) -> None:
+        data_qos, clock_qos, diag_qos = _qos()
+        self.joints = joints
+        self.pubs: dict[str, tuple[Any, type]] = {}
+        self._add(node, "/clock", Clock, clock_qos)
+        self._add(node, "/joint_states", JointState, data_qos)
+        self._add(node, "/exo/reference", JointTrajectory, data_qos)
+        for j in joints:
+            self._add(node, f"/exo/{j}/command", JointState, data_qos)
+            self._add(node, f"/exo/{j}/controller_state", Float64MultiArray, data_qos)
+        self._add(node, "/diagnostics", DiagnosticArray, diag_qos)
+        self.sent = dict.fromkeys(self.pubs, 0)
+
+    def _add(self, node: Any, topic: str, msg_type: type, qos: Any) -> None:
+        self.pubs[topic] = (node.create_publisher(msg_type, topic, qos), msg_type)
+
+    def matched(self) -> bool:
+        """True when every topic has at least one subscriber."""
+        return all(p.get_subscription_count() > 0 for p, _ in self.pubs.values())
+
+    def messages(self, k: int, rate: float) -> list[tuple[str, Any]]:
+        """Build the messages of step ``k``."""
+        t = k / rate
+        sec, nsec = k // int(rate), int(round((t - k // int(rate)) * 1e9))
+        ref = gait(t)
+        act = gait(max(0.0, t - 0.05))
+        out: list[tuple[str, Any]] = []
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nsec
+        out.append(("/clock", clock))
+        js = JointState(name=list(self.joints), position=act, velocity=[0.0] * len(act),
+                        effort=[0.0] * len(act))
+        js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
+        out.append(("/joint_states", js))
+        tr = JointTrajectory(joint_names=list(self.joints),
+                             points=[JointTrajectoryPoint(positions=ref,
+                                                          velocities=[0.0] * len(ref))])
+        tr.header.stamp.sec, tr.header.stamp.nanosec = sec, nsec
+        out.append(("/exo/reference", tr))
+        for i, j in enumerate(self.joints):
+            e = ref[i] - act[i]
+            cmd = JointState(name=[j], effort=[12.0 * e])
+            cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+            out.append((f"/exo/{j}/command", cmd))
+            st = Float64MultiArray(data=[t, ref[i], act[i], e, 12.0 * e, 0.0, 0.0, 12.0 * e, 0.0])
+            st.layout.dim = [MultiArrayDimension(label=STATE_LABEL, size=9, stride=9)]
+            out.append((f"/exo/{j}/controller_state", st))
+        if k % int(rate) == 0:
+            d = DiagnosticArray(status=[DiagnosticStatus(name="traffic", message="ok")])
+            d.header.stamp.sec, d.header.stamp.nanosec = sec, nsec
+            out.append(("/diagnostics", d))
+        return out
+
+    def publish_step(self, k: int, rate: float) -> int:
+        """Publish step ``k`` (pre-serialised bytes); return the number of messages."""
+        msgs = self.messages(k, rate)
+        for topic, msg in msgs:
+            self.pubs[topic][0].publish(serialize_message(msg))
+            self.sent[topic] += 1
+        return len(msgs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Publish the synthetic graph; print the per-topic counts as JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=1000.0, help="steps per second")
+    ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
+    ap.add_argument("--realtime", type=float, default=1.0,
+                    help="pace: 1 = real time, 0 = as fast as possible")
+    ap.add_argument("--wait-subscribers", type=float, default=20.0,
+                    help="wait this long for a subscriber on every topic (0: don't)")
+    ap.add_argument("--linger", type=float, default=1.0, help="s to stay alive after the end")
+    args = ap.parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("traffic")
+    traffic = Traffic(node)
+    if args.wait_subscribers > 0:
+        deadline = time.monotonic() + args.wait_subscribers
+        while not traffic.matched():
+            if time.monotonic() > deadline:
+                print(json.dumps({"error": "no subscriber on every topic"}), flush=True)
+                return 3
+            time.sleep(0.05)
+        time.sleep(0.5)  # let the reliable readers' matching finish both ways
+    steps = int(round(args.duration * args.rate))
+    t0 = time.monotonic()
+    total = 0
+    for k in range(steps):
+        if args.realtime > 0:
+            lag = t0 + k / (args.rate * args.realtime) - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+        total += traffic.publish_step(k, args.rate)
+    elapsed = time.monotonic() - t0
+    time.sleep(args.linger)
+    print(json.dumps({"sent": traffic.sent, "elapsed_s": elapsed,
+                      "rate_msgs_s": total / elapsed if elapsed > 0 else 0.0}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,385 @@
+"""The ``recorder`` node: every topic of the graph to a rosbag2-compatible MCAP bag.
+
+- Subscribes to every topic, also those that appear later (the graph is polled every
+  ``discovery_period`` s), with ``raw=True``: the CDR bytes are stored as received.
+- The requested QoS follows the publishers' offered QoS (``get_publishers_info_by_topic``),
+  as rosbag2 does: reliable if every publisher is reliable, transient-local if every
+  publisher is; the history depth is ``max(offered depth, queue_depth)``.
+- Executor callbacks only append ``(topic, time, bytes)`` to a queue; a writer thread
+  (:class:`exo_ros.bag.threaded.QueuedBagWriter`) writes the MCAP file.
+- Time: with sim time (``time_source`` ``sim``, or ``auto`` with ``use_sim_time`` or a
+  ``/clock`` publisher at start) the log time is the sim time: the header stamp for
+  messages that begin with a ``std_msgs/Header``, the clock value for ``/clock``, the
+  last received ``/clock`` for the others. Two identical lockstep runs therefore give the
+  same stamped message streams. Otherwise the log time is the wall receive time.
+- SIGINT/SIGTERM: stops subscribing, takes what DDS still holds, drains the queue,
+  finishes the file (summary, statistics) and ``metadata.yaml``. After SIGKILL every closed
+  chunk is on disk; ``exo-bag reindex`` rebuilds the summary and ``metadata.yaml``.
+
+Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHMMSS>``),
+``split_size_mb``, ``split_duration_s`` (0 = no split), ``chunk_size_kb`` (1024),
+``chunk_interval_s`` (1.0, longest time a chunk stays open), ``queue_depth`` (1000),
+``discovery_period_s`` (0.5), ``time_source`` (auto|sim|wall), ``topics`` (only these;
+empty = all), ``exclude_topics``, ``max_duration_s`` (0 = until stopped).
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import struct
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from exo_ros.bag.schema import schema_text
+from exo_ros.bag.threaded import QueuedBagWriter
+from exo_ros.bag.writer import BagWriteError, BagWriter, qos_profiles_yaml
+
+CLOCK_TOPIC = "/clock"
+_STAMP = struct.Struct("<iI")
+_STAMP_BE = struct.Struct(">iI")
+
+
+def default_bag_name(now: datetime | None = None) -> str:
+    """Return ``exo_YYYYmmdd_HHMMSS`` for ``now`` (default: the current local time)."""
+    return (now or datetime.now()).strftime("exo_%Y%m%d_%H%M%S")
+
+
+def unique_bag_dir(output_dir: Path, name: str) -> Path:
+    """Return ``output_dir/name``, or ``name_<i>`` if that exists already."""
+    path = output_dir / name
+    i = 1
+    while path.exists():
+        path = output_dir / f"{name}_{i}"
+        i += 1
+    return path
+
+
+def cdr_stamp_ns(data: bytes) -> int | None:
+    """Read a ``builtin_interfaces/Time`` at the start of a CDR payload, in ns.
+
+    Parameters
+    ----------
+    data : bytes
+        CDR message whose first field is a Time (``Clock``) or a Header (stamp first).
+
+    Returns
+    -------
+    int or None
+        ``sec * 1e9 + nanosec``; None if the payload is too short.
+    """
+    if len(data) < 12:
+        return None
+    sec, nsec = (_STAMP if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def starts_with_header(type_name: str) -> bool:
+    """True if the first field of ``type_name`` is a ``std_msgs/Header``."""
+    try:
+        text = schema_text(type_name)
+    except LookupError:
+        return False
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            return line.split()[0] in ("std_msgs/Header", "Header")
+    return False
+
+
+def import_msg_type(type_name: str) -> type:
+    """Import the Python class of ``pkg/msg/Type``.
+
+    Raises
+    ------
+    ImportError
+        If the package is not installed.
+    """
+    pkg, _, name = type_name.partition("/msg/")
+    if not name:
+        raise ImportError(f"{type_name} is not a message type")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def request_qos(offered: Sequence[QoSProfile], queue_depth: int) -> QoSProfile:
+    """QoS to subscribe with, adapted to the publishers' offers as rosbag2 does.
+
+    Parameters
+    ----------
+    offered : sequence of QoSProfile
+        The publishers' offered profiles.
+    queue_depth : int
+        Minimum history depth.
+
+    Returns
+    -------
+    QoSProfile
+    """
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    transient = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
+    depth = max([queue_depth] + [int(q.depth) for q in offered])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _type_hash_str(info: Any) -> str:
+    h = getattr(info, "topic_type_hash", None)
+    version = getattr(h, "version", -1)
+    value = getattr(h, "value", b"")
+    if version == 1 and value:
+        return "RIHS01_" + bytes(value).hex()
+    return ""
+
+
+class Recorder(Node):
+    """Record every topic to a bag (see the module docstring)."""
+
+    def __init__(self, **kw: Any) -> None:
+        super().__init__("recorder", **kw)
+        p = self._param
+        out_dir = Path(p("output_dir", "bags"))
+        name = p("bag_name", "") or default_bag_name()
+        self.queue_depth = int(p("queue_depth", 1000))
+        self.discovery_period = float(p("discovery_period_s", 0.5))
+        self.only = set(p("topics", [""]) or []) - {""}
+        self.exclude = set(p("exclude_topics", [""]) or []) - {""}
+        self.max_duration = float(p("max_duration_s", 0.0))
+        self.drain_batch = int(p("drain_batch", 256))
+        time_source = p("time_source", "auto")
+        if time_source not in ("auto", "sim", "wall"):
+            raise ValueError(f"time_source = {time_source!r} is not one of auto, sim, wall")
+        split_mb = float(p("split_size_mb", 0.0))
+        split_s = float(p("split_duration_s", 0.0))
+        self.bag_dir = unique_bag_dir(out_dir, name)
+        writer = BagWriter(
+            self.bag_dir,
+            chunk_size=int(p("chunk_size_kb", 1024)) * 1024,
+            chunk_interval=float(p("chunk_interval_s", 1.0)),
+            split_size=int(split_mb * 1e6) if split_mb > 0 else None,
+            split_duration=split_s if split_s > 0 else None,
+            custom_data={"recorder": "exo_ros.nodes.recorder"},
+        )
+        self.out = QueuedBagWriter(writer)
+        self.sim_time = time_source == "sim" or (
+            time_source == "auto"
+            and (self.get_parameter("use_sim_time").value or self._clock_published())
+        )
+        self._sim_ns = 0
+        self.subs: dict[str, Any] = {}
+        self.received: dict[str, int] = {}
+        self._warned: set[str] = set()
+        self.started = time.monotonic()
+        self.spin_error: BaseException | None = None
+        self.discover()
+        self._timer = self.create_timer(self.discovery_period, self.discover)
+        self.get_logger().info(
+            f"recording to {self.bag_dir} ({'sim' if self.sim_time else 'wall'} time)"
+        )
+
+    def _param(self, name: str, default: Any) -> Any:
+        return self.declare_parameter(name, default).value
+
+    def _clock_published(self) -> bool:
+        return bool(self.get_publishers_info_by_topic(CLOCK_TOPIC))
+
+    # -- discovery ------------------------------------------------------------------------
+    def discover(self) -> None:
+        """Subscribe to every topic (with a publisher) not yet subscribed."""
+        for topic, types in self.get_topic_names_and_types():
+            if (
+                topic in self.subs
+                or topic in self.exclude
+                or (self.only and topic not in self.only)
+            ):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue  # wait for a publisher, so the QoS can follow its offer
+            self._subscribe(topic, types, infos)
+
+    def _subscribe(self, topic: str, types: Sequence[str], infos: Sequence[Any]) -> None:
+        type_name = types[0]
+        if len(types) > 1 and topic not in self._warned:
+            self._warned.add(topic)
+            self.get_logger().warning(f"{topic} has several types {types}; recording {type_name}")
+        try:
+            msg_type = import_msg_type(type_name)
+        except (ImportError, AttributeError):
+            if topic not in self._warned:
+                self._warned.add(topic)
+                self.get_logger().warning(f"{topic}: type {type_name} not installed, skipped")
+            return
+        offered = [i.qos_profile for i in infos]
+        topic_id = self.out.add_topic(
+            topic, type_name, qos_profiles_yaml(offered), _type_hash_str(infos[0])
+        )
+        self.received[topic] = 0
+        callback = self._callback(topic, topic_id, type_name)
+        sub = self.create_subscription(
+            msg_type, topic, callback, request_qos(offered, self.queue_depth), raw=True
+        )
+        callback.holder.append(sub)  # type: ignore[attr-defined]
+        self.subs[topic] = sub
+
+    def _callback(self, topic: str, topic_id: int, type_name: str) -> Callable[[bytes], None]:
+        """Build the raw callback of one topic.
+
+        The executor hands over one message per callback, and rebuilding its wait set costs
+        far more than taking a message. So the callback takes up to ``drain_batch - 1``
+        further messages of the same subscription directly (``take_message``), and each
+        message costs one clock read and one ``deque.append``.
+        """
+        put = self.out.queue.append
+        received = self.received
+        holder: list[Any] = []
+        batch = self.drain_batch
+        stamp: Callable[[bytes], int]
+        if not self.sim_time:
+            now = time.time_ns
+
+            def stamp(data: bytes) -> int:
+                return now()
+        elif topic == CLOCK_TOPIC:
+
+            def stamp(data: bytes) -> int:
+                t = cdr_stamp_ns(data)
+                if t is None:
+                    return self._sim_ns
+                self._sim_ns = t
+                return t
+        elif starts_with_header(type_name):
+
+            def stamp(data: bytes) -> int:
+                t = cdr_stamp_ns(data)
+                return self._sim_ns if t is None else t
+        else:
+
+            def stamp(data: bytes) -> int:
+                return self._sim_ns
+
+        def callback(data: bytes) -> None:
+            t = stamp(data)
+            put((topic_id, t, data, t))
+            n = 1
+            if holder:
+                handle = holder[0].handle
+                msg_type = holder[0].msg_type
+                while n < batch:
+                    with handle:
+                        taken = handle.take_message(msg_type, True)
+                    if taken is None:
+                        break
+                    data = taken[0]
+                    t = stamp(data)
+                    put((topic_id, t, data, t))
+                    n += 1
+            received[topic] += n
+
+        callback.holder = holder  # type: ignore[attr-defined]
+        return callback
+
+    def stop_subscriptions(self) -> None:
+        """Destroy the subscriptions and the discovery timer."""
+        self.destroy_timer(self._timer)
+        for sub in self.subs.values():
+            self.destroy_subscription(sub)
+        self.subs.clear()
+
+    def expired(self) -> bool:
+        """True once ``max_duration_s`` (wall time) has passed, if set."""
+        return self.max_duration > 0 and time.monotonic() - self.started >= self.max_duration
+
+
+def _spin(executor: Any, node: Recorder) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except BaseException as exc:  # noqa: BLE001 - reported by main()
+        node.spin_error = exc
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM (or ``max_duration_s``); finish the bag.
+
+    Returns
+    -------
+    int
+        0 on a clean stop, 2 on a bad parameter or an unwritable bag, 1 otherwise.
+    """
+    argv = sys.argv if argv is None else argv
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        node = Recorder()
+    except (ValueError, BagWriteError, OSError) as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    code = 0
+    spinner = threading.Thread(target=_spin, args=(executor, node), name="spin", daemon=True)
+    spinner.start()
+    try:
+        while not stop.is_set() and not node.expired() and spinner.is_alive():
+            stop.wait(0.05)
+        # keep taking what DDS still holds for us until the topics are quiet, then stop
+        quiet_until = time.monotonic() + 0.3
+        deadline = time.monotonic() + 5.0
+        last = -1
+        while spinner.is_alive() and time.monotonic() < min(quiet_until, deadline):
+            total = sum(node.received.values())
+            if total != last:
+                last = total
+                quiet_until = time.monotonic() + 0.3
+            time.sleep(0.02)
+        executor.shutdown(timeout_sec=5.0)
+        spinner.join(timeout=5.0)
+        if node.spin_error is not None:
+            raise node.spin_error
+        node.stop_subscriptions()
+    except Exception as exc:  # noqa: BLE001 - the bag must still be finished
+        node.get_logger().error(f"recorder failed: {exc!r}")
+        code = 1
+    finally:
+        try:
+            bag = node.out.close()
+            total = sum(node.received.values())
+            node.get_logger().info(
+                f"bag {bag}: {total} messages on {len(node.received)} topics "
+                f"(largest queue {node.out.max_queue})"
+            )
+        except Exception as exc:  # noqa: BLE001
+            print(f"recorder: could not finish the bag: {exc!r}", file=sys.stderr)
+            code = 1
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
