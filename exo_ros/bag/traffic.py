@@ -9,7 +9,8 @@ publish identical streams.
 
 Run ``python -m exo_ros.bag.traffic --rate 1000 --duration 5``: it waits until every topic
 has a subscriber (``--wait-subscribers``), publishes as fast as the rate allows, and
-prints one JSON line ``{"sent": {topic: count}, "elapsed_s": ..., "rate_msgs_s": ...}``.
+prints ``{"started": <unix time>}`` when it starts publishing and, at the end, one JSON
+line ``{"sent": {topic: count}, "elapsed_s": ..., "rate_msgs_s": ...}``.
 """
 
 from __future__ import annotations
@@ -146,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.05)
         time.sleep(0.5)  # let the reliable readers' matching finish both ways
     steps = int(round(args.duration * args.rate))
+    print(json.dumps({"started": time.time()}), flush=True)
     t0 = time.monotonic()
     total = 0
     for k in range(steps):

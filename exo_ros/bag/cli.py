@@ -1,0 +1,190 @@
+"""``exo-bag``: inspect, export, evaluate and repair recorded sessions.
+
+Commands::
+
+    exo-bag info BAG [--json]                 duration, start/end, topics: type, count, rate
+    exo-bag export BAG -o DIR [--topic T ...] one CSV per topic, flattened fields
+    exo-bag metrics BAG [--json]              RMSE, IAE, ME, AE, overshoot, settling per joint
+    exo-bag report BAG -o DIR [--format md|html]
+    exo-bag reindex BAG                       repair a bag whose recorder was SIGKILLed
+
+``BAG`` is a bag directory (with ``metadata.yaml``) or one ``.mcap`` file. Errors with the
+input (missing, foreign, truncated, corrupt) print one ``exo-bag: error: ...`` line and
+exit with status 1; usage errors exit with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from exo_ros.bag.reader import Bag, BagReadError, BagSummary
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+
+
+def _time_text(ns: int | None) -> str:
+    if ns is None:
+        return "—"
+    stamp = datetime.fromtimestamp(ns * 1e-9, tz=UTC).strftime("%b %d %Y %H:%M:%S.%f")
+    return f"{stamp} ({ns * 1e-9:.9f})"
+
+
+def info_dict(s: BagSummary) -> dict[str, Any]:
+    """Bag summary as plain data (for ``--json``)."""
+    dur = s.duration_s
+    return {
+        "path": str(s.path),
+        "files": [str(f) for f in s.files],
+        "size_bytes": s.size_bytes,
+        "storage": s.storage,
+        "duration_s": dur,
+        "start_ns": s.start_ns,
+        "end_ns": s.end_ns,
+        "message_count": s.message_count,
+        "truncated_files": [str(f) for f in s.truncated],
+        "topics": [
+            {"name": t.name, "type": t.type, "count": t.count,
+             "rate_hz": (t.count / dur) if dur > 0 else 0.0}
+            for t in sorted(s.topics.values(), key=lambda t: t.name)
+        ],
+    }
+
+
+def info_text(s: BagSummary) -> str:
+    """Human-readable summary, laid out like ``ros2 bag info``."""
+    d = info_dict(s)
+    lines = [
+        f"Files:             {', '.join(Path(f).name for f in d['files'])}",
+        f"Bag size:          {s.size_bytes / 1024:.1f} KiB",
+        f"Storage id:        {s.storage}",
+        f"Duration:          {d['duration_s']:.9f}s",
+        f"Start:             {_time_text(s.start_ns)}",
+        f"End:               {_time_text(s.end_ns)}",
+        f"Messages:          {s.message_count}",
+        "Topic information:",
+    ]
+    width = max((len(t["name"]) for t in d["topics"]), default=0)
+    for t in d["topics"]:
+        lines.append(f"  {t['name']:<{width}}  {t['type']:<36} count {t['count']:>9}"
+                     f"  rate {t['rate_hz']:10.2f} Hz")
+    if s.truncated:
+        lines.append("WARNING: truncated (no summary): "
+                     + ", ".join(Path(f).name for f in s.truncated)
+                     + " -- run 'exo-bag reindex' to repair")
+    return "\n".join(lines)
+
+
+def _jsonable(v: float) -> float | None:
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    s = Bag(args.bag).summary()
+    print(json.dumps(info_dict(s), indent=2) if args.json else info_text(s))
+    return EXIT_OK
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from exo_ros.bag.export import export_csv
+
+    files = export_csv(Bag(args.bag), args.output, args.topic or None)
+    for f in files:
+        print(f)
+    if not files:
+        print("exo-bag: no messages to export", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_metrics(args: argparse.Namespace) -> int:
+    from exo_ros.bag.analysis import METRIC_NAMES, load_session, session_metrics
+    from exo_ros.bag.report import METRIC_HEADERS, metrics_rows
+
+    metrics = session_metrics(load_session(Bag(args.bag)))
+    if args.json:
+        print(json.dumps({j: {k: _jsonable(v) for k, v in m.items()}
+                          for j, m in metrics.items()}, indent=2))
+        return EXIT_OK
+    headers = ["joint"] + [METRIC_HEADERS[k] for k in METRIC_NAMES]
+    rows = metrics_rows(metrics)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+    print("  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)))
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from exo_ros.bag.analysis import load_session, session_metrics
+    from exo_ros.bag.report import write_report
+
+    bag = Bag(args.bag)
+    session = load_session(bag)
+    page = write_report(session, session_metrics(session), args.output,
+                        Path(args.bag).resolve().name, args.format)
+    print(page)
+    return EXIT_OK
+
+
+def cmd_reindex(args: argparse.Namespace) -> int:
+    from exo_ros.bag.reindex import describe, reindex_bag
+
+    reports = reindex_bag(args.bag, keep_original=not args.no_backup)
+    print(describe(reports))
+    print(f"wrote {Path(args.bag) / 'metadata.yaml'}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``exo-bag``."""
+    ap = argparse.ArgumentParser(prog="exo-bag", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("info", help="summary of a bag")
+    p.add_argument("bag")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+    p = sub.add_parser("export", help="topics to CSV")
+    p.add_argument("bag")
+    p.add_argument("-o", "--output", default="csv", help="output directory (default ./csv)")
+    p.add_argument("--topic", action="append", help="only this topic (repeatable)")
+    p.set_defaults(func=cmd_export)
+    p = sub.add_parser("metrics", help="per-joint tracking metrics")
+    p.add_argument("bag")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_metrics)
+    p = sub.add_parser("report", help="plots and a page with the metrics")
+    p.add_argument("bag")
+    p.add_argument("-o", "--output", default="report", help="output directory")
+    p.add_argument("--format", choices=("md", "html"), default="md")
+    p.set_defaults(func=cmd_report)
+    p = sub.add_parser("reindex", help="rebuild summaries and metadata.yaml after a crash")
+    p.add_argument("bag")
+    p.add_argument("--no-backup", action="store_true",
+                   help="do not keep the original of a rewritten file as <file>.orig")
+    p.set_defaults(func=cmd_reindex)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``exo-bag``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except BagReadError as exc:
+        print(f"exo-bag: error: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:
+        print(f"exo-bag: error: {exc.__class__.__name__}: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("exo-bag: interrupted", file=sys.stderr)
+        return 130
+    return EXIT_ERROR
+
+
+if __name__ == "__main__":
+    sys.exit(main())

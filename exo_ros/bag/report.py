@@ -1,0 +1,128 @@
+"""Session report: PNG plots per joint and a markdown or HTML page with the metrics table.
+
+Each joint gets one figure with three panels: reference against actual position (deg),
+tracking error (deg), and the command (motor voltage, or the RAX-1 input u). Gain changes
+(``/parameter_events`` on ``gains.<joint>.*``) are marked with vertical lines on every
+panel.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from exo_ros.bag.analysis import METRIC_NAMES, JointSeries, Session
+
+METRIC_HEADERS = {
+    "rmse": "RMSE (rad)",
+    "iae": "IAE (rad·s)",
+    "me": "ME (rad)",
+    "ae": "AE (rad)",
+    "overshoot_pct": "overshoot (%)",
+    "settling_time_s": "settling (s)",
+}
+
+
+def plot_joint(s: JointSeries, path: Path) -> Path:
+    """Write the three-panel figure of one joint to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    deg = 180.0 / math.pi
+    axes[0].plot(s.t, s.reference * deg, label="reference", lw=1.2)
+    axes[0].plot(s.t, s.actual * deg, label="actual", lw=1.0)
+    axes[0].set_ylabel("position (deg)")
+    axes[0].legend(loc="upper right")
+    axes[1].plot(s.t, s.error * deg, color="tab:red", lw=1.0)
+    axes[1].set_ylabel("error (deg)")
+    if len(s.command):
+        axes[2].plot(s.command_t, s.command, color="tab:green", lw=1.0)
+    else:
+        axes[2].text(0.5, 0.5, "no command recorded", transform=axes[2].transAxes, ha="center")
+    axes[2].set_ylabel("command (V / u)")
+    axes[2].set_xlabel("time (s)")
+    for t, label in s.gain_changes:
+        for ax in axes:
+            ax.axvline(t, color="k", ls="--", lw=0.8, alpha=0.7)
+        axes[0].annotate(label, (t, 1.0), xycoords=("data", "axes fraction"),
+                         rotation=90, va="top", ha="right", fontsize=7)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(s.name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _fmt(v: float) -> str:
+    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.4g}"
+
+
+def metrics_rows(metrics: dict[str, dict[str, float]]) -> list[list[str]]:
+    """Table rows ``[joint, metric values...]`` formatted for display."""
+    return [[j] + [_fmt(m[k]) for k in METRIC_NAMES] for j, m in metrics.items()]
+
+
+def write_report(session: Session, metrics: dict[str, dict[str, float]], out_dir: str | Path,
+                 title: str, fmt: str = "md") -> Path:
+    """Write the plots and the page.
+
+    Parameters
+    ----------
+    session : Session
+        From :func:`exo_ros.bag.analysis.load_session`.
+    metrics : dict
+        From :func:`exo_ros.bag.analysis.session_metrics`.
+    out_dir : str or pathlib.Path
+        Output directory (created).
+    title : str
+        Page title (the bag name).
+    fmt : {'md', 'html'}
+        Page format.
+
+    Returns
+    -------
+    pathlib.Path
+        The page (``report.md`` or ``report.html``).
+    """
+    if fmt not in ("md", "html"):
+        raise ValueError(f"format = {fmt!r} is not one of md, html")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plots = {j: plot_joint(s, out_dir / f"{j}.png") for j, s in session.joints.items()}
+    headers = ["joint"] + [METRIC_HEADERS[k] for k in METRIC_NAMES]
+    rows = metrics_rows(metrics)
+    if fmt == "md":
+        lines = [f"# Session report: {title}", "", "## Metrics", "",
+                 "| " + " | ".join(headers) + " |",
+                 "|" + "---|" * len(headers)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        lines += ["", "Overshoot and settling time: step definitions for a step reference, "
+                  "tracking definitions (2 % of the reference range) otherwise.", ""]
+        for j, p in plots.items():
+            lines += [f"## {j}", "", f"![{j}]({p.name})", ""]
+        page = out_dir / "report.md"
+        page.write_text("\n".join(lines), encoding="utf-8")
+    else:
+        esc = html.escape
+        head = "".join(f"<th>{esc(h)}</th>" for h in headers)
+        body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
+        figs = "".join(f"<h2>{esc(j)}</h2><img src='{esc(p.name)}' alt='{esc(j)}'>"
+                       for j, p in plots.items())
+        page = out_dir / "report.html"
+        page.write_text(
+            f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(title)}</title>"
+            "<style>table{border-collapse:collapse}td,th{border:1px solid #999;"
+            "padding:3px 8px}</style></head><body>"
+            f"<h1>Session report: {esc(title)}</h1><h2>Metrics</h2>"
+            f"<table><tr>{head}</tr>{body}</table>{figs}</body></html>",
+            encoding="utf-8",
+        )
+    return page
