@@ -1,0 +1,186 @@
+"""Lower-limb exoskeleton (LLE) plants of ``001_…`` Table 2 (MODELS.md §1).
+
+Assumptions chosen here (see also ``docs/models.md``):
+
+* Inductance: default ``inductance='mH'`` (L = 1.372 mH, MODELS.md reading);
+  ``inductance='H'`` is the literal Table 2 value 1.372 H.
+* RK4 sub-steps per control period: 3 for L = 1.372 mH (electrical time constant
+  L/R = 0.37 ms is shorter than the 1 ms control period; sub-step h = 0.33 ms gives
+  h·R/L = 0.9, well inside RK4's stability interval and accurate against ``solve_ivp``),
+  1 for L = 1.372 H.
+* Range of motion (anatomical, not in the paper): hip −0.5…2.0 rad (≈ −29°…115°, extension
+  negative), knee −2.0…0.1 rad (≈ −115°…6°, flexion negative as in eqs. 41–44). The knee
+  step used for tuning is therefore −0.5 rad (flexion); the model is odd-symmetric in
+  (q, i, U), so it has exactly the metrics of the +0.5 rad step.
+* Speed limit 6 rad/s (not in the paper, a plant-node safety figure).
+* Joint ROM is not enforced by the dynamics (no end stops); it is data for references and
+  supervision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exo_sim import _kernels as K
+from exo_sim import _kernels_lle as KL
+from exo_sim.errors import ConfigError, check_choice, check_range
+from exo_sim.plants.base import JointLimits, Plant, check_substeps
+
+#: Table 2 values, one leg (L is the MODELS.md default, 1.372 mH).
+LLE_TABLE2 = {
+    "m1": 0.387, "m2": 0.4, "l1": 0.41, "l2": 0.43, "d1": 0.2, "d2": 0.21,
+    "I1": 0.0055, "I2": 0.0064, "Km": 1.92, "R": 3.7, "L": 1.372e-3, "Kc": 0.016,
+    "Kg": 8.0, "B": 0.035, "tau_max": 9.6, "g": 9.81,
+}
+_PARAM_ORDER = ("m1", "m2", "l1", "l2", "d1", "d2", "I1", "I2", "Km", "R", "L", "Kc", "Kg",
+                "B", "tau_max", "g")
+INDUCTANCE = {"mH": 1.372e-3, "H": 1.372}
+DEFAULT_SUBSTEPS = {"mH": 3, "H": 1}
+U_MAX = 12.0
+V_MAX = 6.0
+HIP_ROM = (-0.5, 2.0)
+KNEE_ROM = (-2.0, 0.1)
+
+
+def lle_params(inductance: str = "mH", **overrides: float) -> np.ndarray:
+    """Flat parameter vector of one leg (order of ``exo_sim._kernels_lle``).
+
+    ``overrides`` replace Table 2 values by name (e.g. ``B=0, Km=0, Kc=0`` to remove friction
+    and motor coupling). Values must be finite and ≥ 0 (L, R > 0).
+    """
+    check_choice("inductance", inductance, INDUCTANCE)
+    vals = dict(LLE_TABLE2, L=INDUCTANCE[inductance])
+    for key, value in overrides.items():
+        if key not in vals:
+            raise ConfigError(f"lle.{key}",
+                              f"is not a parameter; allowed: {', '.join(_PARAM_ORDER)}")
+        lo = 1e-9 if key in ("L", "R") else 0.0
+        vals[key] = check_range(f"lle.{key}", value, lo, 1e6)
+    return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
+
+
+class LLELeg(Plant):
+    """One LLE leg: joints ``(<side>_hip, <side>_knee)``.
+
+    State ``[q1, q2, dq1, dq2, i1, i2]`` (rad, rad/s, A), input motor voltages (V), |U| ≤ 12.
+
+    Parameters
+    ----------
+    side : 'left' or 'right'.
+    inductance : 'mH' (default, 1.372 mH) or 'H' (literal 1.372 H).
+    substeps : RK4 sub-steps per control step; default 3 ('mH') or 1 ('H').
+    **overrides : Table 2 parameters to replace (see :func:`lle_params`).
+    """
+
+    name = "lle_leg"
+    n_states = KL.N_STATES
+    kind = K.KIND_LLE_LEG
+    output_kernel = staticmethod(K.positions_q2)
+    deriv_kernel = staticmethod(KL.lle_leg_deriv)
+
+    def __init__(self, side: str = "left", inductance: str = "mH", substeps: int | None = None,
+                 **overrides: float) -> None:
+        self.side = check_choice("side", side, ("left", "right"))
+        self.inductance = check_choice("inductance", inductance, INDUCTANCE)
+        self.params = lle_params(inductance, **overrides)
+        self.substeps = check_substeps(DEFAULT_SUBSTEPS[inductance] if substeps is None
+                                       else substeps)
+        self.joint_names = (f"{side}_hip", f"{side}_knee")
+        tau = float(self.params[KL.P_TAU_MAX])
+        self.limits = (JointLimits(self.joint_names[0], *HIP_ROM, V_MAX, U_MAX, tau),
+                       JointLimits(self.joint_names[1], *KNEE_ROM, V_MAX, U_MAX, tau))
+        self.q_index = np.array([0, 1])
+        self.dq_index = np.array([2, 3])
+        self.i_index = np.array([4, 5])
+
+    def param(self, key: str) -> float:
+        """Value of the named Table 2 parameter."""
+        return float(self.params[_PARAM_ORDER.index(key)])
+
+    def gravity_torque(self, q) -> np.ndarray:
+        """(2,) G(q) of the leg (N·m)."""
+        q1, q2 = np.asarray(q, dtype=float)
+        p = {k: self.param(k) for k in ("m1", "m2", "l1", "d1", "d2", "g")}
+        g2 = p["m2"] * p["d2"] * p["g"] * np.sin(q1 + q2)
+        g1 = (p["m1"] * p["d1"] + p["m2"] * p["l1"]) * p["g"] * np.sin(q1) + g2
+        return np.array([g1, g2])
+
+    def efforts(self, x, u=None) -> np.ndarray:
+        """(2,) joint torques ``clip(Kg·Km·i, ±tau_max)`` (N·m)."""
+        x = np.asarray(x, dtype=float)
+        kt = self.param("Kg") * self.param("Km")
+        tau_max = self.param("tau_max")
+        return np.array([KL.lle_joint_torque(float(x[k]), kt, tau_max) for k in self.i_index])
+
+    def equilibrium_state(self, q) -> np.ndarray:
+        """At rest at ``q`` with currents that hold gravity."""
+        q = np.asarray(q, dtype=float)
+        tau = self.gravity_torque(q)
+        tau_max = self.param("tau_max")
+        if np.any(np.abs(tau) > tau_max):
+            raise ConfigError(f"{self.name}.q", f"= {q} needs gravity torque {tau} beyond "
+                                                f"the allowed range [-{tau_max}, {tau_max}] N·m")
+        kt = self.param("Kg") * self.param("Km")
+        if kt == 0.0:
+            if np.any(tau != 0.0):
+                raise ConfigError(f"{self.name}.q", f"= {q} cannot be held with Km·Kg = 0")
+            i = np.zeros(2)
+        else:
+            i = tau / kt
+        x = self.initial_state(q)
+        x[self.i_index] = i
+        return x
+
+    def _equilibrium_input_of_state(self, x) -> np.ndarray:
+        return self.param("R") * x[self.i_index]
+
+    def energy(self, x) -> float:
+        """Kinetic + potential energy of the two links (J); zero potential at hip height."""
+        return float(KL.lle_leg_energy(np.asarray(x, dtype=float), self.params))
+
+
+class LLE(Plant):
+    """Both legs, joints ``left_hip, left_knee, right_hip, right_knee``.
+
+    State ``[left leg state (6), right leg state (6)]``; two independent leg kernels.
+    Same parameters as :class:`LLELeg` (applied to both legs).
+    """
+
+    name = "lle"
+    n_states = 2 * KL.N_STATES
+    kind = K.KIND_LLE
+    output_kernel = staticmethod(K.positions_lle)
+    deriv_kernel = staticmethod(KL.lle_deriv)
+
+    def __init__(self, inductance: str = "mH", substeps: int | None = None,
+                 **overrides: float) -> None:
+        self.legs = (LLELeg("left", inductance, substeps, **overrides),
+                     LLELeg("right", inductance, substeps, **overrides))
+        self.inductance = inductance
+        self.substeps = self.legs[0].substeps
+        self.params = np.concatenate([leg.params for leg in self.legs])
+        self.joint_names = self.legs[0].joint_names + self.legs[1].joint_names
+        self.limits = self.legs[0].limits + self.legs[1].limits
+        self.q_index = np.array([0, 1, 6, 7])
+        self.dq_index = np.array([2, 3, 8, 9])
+        self.i_index = np.array([4, 5, 10, 11])
+
+    def _split(self, x) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float)
+        return x[:6], x[6:]
+
+    def efforts(self, x, u=None) -> np.ndarray:
+        a, b = self._split(x)
+        return np.concatenate([self.legs[0].efforts(a), self.legs[1].efforts(b)])
+
+    def equilibrium_state(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        return np.concatenate([self.legs[0].equilibrium_state(q[:2]),
+                               self.legs[1].equilibrium_state(q[2:])])
+
+    def _equilibrium_input_of_state(self, x) -> np.ndarray:
+        return self.legs[0].param("R") * np.asarray(x)[self.i_index]
+
+    def energy(self, x) -> float:
+        a, b = self._split(x)
+        return self.legs[0].energy(a) + self.legs[1].energy(b)
