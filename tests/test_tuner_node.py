@@ -42,19 +42,64 @@ def pid_params(joint: str) -> dict[str, Any]:
     return params
 
 
-def gains_of(client: GraphClient, joint: str) -> list[float]:
-    names = [f"gains.{joint}.{g}" for g in GAIN_KEYS]
-    values = client.get_parameters(f"pid_{joint}", names)
-    return [values[n] for n in names]
+class Calls:
+    """Service calls from the test's :class:`GraphClient` node, one cached client per service.
 
+    (Creating and destroying a client per call, as ``GraphClient.get_parameters`` does, makes
+    a later call to a node that was called before go unanswered once another node was called
+    in between; cached clients do not have that problem.)
+    """
 
-def trigger_async(client: GraphClient, service: str, timeout: float = 30.0):
-    """Call a ``std_srvs/Trigger`` service; return its future."""
-    from std_srvs.srv import Trigger
+    def __init__(self, client: GraphClient) -> None:
+        self.client = client
+        self._clients: dict[str, Any] = {}
 
-    cli = client.node.create_client(Trigger, service)
-    assert cli.wait_for_service(timeout_sec=timeout), f"{service} not available"
-    return cli.call_async(Trigger.Request())
+    def _cli(self, srv_type: type, service: str, timeout: float):
+        cli = self._clients.get(service)
+        if cli is None:
+            cli = self.client.node.create_client(srv_type, service)
+            self._clients[service] = cli
+        if not cli.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"{service} not available after {timeout} s")
+        return cli
+
+    def call_async(self, srv_type: type, service: str, request: Any, timeout: float = 30.0):
+        return self._cli(srv_type, service, timeout).call_async(request)
+
+    def call(self, srv_type: type, service: str, request: Any, timeout: float = 30.0):
+        return wait_future(self.call_async(srv_type, service, request, timeout), timeout,
+                           service)
+
+    def get_parameters(self, node: str, names: list[str], timeout: float = 30.0
+                       ) -> dict[str, Any]:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        req = GetParameters.Request()
+        req.names = list(names)
+        values = self.call(GetParameters, f"/{node}/get_parameters", req, timeout).values
+        return {n: parameter_value_to_python(v) for n, v in zip(names, values, strict=True)}
+
+    def set_parameters(self, node: str, params: dict[str, Any], timeout: float = 30.0):
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+        return list(self.call(SetParameters, f"/{node}/set_parameters", req, timeout).results)
+
+    def trigger_async(self, service: str, timeout: float = 30.0):
+        from std_srvs.srv import Trigger
+
+        return self.call_async(Trigger, service, Trigger.Request(), timeout)
+
+    def trigger(self, service: str, timeout: float = 120.0):
+        return wait_future(self.trigger_async(service), timeout, service)
+
+    def gains_of(self, joint: str) -> list[float]:
+        names = [f"gains.{joint}.{g}" for g in GAIN_KEYS]
+        values = self.get_parameters(f"pid_{joint}", names)
+        return [values[n] for n in names]
 
 
 def wait_future(future, timeout: float, what: str):
@@ -64,10 +109,6 @@ def wait_future(future, timeout: float, what: str):
             raise TimeoutError(f"no answer to {what} within {timeout} s")
         time.sleep(0.01)
     return future.result()
-
-
-def trigger(client: GraphClient, service: str, timeout: float = 120.0):
-    return wait_future(trigger_async(client, service), timeout, service)
 
 
 def progress(client: GraphClient) -> list[dict[str, Any]]:
@@ -85,22 +126,25 @@ def start_graph(g: NodeGroup, results: Path, duration: float) -> None:
                       "joints": list(JOINTS)})
 
 
-def wait_graph(g: NodeGroup, c: GraphClient) -> None:
+def wait_graph(g: NodeGroup, c: GraphClient, k: Calls) -> None:
     for name in ("plant_sim", "pid_left_hip", "pid_left_knee", "tuner"):
         try:
             c.wait_for_node(name, 90.0)
         except TimeoutError as exc:
             raise TimeoutError(f"{exc}\n{g.logs()}") from exc
     # every parameter service is up before the tests talk to it
-    c.get_parameters("plant_sim", ["robot"], timeout=60.0)
+    k.get_parameters("plant_sim", ["robot"], timeout=60.0)
     for j in JOINTS:
-        c.get_parameters(f"pid_{j}", [f"gains.{j}.kp"], timeout=60.0)
-    c.get_parameters("tuner", ["algorithm"], timeout=60.0)
+        k.get_parameters(f"pid_{j}", [f"gains.{j}.kp"], timeout=60.0)
+    k.get_parameters("tuner", ["algorithm"], timeout=60.0)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def graph(tmp_path_factory):
-    """The lockstep graph without trajectory (the plant waits at step 0)."""
+    """The lockstep graph without trajectory (the plant waits at step 0).
+
+    Class scope: it is stopped before the test with its own graph starts (same domain).
+    """
     from std_msgs.msg import Float64MultiArray, String
 
     tmp = tmp_path_factory.mktemp("tuner_graph")
@@ -109,9 +153,10 @@ def graph(tmp_path_factory):
         c.collect("/tuner/progress", String)
         for j in JOINTS:
             c.collect(f"/exo/{j}/controller_state", Float64MultiArray)
+        k = Calls(c)
         start_graph(g, tmp / "results", T_FINAL)
-        wait_graph(g, c)
-        yield g, c, tmp
+        wait_graph(g, c, k)
+        yield g, c, k, tmp
 
 
 # --------------------------------------------------------------------------- pure settings
@@ -134,109 +179,112 @@ def test_settings_errors_name_the_field_and_the_range() -> None:
 
 
 # --------------------------------------------------------------------------- graph tests
-def test_bad_settings_get_clear_errors(graph) -> None:
-    g, c, _ = graph
-    results = c.set_parameters("tuner", {"algorithm": "nope", "iterations": 0,
-                                         "joints": ["left_ankle"]})
-    reasons = [r.reason for r in results]
-    assert [r.successful for r in results] == [False, False, False]
-    assert "algorithm = 'nope' is not one of abc, pso, abbo" in reasons[0]
-    assert reasons[1] == "iterations = 0 is outside the allowed range [1, 100000]"
-    assert "joints holds 'left_ankle', not a joint of any robot" in reasons[2]
-    assert c.get_parameters("tuner", ["algorithm", "iterations"]) == {"algorithm": "pso",
-                                                                      "iterations": 3}
-    # a joint the running robot does not have: accepted as a name, refused by the call
-    assert c.set_parameters("tuner", {"joints": ["j1"]})[0].successful
-    try:
-        r = trigger(c, "/tuner/tune")
-    finally:
-        assert c.set_parameters("tuner", {"joints": list(JOINTS)})[0].successful
-    summary = json.loads(r.message)
-    assert not r.success and summary["status"] == "error"
-    assert "joints holds 'j1', not a joint of the running robot 'lle'" in summary["message"]
-    assert [gains_of(c, j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
+class TestTunerInLockstepGraph:
+    """One graph for these tests, in this order: errors, refusal and cancel, push."""
+
+    def test_bad_settings_get_clear_errors(self, graph) -> None:
+        g, c, k, _ = graph
+        results = k.set_parameters("tuner", {"algorithm": "nope", "iterations": 0,
+                                             "joints": ["left_ankle"]})
+        reasons = [r.reason for r in results]
+        assert [r.successful for r in results] == [False, False, False]
+        assert "algorithm = 'nope' is not one of abc, pso, abbo" in reasons[0]
+        assert reasons[1] == "iterations = 0 is outside the allowed range [1, 100000]"
+        assert "joints holds 'left_ankle', not a joint of any robot" in reasons[2]
+        assert k.get_parameters("tuner", ["algorithm", "iterations"]) == {"algorithm": "pso",
+                                                                          "iterations": 3}
+        # a joint the running robot does not have: accepted as a name, refused by the call
+        assert k.set_parameters("tuner", {"joints": ["j1"]})[0].successful
+        try:
+            r = k.trigger("/tuner/tune")
+        finally:
+            assert k.set_parameters("tuner", {"joints": list(JOINTS)})[0].successful
+        summary = json.loads(r.message)
+        assert not r.success and summary["status"] == "error"
+        assert "joints holds 'j1', not a joint of the running robot 'lle'" in summary["message"]
+        assert [k.gains_of(j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
 
 
-def test_concurrent_call_is_refused_and_cancel_stops_without_push(graph) -> None:
-    g, c, _ = graph
-    assert all(r.successful for r in c.set_parameters("tuner", {"iterations": 100000}))
-    n0 = len(progress(c))
-    try:
-        first = trigger_async(c, "/tuner/tune")
-        c.wait_for(lambda: sum(p["state"] == "running" for p in progress(c)[n0:]) >= 2, 120.0,
-                   "two progress messages")
-        t0 = time.monotonic()
-        second = trigger(c, "/tuner/tune", timeout=30.0)
-        refused_in = time.monotonic() - t0
-        assert not second.success
-        refused = json.loads(second.message)
-        assert refused["status"] == "refused"
-        assert "already in progress" in refused["message"]
-        assert "/tuner/cancel" in refused["message"]
-        # the node keeps answering parameter calls while it tunes
-        t0 = time.monotonic()
-        assert c.get_parameters("tuner", ["iterations"])["iterations"] == 100000
-        params_in = time.monotonic() - t0
-        cancel = trigger(c, "/tuner/cancel", timeout=30.0)
-        assert cancel.success, cancel.message
-        at_cancel = max(p["iteration"] for p in progress(c)[n0:] if p["state"] == "running")
-        resp = wait_future(first, 60.0, "the cancelled tune")
-    finally:
-        c.set_parameters("tuner", {"iterations": 3})
-    summary = json.loads(resp.message)
-    assert not resp.success and summary["status"] == "cancelled", summary["message"]
-    assert summary["push"] == {"attempted": False}
-    running = [p for p in progress(c)[n0:] if p["state"] == "running"]
-    # stopped within one iteration of the cancel (the callback runs after every iteration)
-    assert max(p["iteration"] for p in running) <= at_cancel + 1
-    assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
-               for p in running)
-    assert progress(c)[-1]["state"] == "cancelled"
-    assert [gains_of(c, j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
-    print(f"refused in {refused_in:.3f} s, parameters answered in {params_in:.3f} s, "
-          f"cancelled at iteration {at_cancel}")
+    def test_concurrent_call_is_refused_and_cancel_stops_without_push(self, graph) -> None:
+        g, c, k, _ = graph
+        assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 100000}))
+        n0 = len(progress(c))
+        try:
+            first = k.trigger_async("/tuner/tune")
+            c.wait_for(lambda: sum(p["state"] == "running" for p in progress(c)[n0:]) >= 2, 120.0,
+                       "two progress messages")
+            t0 = time.monotonic()
+            second = k.trigger("/tuner/tune", timeout=30.0)
+            refused_in = time.monotonic() - t0
+            assert not second.success
+            refused = json.loads(second.message)
+            assert refused["status"] == "refused"
+            assert "already in progress" in refused["message"]
+            assert "/tuner/cancel" in refused["message"]
+            # the node keeps answering parameter calls while it tunes
+            t0 = time.monotonic()
+            assert k.get_parameters("tuner", ["iterations"])["iterations"] == 100000
+            params_in = time.monotonic() - t0
+            cancel = k.trigger("/tuner/cancel", timeout=30.0)
+            assert cancel.success, cancel.message
+            at_cancel = max(p["iteration"] for p in progress(c)[n0:] if p["state"] == "running")
+            resp = wait_future(first, 60.0, "the cancelled tune")
+        finally:
+            k.set_parameters("tuner", {"iterations": 3})
+        summary = json.loads(resp.message)
+        assert not resp.success and summary["status"] == "cancelled", summary["message"]
+        assert summary["push"] == {"attempted": False}
+        running = [p for p in progress(c)[n0:] if p["state"] == "running"]
+        # stopped within one iteration of the cancel (the callback runs after every iteration)
+        assert max(p["iteration"] for p in running) <= at_cancel + 1
+        assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
+                   for p in running)
+        assert progress(c)[-1]["state"] == "cancelled"
+        assert [k.gains_of(j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
+        print(f"refused in {refused_in:.3f} s, parameters answered in {params_in:.3f} s, "
+              f"cancelled at iteration {at_cancel}")
 
 
-def test_tune_pushes_and_session_error_equals_predicted_cost(graph) -> None:
-    g, c, tmp = graph
-    r = trigger(c, "/tuner/tune", timeout=150.0)
-    summary = json.loads(r.message)
-    assert r.success and summary["status"] == "pushed", json.dumps(summary, indent=1)[:3000]
-    assert all(ch["passed"] for ch in summary["checks"])
-    assert {ch["check"] for ch in summary["checks"]} == {"found", "stable", "ms", "better"}
-    assert summary["plant"]["robot"] == "lle" and summary["plant"]["rate_hz"] == RATE
-    assert sorted(summary["push"]["changed"]) == ["pid_left_hip", "pid_left_knee"]
-    for j in JOINTS:
-        js = summary["joints"][j]
-        new = [js["gains"][k] for k in GAIN_KEYS]
-        assert gains_of(c, j) == new  # the PID node's parameters changed to the new gains
-        assert new != WEAK[j]
-        assert js["cost"] < js["cost_in_use"]
-        assert js["ms"] <= summary["settings"]["ms_max"]
-        assert js["evaluations"] > 0
-    # results folder: the same summary and a params YAML the PID nodes can load
-    saved = json.loads(Path(summary["results"]["summary"]).read_text())
-    assert saved["joints"] == summary["joints"]
-    params = yaml.safe_load(Path(summary["results"]["params"]).read_text())
-    for j in JOINTS:
-        block = params[f"pid_{j}"]["ros__parameters"]
-        assert [block[f"gains.{j}.{k}"] for k in GAIN_KEYS] == gains_of(c, j)
+    def test_tune_pushes_and_session_error_equals_predicted_cost(self, graph) -> None:
+        g, c, k, tmp = graph
+        r = k.trigger("/tuner/tune", timeout=150.0)
+        summary = json.loads(r.message)
+        assert r.success and summary["status"] == "pushed", json.dumps(summary, indent=1)[:3000]
+        assert all(ch["passed"] for ch in summary["checks"])
+        assert {ch["check"] for ch in summary["checks"]} == {"found", "stable", "ms", "better"}
+        assert summary["plant"]["robot"] == "lle" and summary["plant"]["rate_hz"] == RATE
+        assert sorted(summary["push"]["changed"]) == ["pid_left_hip", "pid_left_knee"]
+        for j in JOINTS:
+            js = summary["joints"][j]
+            new = [js["gains"][k] for k in GAIN_KEYS]
+            assert k.gains_of(j) == new  # the PID node's parameters changed to the new gains
+            assert new != WEAK[j]
+            assert js["cost"] < js["cost_in_use"]
+            assert js["ms"] <= summary["settings"]["ms_max"]
+            assert js["evaluations"] > 0
+        # results folder: the same summary and a params YAML the PID nodes can load
+        saved = json.loads(Path(summary["results"]["summary"]).read_text())
+        assert saved["joints"] == summary["joints"]
+        params = yaml.safe_load(Path(summary["results"]["params"]).read_text())
+        for j in JOINTS:
+            block = params[f"pid_{j}"]["ros__parameters"]
+            assert [block[f"gains.{j}.{k}"] for k in GAIN_KEYS] == k.gains_of(j)
 
-    # the session after the push: same model, rate, reference and initial state
-    g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait"})
-    assert g.wait_exit("plant_sim", 150.0) == 0
-    topic = "/exo/{}/controller_state"
-    c.wait_for(lambda: all(len(c.messages(topic.format(j))) >= N_STEPS for j in JOINTS), 30.0,
-               "the controller states of the session")
-    for j in JOINTS:
-        data = np.array([m.data for m in c.messages(topic.format(j))])
-        assert data.shape == (N_STEPS, 9)
-        np.testing.assert_allclose(data[:, 0], np.arange(N_STEPS) * DT, rtol=0, atol=1e-9)
-        iae = float(np.sum(np.abs(data[:, 3])) * DT)
-        predicted = summary["joints"][j]["cost"]
-        print(f"{j}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
-              f"in use {summary['joints'][j]['cost_in_use']:.6g}")
-        assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
+        # the session after the push: same model, rate, reference and initial state
+        g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait"})
+        assert g.wait_exit("plant_sim", 150.0) == 0
+        topic = "/exo/{}/controller_state"
+        c.wait_for(lambda: all(len(c.messages(topic.format(j))) >= N_STEPS for j in JOINTS), 30.0,
+                   "the controller states of the session")
+        for j in JOINTS:
+            data = np.array([m.data for m in c.messages(topic.format(j))])
+            assert data.shape == (N_STEPS, 9)
+            np.testing.assert_allclose(data[:, 0], np.arange(N_STEPS) * DT, rtol=0, atol=1e-9)
+            iae = float(np.sum(np.abs(data[:, 3])) * DT)
+            predicted = summary["joints"][j]["cost"]
+            print(f"{j}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
+                  f"in use {summary['joints'][j]['cost_in_use']:.6g}")
+            assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
 
 
 def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> None:
@@ -245,10 +293,11 @@ def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> No
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
             GraphClient("tuner_kill_client") as c:
         c.collect("/tuner/progress", String)
+        k = Calls(c)
         start_graph(g, tmp_path / "results", 0.0)
-        wait_graph(g, c)
-        assert all(r.successful for r in c.set_parameters("tuner", {"iterations": 30}))
-        first = trigger_async(c, "/tuner/tune")
+        wait_graph(g, c, k)
+        assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 30}))
+        first = k.trigger_async("/tuner/tune")
         c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)), 120.0,
                    "the tuning to start")
         g["pid_left_knee"].proc.kill()  # SIGKILL: no goodbye on DDS
@@ -261,5 +310,5 @@ def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> No
         assert "pid_left_knee" in summary["message"]
         # the node already changed (if any) was restored: the left hip keeps its gains
         assert summary["push"]["restore_failed"] == {}
-        assert gains_of(c, "left_hip") == WEAK["left_hip"]
+        assert k.gains_of("left_hip") == WEAK["left_hip"]
         print(summary["message"])
