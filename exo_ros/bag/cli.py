@@ -2,7 +2,7 @@
 
 Commands::
 
-    exo-bag info BAG [--json]                 duration, start/end, topics: type, count, rate
+    exo-bag info BAG [--json] [--fast]        duration, start/end, topics: type, count, rate
     exo-bag export BAG -o DIR [--topic T ...] one CSV per topic, flattened fields
     exo-bag metrics BAG [--json]              RMSE, IAE, ME, AE, overshoot, settling per joint
     exo-bag report BAG -o DIR [--format md|html]
@@ -74,10 +74,6 @@ def info_text(s: BagSummary) -> str:
     for t in d["topics"]:
         lines.append(f"  {t['name']:<{width}}  {t['type']:<36} count {t['count']:>9}"
                      f"  rate {t['rate_hz']:10.2f} Hz")
-    if s.truncated:
-        lines.append("WARNING: truncated (no summary): "
-                     + ", ".join(Path(f).name for f in s.truncated)
-                     + " -- run 'exo-bag reindex' to repair")
     return "\n".join(lines)
 
 
@@ -86,8 +82,16 @@ def _jsonable(v: float) -> float | None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    s = Bag(args.bag).summary()
+    bag = Bag(args.bag)
+    s = bag.summary()
     print(json.dumps(info_dict(s), indent=2) if args.json else info_text(s))
+    if s.truncated:
+        raise BagReadError(
+            "truncated (no summary, recording interrupted): "
+            + ", ".join(str(f) for f in s.truncated) + "; run 'exo-bag reindex' to repair it"
+        )
+    if not args.fast:
+        bag.verify()
     return EXIT_OK
 
 
@@ -148,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="summary of a bag")
     p.add_argument("bag")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--fast", action="store_true",
+                   help="trust the summaries; do not decompress and CRC-check every chunk")
     p.set_defaults(func=cmd_info)
     p = sub.add_parser("export", help="topics to CSV")
     p.add_argument("bag")
@@ -183,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("exo-bag: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - never a traceback for the user
+        print(f"exo-bag: error: unexpected {exc.__class__.__name__}: {exc}", file=sys.stderr)
     return EXIT_ERROR
 
 

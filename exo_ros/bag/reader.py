@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import re
 import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -154,8 +152,7 @@ def iter_records(path: Path, strict: bool = True) -> Iterator[Any]:
                 if isinstance(record, Footer):
                     saw_footer = True
                 yield record
-        except (McapError, EOFError, struct.error, zlib.error, ValueError, OSError,
-                MemoryError, KeyError) as exc:
+        except Exception as exc:  # noqa: BLE001 - every parse failure is a bad file
             if saw_footer:
                 return
             at = fh.tell()
@@ -259,7 +256,7 @@ class Bag:
         try:
             with open(path, "rb") as fh:
                 summary = make_reader(fh).get_summary()
-        except (McapError, EOFError, struct.error, zlib.error, ValueError, OSError):
+        except Exception:  # noqa: BLE001 - no usable summary: scan the file instead
             summary = None
         if summary is not None and summary.statistics is not None:
             topics: dict[str, TopicSummary] = {}
@@ -297,6 +294,21 @@ class Bag:
                 t.first_ns = rec.log_time if t.first_ns is None else min(t.first_ns, rec.log_time)
                 t.last_ns = rec.log_time if t.last_ns is None else max(t.last_ns, rec.log_time)
         return topics
+
+    def verify(self) -> int:
+        """Read every record of every file (chunks decompressed, CRCs checked).
+
+        Returns
+        -------
+        int
+            Number of messages.
+
+        Raises
+        ------
+        BagReadError
+            At the first truncated or corrupt place.
+        """
+        return sum(1 for _ in self.messages())
 
     # -- messages -------------------------------------------------------------------------
     def messages(self, topics: Iterable[str] | None = None,
