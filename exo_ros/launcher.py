@@ -34,6 +34,7 @@ Graph config format (see ``exo_ros/config/*.yaml`` for the ready ones)::
         remappings: {/from: /to}                 # optional
         required: true                           # default true: its death stops the graph
         enabled: true                            # default true
+        sigint_timeout: 20                       # optional: s to stop after SIGINT
     recorder:                                    # optional: the node `--record` adds
       parameters: {...}
 
@@ -106,6 +107,7 @@ _NODE_KEYS = (
     "remappings",
     "required",
     "enabled",
+    "sigint_timeout",
 )
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _PARAM_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -142,6 +144,9 @@ class NodeSpec:
         If the node exits on its own, the launcher shuts the graph down.
     arguments : tuple of str
         Non-ROS command-line arguments, placed before ``--ros-args``.
+    sigint_timeout : float or None
+        Seconds this node may take to stop after SIGINT (None: the launcher's
+        ``--sigint-timeout``); the graph waits for the largest one before SIGTERM.
     """
 
     name: str
@@ -151,6 +156,7 @@ class NodeSpec:
     remappings: tuple[tuple[str, str], ...] = ()
     required: bool = True
     arguments: tuple[str, ...] = ()
+    sigint_timeout: float | None = None
 
 
 @dataclass(frozen=True)
@@ -465,7 +471,18 @@ def _parse_node(
         raise ConfigError(
             f"{field_name}.arguments", "must not contain --ros-args (use parameters/remappings)"
         )
+    sigint_timeout = raw.get("sigint_timeout")
+    if sigint_timeout is not None and (
+        isinstance(sigint_timeout, bool)
+        or not isinstance(sigint_timeout, int | float)
+        or not 0 <= sigint_timeout <= 3600
+    ):
+        raise ConfigError(
+            f"{field_name}.sigint_timeout",
+            f"= {sigint_timeout!r} is outside the allowed range [0, 3600] s",
+        )
     return NodeSpec(
+        sigint_timeout=None if sigint_timeout is None else float(sigint_timeout),
         arguments=tuple(str(a) for a in arguments),
         name=name,
         executable=executable,
@@ -631,7 +648,7 @@ def load_config(name_or_path: str | os.PathLike[str], overrides: Iterable[str] =
 def format_param_value(value: ParamValue) -> str:
     """Format a parameter value for ``-p name:=value`` (rcl parses it as YAML).
 
-    Floats always carry a decimal point or an exponent (so ``1000.0`` stays a double);
+    Floats always carry a decimal point (``1000.0``, ``1.0e-05``), so they stay doubles;
     strings that YAML would read as another type are quoted.
 
     Parameters
@@ -647,8 +664,11 @@ def format_param_value(value: ParamValue) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
-        text = repr(value)
-        return text if any(c in text for c in ".en") else text + ".0"
+        text = repr(value)  # shortest repr that round-trips, e.g. 0.1, 1e-05, 1e+16
+        mantissa, e, exponent = text.partition("e")
+        if "." not in mantissa and "n" not in mantissa:  # not inf/nan (refused earlier)
+            mantissa += ".0"  # YAML 1.1 needs the dot, or "1e-05" reads as a string
+        return mantissa + e + exponent
     if isinstance(value, str):
         try:
             plain = yaml.safe_load(value) == value and "\n" not in value
@@ -907,6 +927,13 @@ class GraphRunner:
             self.log(f"{signal.Signals(sig).name} to {', '.join(alive)}")
         self._signal_children(sig)
         timeout = {1: self.sigint_timeout, 2: self.sigterm_timeout, 3: 2.0}[self._stage]
+        if self._stage == 1:  # a node may ask for longer (e.g. a recorder finishing its bag)
+            own = [
+                c.spec.sigint_timeout
+                for c in self.children
+                if c.proc.poll() is None and c.spec.sigint_timeout is not None
+            ]
+            timeout = max([timeout, *own])
         self._stage_deadline = time.monotonic() + timeout
 
     # -- main loop --------------------------------------------------------------------------
@@ -1121,7 +1148,7 @@ def _build_parser() -> argparse.ArgumentParser:
             "Sections: description, global (parameters for every node: robot, rate_hz, mode,\n"
             "use_sim_time, ...), params_file (ROS parameters YAML, e.g. the gains exo-tune\n"
             "writes), nodes (<name>: {executable, arguments, parameters, params_file, remappings,\n"
-            "required, enabled}), recorder (the node --record adds).\n"
+            "required, enabled, sigint_timeout}), recorder (the node --record adds).\n"
             "\n"
             "exit status: 0 clean; 1 a node failed to start or died before the shutdown;\n"
             "2 bad command line or malformed config.\n"

@@ -232,7 +232,7 @@ def test_format_param_value_round_trips_through_yaml(value: object) -> None:
 
 @pytest.mark.parametrize(
     ("value", "text"),
-    [(1000.0, "1000.0"), (1e-05, "1e-05"), (True, "true"), ("lle", "lle"), ("true", "'true'"),
+    [(1000.0, "1000.0"), (1e-05, "1.0e-05"), (True, "true"), ("lle", "lle"), ("true", "'true'"),
      ("10", "'10'"), ("", "''"), ("a b", "a b"), ("x: y", "'x: y'"), ([1, 2], "[1, 2]"),
      (["a", "b"], "[a, b]")],
 )  # fmt: skip
@@ -300,6 +300,8 @@ BAD_CONFIGS = [
      "nodes.plant_sim.arguments = '-x' must be a list of strings"),
     ("ros args in arguments", lambda d: d["nodes"].update(plant_sim={"arguments": ["--ros-args"]}),
      "nodes.plant_sim.arguments must not contain --ros-args"),
+    ("bad sigint_timeout", lambda d: d["nodes"].update(plant_sim={"sigint_timeout": -1}),
+     "nodes.plant_sim.sigint_timeout = -1 is outside the allowed range \\[0, 3600\\] s"),
     ("all disabled", lambda d: d.update(nodes={"plant_sim": {"enabled": False}}),
      "nodes has no enabled node"),
     ("not a mapping", lambda d: d.clear(), "nodes must be a non-empty mapping"),
@@ -397,6 +399,7 @@ DUMMY = textwrap.dedent(
             name = args[i + 1].split(":=")[1]
     def on_signal(sig, _frame):
         print(f"{{name}} got {{signal.Signals(sig).name}}", flush=True)
+        time.sleep(float(params.get("linger", "0")))
         if params.get("ignore", "") != "true":
             sys.exit(0)
     signal.signal(signal.SIGINT, on_signal)
@@ -546,6 +549,18 @@ def test_stubborn_node_gets_sigterm_then_sigkill(tmp_path, dummy_bin, launch) ->
     assert "--duration 1.5 s elapsed" in err
     assert "SIGKILL to plant_sim" in err and "killed by SIGKILL" in err
     assert not any(_alive(p) for p in _pids(out))
+
+
+def test_node_sigint_timeout_extends_the_wait(tmp_path, dummy_bin, launch) -> None:
+    cfg = _write_config(
+        tmp_path,
+        {"recorder": {"sigint_timeout": 5, "parameters": {"linger": 1.5}}, "plant_sim": None},
+    )
+    lh = launch(str(cfg), "--bin-dir", str(dummy_bin), "--duration", "1", "--sigint-timeout", "0.3")
+    assert lh.wait(timeout=20) == 0
+    out, err = lh.text()
+    assert "recorder got SIGINT" in out and "SIGTERM" not in out + err
+    assert "node 'recorder' stopped (exit code 0)" in err
 
 
 def test_second_ctrl_c_escalates_at_once(tmp_path, dummy_bin, launch) -> None:

@@ -36,6 +36,7 @@ nodes:
 
 recorder:
   required: false
+  sigint_timeout: 20   # finishing the bag (drain, summary, metadata.yaml) may take a while
   parameters:
     output_dir: bags
     time_source: sim   # lockstep: log time = sim time (use auto or wall in real time)
