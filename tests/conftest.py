@@ -18,6 +18,10 @@ At import time (before any test module imports ``rclpy``) this conftest exports 
 
 The fixture :func:`ros_env` returns a copy of the environment for ``subprocess`` calls;
 :func:`ros_domain_id` returns the claimed id.
+
+Safety net: at the end of the session, any process that a test started and left running
+(a direct child of the pytest process) gets SIGTERM, then SIGKILL, and is reported, so that
+a failed DDS test does not leave nodes behind on the shared machine.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ from __future__ import annotations
 import fcntl
 import os
 import random
+import signal
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -136,3 +142,57 @@ def ros_env() -> Iterator[dict[str, str]]:
         A fresh copy of ``os.environ`` (with the isolation variables) that a test may modify.
     """
     yield dict(os.environ)
+
+
+def _leftover_children() -> dict[int, str]:
+    """Live direct children of this process, ``{pid: command line}`` (Linux ``/proc``)."""
+    me = os.getpid()
+    found: dict[int, str] = {}
+    for entry in Path("/proc").iterdir() if Path("/proc").is_dir() else ():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            fields = stat.rsplit(")", 1)[1].split()
+            state, ppid = fields[0], int(fields[1])
+            if ppid != me or state == "Z":
+                continue
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, IndexError, ValueError):
+            continue
+        if "multiprocessing" in cmd:  # e.g. the resource tracker, which exits by itself
+            continue
+        found[int(entry.name)] = cmd.strip()
+    return found
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Stop (by pid) the processes tests left running, and say which they were."""
+    leftovers = _leftover_children()
+    if not leftovers:
+        return
+    for sig, wait in ((signal.SIGTERM, 3.0), (signal.SIGKILL, 2.0)):
+        alive = [p for p in _leftover_children() if p in leftovers]  # still our children
+        for pid in alive:
+            try:
+                if os.getpgid(pid) == pid:  # own process group (start_new_session): the
+                    os.killpg(pid, sig)  # whole group, grandchildren included
+                else:
+                    os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline and any(p in _leftover_children() for p in alive):
+            time.sleep(0.05)
+    for pid in leftovers:  # reap, so no zombie is left either
+        try:
+            os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            pass
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    lines = [f"  pid {pid}: {cmd[:200]}" for pid, cmd in sorted(leftovers.items())]
+    message = "tests left these processes running; conftest stopped them:\n" + "\n".join(lines)
+    if reporter is not None:
+        reporter.write_line(message, yellow=True)
+    else:
+        print(message, file=sys.stderr)
