@@ -1,0 +1,295 @@
+"""Shared helpers of the graph nodes: start-up, parameters, diagnostics, guarded callbacks.
+
+Every node is a thin ``rclpy.node.Node`` over ``exo_sim`` code. :func:`run_node` is the
+``main`` of every node: it parses ``--ros-args`` (``-p name:=value``, ``--params-file``),
+builds the node, spins it with a fast executor and shuts down cleanly on SIGINT/SIGTERM
+(rclpy's signal handlers shut the context down, which wakes the executor).
+
+Exit codes: 0 normal end (or signal), 2 bad configuration (``ConfigError``, message on
+stderr and in the log), 1 unexpected error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+
+from exo_msgs_py import convert, qos, topics
+from exo_sim.errors import ConfigError
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_CONFIG = 2
+
+#: A message hook: returns the (possibly transformed) value to use, or None to drop the
+#: message; raising ``ConfigError`` also drops it (counted and logged, throttled).
+Validator = Callable[[Any], Any | None]
+
+
+class ExoNode(Node):
+    """Base class of the graph nodes.
+
+    Adds: ``done`` (a Future the node completes to end :func:`run_node` with
+    ``exit_code``), declared-parameter helpers, guarded subscriptions, a 1 Hz wall-clock
+    diagnostics publisher, and an ``on_shutdown`` hook.
+    """
+
+    def __init__(self, name: str, **kw: Any) -> None:
+        super().__init__(name, **kw)
+        self.done: Future = Future()
+        self.exit_code = EXIT_OK
+        self.dropped: dict[str, int] = {}
+        self._diag_pub = None
+        self._diag_timer = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+    # -- parameters ---------------------------------------------------------------------
+    def param(self, name: str, default: Any, description: str = "", read_only: bool = False):
+        """Declare ``name`` with ``default`` (type from the default) and return its value."""
+        desc = ParameterDescriptor(description=description, read_only=read_only)
+        return self.declare_parameter(name, default, desc).value
+
+    def param_choice(self, name: str, default: str, choices: Sequence[str], description=""):
+        """Declare a string parameter and check it is one of ``choices``."""
+        value = self.param(name, default, f"{description} ({', '.join(choices)})")
+        if value not in choices:
+            raise ConfigError(name, f"= {value!r} is not one of {', '.join(choices)}")
+        return value
+
+    def param_float(
+        self, name: str, default: float, lo: float, hi: float, description: str = ""
+    ) -> float:
+        """Declare a double parameter and check ``lo <= value <= hi`` (finite)."""
+        value = self.param(name, float(default), f"{description} [{lo:g}, {hi:g}]")
+        from exo_sim.errors import check_range
+
+        return float(check_range(name, value, lo, hi))
+
+    def param_rate(self) -> float:
+        """Declare ``rate_hz`` (default 1000, range (0, 20000])."""
+        rate = self.param(topics.PARAM_RATE_HZ, topics.DEFAULT_RATE_HZ, "control rate, Hz")
+        rate = float(rate)
+        if not (0.0 < rate <= 20000.0):
+            raise ConfigError("rate_hz", f"= {rate} is outside the allowed range (0, 20000]")
+        return rate
+
+    # -- message hooks --------------------------------------------------------------------
+    def guarded(self, topic: str, validate: Validator, handle: Callable[[Any], None]):
+        """Return a subscription callback ``msg -> handle(validate(msg))``.
+
+        A ``ConfigError`` from ``validate`` (or a None result) drops the message: it is
+        counted in ``dropped[topic]`` and logged at most every 2 s. Nothing a peer sends can
+        crash the node.
+        """
+        self.dropped.setdefault(topic, 0)
+        logger = self.get_logger()
+
+        def cb(msg: Any) -> None:
+            try:
+                value = validate(msg)
+            except ConfigError as exc:
+                self.dropped[topic] += 1
+                logger.warning(f"dropped a message on {topic}: {exc}", throttle_duration_sec=2.0)
+                return
+            if value is None:
+                self.dropped[topic] += 1
+                return
+            handle(value)
+
+        return cb
+
+    # -- diagnostics ---------------------------------------------------------------------
+    def start_diagnostics(
+        self, make_status: Callable[[], Iterable[DiagnosticStatus]], period_s: float = 1.0
+    ) -> None:
+        """Publish ``make_status()`` on ``/diagnostics`` every ``period_s`` of wall time."""
+        self._diag_pub = self.create_publisher(
+            convert.DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS
+        )
+
+        def tick() -> None:
+            try:
+                statuses = list(make_status())
+            except Exception as exc:  # a diagnostics bug must not stop control
+                statuses = [
+                    convert.diagnostic_status(
+                        self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
+                    )
+                ]
+            self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
+
+        self._diag_timer = self.create_timer(period_s, tick, clock=self._steady)
+
+    def status(self, level: int, message: str, values: Mapping[str, object]) -> DiagnosticStatus:
+        """Return a status named ``<node name>`` (helper for ``make_status``)."""
+        return convert.diagnostic_status(self.get_name(), level, message, values, self.get_name())
+
+    # -- ending ---------------------------------------------------------------------------
+    def finish(self, code: int = EXIT_OK) -> None:
+        """End :func:`run_node` with exit code ``code``."""
+        self.exit_code = code
+        if not self.done.done():
+            self.done.set_result(code)
+
+    def on_shutdown(self) -> None:
+        """Called once by :func:`run_node` before the node is destroyed (override)."""
+
+
+def reject(reason: str) -> SetParametersResult:
+    """Return a failed ``SetParametersResult`` with ``reason``."""
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accept() -> SetParametersResult:
+    """Return a successful ``SetParametersResult``."""
+    return SetParametersResult(successful=True)
+
+
+def parse_cli(args: Sequence[str] | None, prog: str, description: str) -> argparse.Namespace:
+    """Parse the non-ROS arguments (``--executor events|single``); ROS args are left out."""
+    argv = list(sys.argv if args is None else args)
+    non_ros = rclpy.utilities.remove_ros_args(argv)[1:]
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    p.add_argument(
+        "--executor",
+        choices=("events", "single"),
+        default="events",
+        help="rclpy executor: the C++ EventsExecutor (default, fast) or SingleThreadedExecutor",
+    )
+    return p.parse_args(non_ros)
+
+
+def make_executor(kind: str, context=None):
+    """Return an ``EventsExecutor`` (``kind='events'``) or a ``SingleThreadedExecutor``."""
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor(context=context)
+        except (ImportError, AttributeError):
+            pass
+    return SingleThreadedExecutor(context=context)
+
+
+def run_node(
+    factory: Callable[[], ExoNode],
+    args: Sequence[str] | None,
+    prog: str,
+    description: str = "",
+) -> int:
+    """Build and spin one node; return its exit code (the ``main`` of every node).
+
+    Parameters
+    ----------
+    factory : callable
+        Builds the node (after ``rclpy.init``); may raise ``ConfigError`` for bad parameters.
+    args : sequence of str or None
+        Command line (``sys.argv`` when None), with ``--ros-args`` handled by rclpy.
+    prog, description : str
+        For ``--help``.
+    """
+    argv = list(sys.argv if args is None else args)
+    if args is not None and (not argv or argv[0].startswith("-")):
+        argv = [prog, *argv]
+    opts = parse_cli(argv, prog, description)
+    rclpy.init(args=argv)
+    node = None
+    code = EXIT_OK
+    try:
+        try:
+            node = factory()
+        except ConfigError as exc:
+            print(f"[{prog}] configuration error: {exc}", file=sys.stderr, flush=True)
+            rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
+            return EXIT_CONFIG
+        executor = make_executor(opts.executor)
+        executor.add_node(node)
+        try:
+            # EventsExecutor (rclpy 9.1) never returns from spin_until_future_complete
+            # without a timeout: spin in bounded slices.
+            while not node.done.done() and rclpy.ok():
+                executor.spin_until_future_complete(node.done, timeout_sec=0.5)
+            code = node.exit_code
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = EXIT_OK
+        finally:
+            try:
+                executor.shutdown(timeout_sec=1.0)
+            except Exception:  # noqa: BLE001 - best effort at exit
+                pass
+    finally:
+        if node is not None:
+            try:
+                node.on_shutdown()
+            finally:
+                node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code
+
+
+def make_plant(robot: str):
+    """Return ``exo_sim.plants.make_plant(robot)`` (the one plant factory)."""
+    try:
+        from exo_sim.plants import make_plant as factory
+    except ImportError:  # TEMPORARY until exo_sim.plants.make_plant lands
+        from exo_sim.plants.lle import LLE
+
+        if robot != "lle":
+            raise
+        return LLE()
+    return factory(robot)
+
+
+def plant_stepper(plant) -> Callable[[Any, Any, float], Any]:
+    """Return ``plant.step``, or the same RK4 kernel through a jitted trampoline.
+
+    TEMPORARY performance shim: ``Plant.step`` called from Python currently dispatches
+    ``exo_sim._kernels.rk4_step`` with a ``literally(kind)`` argument, which costs ~0.5 s
+    per call. The trampoline calls the very same kernel with the same arguments (same
+    numerics, bit for bit), with ``kind`` frozen as a compile-time constant. Used only when
+    ``plant.step`` is measured slower than 2 ms.
+    """
+    import numpy as np
+
+    x0 = plant.initial_state()
+    u0 = np.zeros(plant.n_joints)
+    plant.step(x0, u0, 1e-3)  # compile / load cache
+    t = time.perf_counter()
+    plant.step(x0, u0, 1e-3)
+    if time.perf_counter() - t < 2e-3:
+        return plant.step
+    from numba import njit
+
+    from exo_sim import _kernels as K
+
+    kind = int(plant.kind)
+    params = plant.params
+    substeps = int(plant.substeps)
+    u_max = np.asarray(plant.u_max, dtype=float)
+    n = int(plant.n_states)
+
+    @njit
+    def _step(x, u, dt):  # pragma: no cover - jitted
+        us = np.empty_like(u)
+        K.saturate(u, u_max, us)
+        w = np.empty((5, n, 1))
+        K.rk4_step(kind, x, us, params, dt, substeps, w[0], w[1], w[2], w[3], w[4])
+
+    def step(x, u, dt):
+        xs = np.array(x, dtype=float).reshape(-1, 1)
+        _step(xs, np.asarray(u, dtype=float).reshape(-1, 1), float(dt))
+        return xs[:, 0]
+
+    return step

@@ -1,0 +1,316 @@
+"""``pid_controller``: one joint's 2-DOF PID, one process per joint.
+
+A thin ROS layer over :class:`exo_sim.pid.PIDController` (the same numba kernel the offline
+closed loop runs). The node is selected by the ``joint`` parameter and named
+``pid_<joint>`` by default.
+
+Parameters
+----------
+robot : str
+    ``lle`` | ``rax1`` | ``rax1_linear`` (default ``lle``); gives the joint list and limits.
+joint : str
+    Joint to control (required).
+rate_hz : float
+    Control rate, must equal the plant's (default 1000).
+mode : str
+    ``lockstep`` (answer a state only with the reference of the same stamp) or ``realtime``
+    (answer every state at once, with the latest reference).
+gains.<joint>.kp | ki | kd | b | c | n : float
+    ``[Kp, Ki, Kd, b, c, N]`` of ``u = Kp(b r − y) + Ki/s e + Kd N s/(s+N)(c r − y)``,
+    within :data:`exo_sim.pid.GAIN_BOUNDS`. Updates are validated and applied bumplessly.
+u_min, u_max : float
+    Output limits (default ∓ the joint's input limit).
+anti_windup : str
+    ``clamping`` | ``back_calculation`` | ``none``.
+tt : float
+    Back-calculation tracking time, s (0 = √(Ti·Td)).
+controller_state_every : int
+    Publish ``controller_state`` every n-th step (default 1).
+
+Parameter files: ``pid_<joint>: {ros__parameters: {...}}`` or ``/**: {ros__parameters: ...}``
+(``--ros-args --params-file FILE``), as ``exo-tune`` writes them.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from array import array
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from exo_msgs_py import convert, qos, topics
+from exo_ros.nodes.common import ExoNode, accept, make_plant, reject, run_node
+from exo_sim.errors import ConfigError
+from exo_sim.pid import ANTI_WINDUP, GAIN_NAMES, PIDConfig, PIDController, validate_gains
+
+#: Gains used when no parameter is given (a pure P = 0 controller would do nothing; these
+#: are only placeholders — real gains come from the params YAML).
+DEFAULT_GAINS = {"kp": 0.0, "ki": 0.0, "kd": 0.0, "b": 1.0, "c": 1.0, "n": 100.0}
+READ_ONLY = ("robot", "joint", "rate_hz", "mode")
+
+
+def _node_name_from_args(args: Sequence[str] | None) -> str:
+    """``pid_<joint>`` from ``-p joint:=<joint>`` in ``args`` (else ``pid_controller``)."""
+    argv = list(sys.argv if args is None else args)
+    for i, a in enumerate(argv[:-1]):
+        if a == "-p" and argv[i + 1].startswith("joint:="):
+            joint = argv[i + 1].split(":=", 1)[1].strip().strip("'\"")
+            if joint in topics.ALL_JOINTS:
+                return topics.pid_node_name(joint)
+    return "pid_controller"
+
+
+class PIDControllerNode(ExoNode):
+    """One joint's PID node (see the module docstring for the parameters)."""
+
+    def __init__(self, node_name: str = "pid_controller") -> None:
+        super().__init__(node_name)
+        self.robot = self.param_choice(
+            "robot",
+            "lle",
+            topics.NODE_ROBOTS,
+            "robot model",
+        )
+        joints = topics.joint_names(self.robot)
+        self.joint = self.param("joint", "", "joint to control (required)", read_only=True)
+        if self.joint not in joints:
+            raise ConfigError(
+                "joint", f"= {self.joint!r} is not one of {', '.join(joints)} (robot {self.robot})"
+            )
+        self.rate_hz = self.param_rate()
+        self.dt = 1.0 / self.rate_hz
+        self.mode = self.param_choice("mode", "lockstep", topics.MODES, "stepping mode")
+        lim = make_plant(self.robot).limits[joints.index(self.joint)]
+        self.gain_params = {g: topics.gain_param(self.joint, g) for g in GAIN_NAMES}
+        gains = [self._num_param(self.gain_params[g], DEFAULT_GAINS[g]) for g in GAIN_NAMES]
+        u_min = self._num_param("u_min", -float(lim.u_max), "output lower limit")
+        u_max = self._num_param("u_max", float(lim.u_max), "output upper limit")
+        aw = self.param_choice("anti_windup", "clamping", ANTI_WINDUP, "anti-windup")
+        tt = self._num_param("tt", 0.0, "back-calculation tracking time, s (0 = auto)")
+        self.state_every = int(self.param("controller_state_every", 1, "state decimation"))
+        if self.state_every < 1:
+            raise ConfigError("controller_state_every", f"= {self.state_every} must be >= 1")
+        self.gains = validate_gains(gains, self.joint)
+        self.config = PIDConfig(u_min, u_max, aw, tt)
+        self.ctrl = PIDController(self.gains, self.dt, self.config, self.joint)
+        if not np.any(self.gains[:3]):
+            self.get_logger().warning(
+                f"gains.{self.joint}.kp/ki/kd are all 0: the output stays 0 (pass a params file)"
+            )
+
+        self.started = False
+        self.refs: dict[int, float] = {}
+        self.latest_ref: float | None = None
+        self.pending: tuple[int, float] | None = None
+        self.last_stamp: int | None = None
+        self.steps = 0
+        self.saturated_steps = 0
+        self.cmd_msg = JointState()
+        self.state_msg = Float64MultiArray()
+        convert.controller_state([0.0] * len(convert.CONTROLLER_STATE_FIELDS), self.state_msg)
+        self._joint_idx: int | None = None
+        self._names: list[str] | None = None
+
+        self.pub_cmd = self.create_publisher(
+            JointState, topics.command_topic(self.joint), qos.DATA_QOS
+        )
+        self.pub_state = self.create_publisher(
+            Float64MultiArray, topics.controller_state_topic(self.joint), qos.DATA_QOS
+        )
+        self.create_subscription(
+            JointTrajectory,
+            topics.REFERENCE,
+            self.guarded(topics.REFERENCE, self.validate_reference, self.on_reference),
+            qos.DATA_QOS,
+        )
+        self.create_subscription(
+            JointState,
+            topics.JOINT_STATES,
+            self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
+            qos.DATA_QOS,
+        )
+        self.add_on_set_parameters_callback(self.check_parameters)
+        self.add_post_set_parameters_callback(self.apply_parameters)
+        self.start_diagnostics(self.make_status)
+        self.get_logger().info(
+            f"{self.joint}: gains {dict(zip(GAIN_NAMES, self.gains.tolist(), strict=True))}, "
+            f"u in [{u_min:g}, {u_max:g}], anti_windup {aw}, {self.rate_hz:g} Hz, {self.mode}"
+        )
+
+    def _num_param(self, name: str, default: float, description: str = "") -> float:
+        """Declare a numeric parameter (int accepted) and return it as a finite float."""
+        desc = ParameterDescriptor(description=description, dynamic_typing=True)
+        value = self.declare_parameter(name, float(default), desc).value
+        return _as_float(name, value)
+
+    # -- parameters -----------------------------------------------------------------------
+    def _candidate(self, params: list[Parameter]) -> tuple[np.ndarray, PIDConfig]:
+        """Gains and config that would be in use after ``params``; raise ``ConfigError``."""
+        by_name = {p.name: p.value for p in params}
+        for name in READ_ONLY:
+            if name in by_name and by_name[name] != self.get_parameter(name).value:
+                raise ConfigError(name, "is read-only (restart the node to change it)")
+        gains = self.gains.copy()
+        for i, g in enumerate(GAIN_NAMES):
+            pname = self.gain_params[g]
+            if pname in by_name:
+                gains[i] = _as_float(pname, by_name[pname])
+        gains = validate_gains(gains, self.joint)
+        cfg = self.config
+        u_min = _as_float("u_min", by_name["u_min"]) if "u_min" in by_name else cfg.u_min
+        u_max = _as_float("u_max", by_name["u_max"]) if "u_max" in by_name else cfg.u_max
+        tt = _as_float("tt", by_name["tt"]) if "tt" in by_name else cfg.Tt
+        aw = by_name.get("anti_windup", cfg.anti_windup)
+        if "anti_windup" in by_name and aw not in ANTI_WINDUP:
+            raise ConfigError("anti_windup", f"= {aw!r} is not one of {', '.join(ANTI_WINDUP)}")
+        if "controller_state_every" in by_name:
+            v = by_name["controller_state_every"]
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError("controller_state_every", f"= {v!r} must be an integer >= 1")
+        return gains, PIDConfig(u_min, u_max, aw, tt)
+
+    def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a parameter update: reject with the reason, or accept."""
+        try:
+            self._candidate(params)
+        except ConfigError as exc:
+            return reject(str(exc))
+        return accept()
+
+    def apply_parameters(self, params: list[Parameter]) -> None:
+        """Apply an accepted update: gains bumplessly, limits at once."""
+        gains, cfg = self._candidate(params)
+        if not np.array_equal(gains, self.gains):
+            self.ctrl.set_gains(gains)
+            self.gains = gains
+        if cfg != self.config:
+            self.ctrl.config = cfg
+            self.ctrl._cfg[:] = cfg.as_array()
+            self.config = cfg
+        for p in params:
+            if p.name == "controller_state_every":
+                self.state_every = int(p.value)
+        self.get_logger().info(
+            "parameters updated: " + ", ".join(f"{p.name} = {p.value}" for p in params)
+        )
+
+    # -- message hooks (one per incoming topic; a safety/validation hook goes here) ---------
+    def validate_state(self, msg: JointState) -> tuple[int, float] | None:
+        """Return ``(stamp_ns, y)`` for this joint, or raise ``ConfigError`` to drop."""
+        names = msg.name
+        if self._names is None or names != self._names:
+            if self.joint not in names:
+                raise ConfigError("joint_states.name", f"= {list(names)} lacks {self.joint!r}")
+            self._names = list(names)
+            self._joint_idx = self._names.index(self.joint)
+        if len(msg.position) != len(names):
+            raise ConfigError(
+                "joint_states.position", f"has {len(msg.position)} values, expected {len(names)}"
+            )
+        y = msg.position[self._joint_idx]
+        if not math.isfinite(y):
+            raise ConfigError("joint_states.position", f"[{self.joint}] = {y} must be finite")
+        return convert.time_to_ns(msg.header.stamp), y
+
+    def validate_reference(self, msg: JointTrajectory) -> tuple[int, float] | None:
+        """Return ``(stamp_ns, r)`` for this joint, or raise ``ConfigError`` to drop."""
+        names = msg.joint_names
+        if self.joint not in names:
+            raise ConfigError("reference.joint_names", f"= {list(names)} lacks {self.joint!r}")
+        if not msg.points or len(msg.points[0].positions) != len(names):
+            raise ConfigError("reference.points", "must hold one point with one position per joint")
+        r = msg.points[0].positions[names.index(self.joint)]
+        if not math.isfinite(r):
+            raise ConfigError("reference.positions", f"[{self.joint}] = {r} must be finite")
+        return convert.time_to_ns(msg.header.stamp), r
+
+    def on_reference(self, value: tuple[int, float]) -> None:
+        """Store a reference; answer a pending state of the same stamp."""
+        stamp, r = value
+        self.refs[stamp] = r
+        self.latest_ref = r
+        if len(self.refs) > 4 * qos.DATA_DEPTH:
+            for s in sorted(self.refs)[: len(self.refs) - 2 * qos.DATA_DEPTH]:
+                del self.refs[s]
+        if self.pending is not None and self.pending[0] == stamp:
+            t_ns, y = self.pending
+            self.pending = None
+            self.compute(t_ns, y, r)
+
+    def on_state(self, value: tuple[int, float]) -> None:
+        """Answer a state: at once (real time) or when its reference is there (lockstep)."""
+        stamp, y = value
+        if stamp == self.last_stamp:  # repeated state: re-send the same command, no step
+            self.pub_cmd.publish(self.cmd_msg)
+            return
+        r = self.refs.get(stamp)
+        if r is None and self.mode == "realtime":
+            r = self.latest_ref
+        if r is None:
+            self.pending = (stamp, y)
+            return
+        self.compute(stamp, y, r)
+
+    def compute(self, stamp: int, y: float, r: float) -> None:
+        """One PID step; publish the command (stamped like the state) and the state."""
+        if not self.started:
+            self.ctrl.reset(y)
+            self.started = True
+        out = self.ctrl.step(r, y)
+        convert.command(self.joint, stamp, out.u, self.cmd_msg)
+        self.pub_cmd.publish(self.cmd_msg)
+        self.last_stamp = stamp
+        self.steps += 1
+        self.saturated_steps += out.saturated
+        if self.steps % self.state_every == 0:
+            self.state_msg.data = array(
+                "d",
+                (stamp * 1e-9, r, y, out.error, out.p, out.i, out.d, out.u, float(out.saturated)),
+            )
+            self.pub_state.publish(self.state_msg)
+        for s in [s for s in self.refs if s <= stamp]:
+            del self.refs[s]
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def make_status(self):
+        """Diagnostics: gains and limits in use, step counts."""
+        gains = self.ctrl.gains.as_array().tolist()
+        values: dict[str, Any] = dict(zip(GAIN_NAMES, gains, strict=True))
+        values.update(
+            joint=self.joint,
+            u_min=self.config.u_min,
+            u_max=self.config.u_max,
+            anti_windup=self.config.anti_windup,
+            steps=self.steps,
+            saturated_steps=self.saturated_steps,
+            dropped_messages=sum(self.dropped.values()),
+        )
+        msg = "running" if self.steps else "waiting for state and reference"
+        return [self.status(convert.LEVEL_OK, msg, values)]
+
+
+def _as_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, f"= {value!r} must be a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(name, f"= {v} must be finite (no NaN or inf)")
+    return v
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``pid_controller``."""
+    name = _node_name_from_args(args)
+    return run_node(lambda: PIDControllerNode(name), args, "pid_controller", "joint PID node")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,464 @@
+"""``plant_sim``: the exoskeleton plant simulator node (lockstep or real time).
+
+A thin ROS layer over :func:`exo_sim.plants.make_plant`: the node only moves numbers between
+messages and ``plant.step``. Lockstep protocol and topics: ``exo_msgs_py/README.md``.
+
+Parameters
+----------
+robot : str
+    ``lle`` | ``rax1`` | ``rax1_linear``.
+rate_hz : float
+    Control rate (default 1000).
+mode : str
+    ``lockstep`` (default; deterministic, publishes ``/clock``) or ``realtime``.
+initial_positions, initial_velocities : float[]
+    Initial joint state, rad and rad/s (default zeros); positions must lie in the ROM.
+noise_std : float
+    Standard deviation of the position sensor noise, rad (default 0).
+noise_seed : int
+    Seed of the noise generator (default 0; the run stays deterministic).
+encoder_resolution : float
+    Quantisation step of the measured position, rad (0 = off).
+controlled_joints : str[]
+    Joints with a PID node; default every joint of ``robot``. The others get u = 0.
+duration : float
+    Sim (lockstep) or wall (real time) seconds to run, then exit 0 (0 = forever).
+trace_file : str
+    If set, write ``t, q, dq, u, y`` (and in real time the wall times of every step) to this
+    ``.npz`` at the end.
+wait_log_period : float
+    Seconds between two "waiting for ..." messages (default 2).
+spin_margin_us : float
+    Real time: busy-wait this long before each deadline instead of sleeping (default 200).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+
+from exo_msgs_py import convert, qos, topics
+from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
+from exo_sim.errors import ConfigError, check_range
+
+
+# --- pure helpers (no ROS) ---------------------------------------------------------------
+class SensorModel:
+    """Position sensor: additive Gaussian noise (seeded) then encoder quantisation.
+
+    Parameters
+    ----------
+    n : int
+        Number of joints.
+    noise_std : float
+        rad, >= 0.
+    seed : int
+        Noise seed.
+    resolution : float
+        Quantisation step, rad (0 = off).
+    """
+
+    def __init__(self, n: int, noise_std: float = 0.0, seed: int = 0, resolution: float = 0.0):
+        self.n = n
+        self.noise_std = float(check_range("noise_std", noise_std, 0.0, 1.0))
+        self.resolution = float(check_range("encoder_resolution", resolution, 0.0, 1.0))
+        self.rng = np.random.default_rng(int(seed))
+
+    def measure(self, q: np.ndarray) -> np.ndarray:
+        """Return the measured positions for true positions ``q``."""
+        y = q
+        if self.noise_std > 0.0:
+            y = y + self.rng.normal(0.0, self.noise_std, self.n)
+        if self.resolution > 0.0:
+            y = np.round(y / self.resolution) * self.resolution
+        return y
+
+
+class LockstepGate:
+    """Collects one command per controlled joint for the current step stamp."""
+
+    def __init__(self, joints: Sequence[str]):
+        self.joints = tuple(joints)
+        self.stamp: int | None = None
+        self.u: dict[str, float] = {}
+
+    def open(self, stamp: int) -> None:
+        """Start waiting for commands stamped ``stamp``."""
+        self.stamp = stamp
+        self.u.clear()
+
+    def offer(self, joint: str, stamp: int, u: float) -> bool:
+        """Store a command; return True once every joint answered the current stamp."""
+        if stamp == self.stamp and joint in self.joints:
+            self.u[joint] = u
+        return len(self.u) == len(self.joints)
+
+    def missing(self) -> list[str]:
+        """Joints that have not answered the current stamp."""
+        return [j for j in self.joints if j not in self.u]
+
+
+def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list | None:
+    """Declare a dynamically typed list parameter (unset = None); ints accepted for floats."""
+    desc = ParameterDescriptor(description=description, dynamic_typing=True)
+    value = node.declare_parameter(name, None, desc).value
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ConfigError(name, f"= {value!r} must be a list")
+    try:
+        return [kind(v) for v in value]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(name, f"= {list(value)!r} must be a list of {kind.__name__}") from exc
+
+
+# --- the node ---------------------------------------------------------------------------------
+class PlantSimNode(ExoNode):
+    """The plant simulator node (see the module docstring for the parameters)."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.PLANT_NODE)
+        self.robot = self.param_choice("robot", "lle", topics.NODE_ROBOTS, "robot model")
+        self.rate_hz = self.param_rate()
+        self.mode = self.param_choice("mode", "lockstep", topics.MODES, "stepping mode")
+        self.dt = 1.0 / self.rate_hz
+        self.dt_ns = convert.dt_ns_of_rate(self.rate_hz)
+        self.plant = make_plant(self.robot)
+        self.plant_step = plant_stepper(self.plant)
+        self.joints = tuple(self.plant.joint_names)
+        n = len(self.joints)
+
+        q0 = _list_param(self, "initial_positions", float, "initial joint positions, rad")
+        dq0 = _list_param(self, "initial_velocities", float, "initial joint velocities, rad/s")
+        for field, v in (("initial_positions", q0), ("initial_velocities", dq0)):
+            if v is not None and len(v) != n:
+                raise ConfigError(field, f"has {len(v)} values, expected {n} ({list(self.joints)})")
+        q0 = np.zeros(n) if q0 is None else np.array(q0)
+        dq0 = np.zeros(n) if dq0 is None else np.array(dq0)
+        for j, lim in enumerate(self.plant.limits):
+            check_range(f"initial_positions[{j}] ({lim.name})", q0[j], lim.q_min, lim.q_max)
+            check_range(f"initial_velocities[{j}] ({lim.name})", dq0[j], -lim.v_max, lim.v_max)
+        self.x = np.asarray(self.plant.initial_state(q0, dq0), dtype=float)
+
+        self.sensor = SensorModel(
+            n,
+            self.param("noise_std", 0.0, "position noise std, rad"),
+            self.param("noise_seed", 0, "noise seed"),
+            self.param("encoder_resolution", 0.0, "position quantisation, rad (0 = off)"),
+        )
+        ctl = _list_param(self, "controlled_joints", str, "joints with a PID node (default all)")
+        ctl = list(self.joints) if ctl is None else ctl
+        for j in ctl:
+            if j not in self.joints:
+                raise ConfigError(
+                    "controlled_joints", f"holds {j!r}, not a joint of {self.robot} {self.joints}"
+                )
+        self.controlled = tuple(j for j in self.joints if j in ctl)
+        duration = self.param_float("duration", 0.0, 0.0, 1e7, "run time, s (0 = forever)")
+        self.n_steps = int(round(duration * self.rate_hz)) if duration > 0 else 0
+        self.trace_file = self.param("trace_file", "", "npz trace written at the end")
+        self.wait_log_period = self.param_float("wait_log_period", 2.0, 0.05, 3600.0)
+        self.spin_margin = self.param_float("spin_margin_us", 200.0, 0.0, 1e5) * 1e-6
+
+        # state of the run
+        self.k = 0
+        self.u = np.zeros(n)  # last applied input (for efforts)
+        self.u_latest = np.zeros(n)
+        self.u_stamp = np.full(n, -1, dtype=np.int64)
+        self.index = {j: i for i, j in enumerate(self.joints)}
+        self.trace_t: list[int] = []
+        self.trace_q: list[np.ndarray] = []
+        self.trace_dq: list[np.ndarray] = []
+        self.trace_y: list[np.ndarray] = []
+        self.trace_u: list[np.ndarray] = []
+        self.trace_wall: list[int] = []
+        self.stale = 0
+        self.missed = 0
+        self._written = False
+
+        # ROS interfaces
+        self.state_msg = JointState()
+        self.clock_msg = ClockMsg()
+        self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos.DATA_QOS)
+        self.pub_clock = (
+            self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
+            if self.mode == "lockstep"
+            else None
+        )
+        self.gate = LockstepGate(self.controlled)
+        for j in self.controlled:
+            self.create_subscription(
+                JointState,
+                topics.command_topic(j),
+                self.guarded(
+                    topics.command_topic(j),
+                    lambda m, _j=j: self.validate_command(_j, m),
+                    lambda v, _j=j: self.on_command(_j, *v),
+                ),
+                qos.DATA_QOS,
+            )
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_progress = time.monotonic()
+        self._last_wait_log = 0.0
+        self.start_diagnostics(self.make_status)
+
+        self.get_logger().info(
+            f"{self.robot} {self.mode} at {self.rate_hz:g} Hz, joints {list(self.joints)}, "
+            f"controlled {list(self.controlled)}, "
+            + (f"{self.n_steps} steps" if self.n_steps else "no end")
+        )
+        if self.mode == "lockstep":
+            self.gate.open(0)
+            self.publish_state()
+            self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
+        else:
+            self._rt_stop = threading.Event()
+            self._rt_thread = threading.Thread(target=self.realtime_loop, daemon=True)
+            self._rt_thread.start()
+
+    # -- message hooks (one per incoming topic; a safety/validation hook goes here) --------
+    def validate_command(self, joint: str, msg: JointState) -> tuple[int, float] | None:
+        """Return ``(stamp_ns, u)`` of a command, or raise ``ConfigError`` to drop it."""
+        return convert.command_to_value(msg, joint)
+
+    # -- stepping ------------------------------------------------------------------------
+    def stamp_ns(self) -> int:
+        """Stamp of the current step ``k``."""
+        return self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns)
+
+    def publish_state(self) -> None:
+        """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep)."""
+        t_ns = self.stamp_ns()
+        q = self.plant.positions(self.x)
+        dq = self.plant.velocities(self.x)
+        y = self.sensor.measure(q)
+        tau = self.plant.efforts(self.x, self.u)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(convert.clock(t_ns, self.clock_msg))
+        convert.joint_state(self.joints, t_ns, y, dq, tau, self.state_msg)
+        self.pub_state.publish(self.state_msg)
+        if self.trace_file:
+            self.trace_t.append(t_ns)
+            self.trace_q.append(np.array(q, dtype=float))
+            self.trace_dq.append(np.array(dq, dtype=float))
+            self.trace_y.append(np.array(y, dtype=float))
+
+    def on_command(self, joint: str, stamp: int, u: float) -> None:
+        """Store a command; in lockstep, step once every joint answered the current stamp."""
+        i = self.index[joint]
+        self.u_latest[i] = u
+        self.u_stamp[i] = stamp
+        if self.mode != "lockstep" or self.done.done():
+            return
+        if self.gate.offer(joint, stamp, u):
+            u_k = np.zeros(len(self.joints))
+            for j, v in self.gate.u.items():
+                u_k[self.index[j]] = v
+            self.advance(u_k)
+            self._last_progress = time.monotonic()
+            if self.n_steps and self.k >= self.n_steps:
+                self.end_run()
+                return
+            self.gate.open(self.stamp_ns())
+            self.publish_state()
+
+    def advance(self, u_k: np.ndarray) -> None:
+        """Integrate one control step with input ``u_k`` (ZOH; the plant saturates it)."""
+        if self.trace_file:
+            self.trace_u.append(u_k.copy())
+        self.x = self.plant_step(self.x, u_k, self.dt)
+        self.u = u_k
+        self.k += 1
+
+    def lockstep_watchdog(self) -> None:
+        """Re-publish the current state while waiting; log who is missing, periodically."""
+        if self.done.done():
+            return
+        now = time.monotonic()
+        if now - self._last_progress < 0.2:
+            return
+        if self.gate.stamp is not None:
+            self.pub_state.publish(self.state_msg)
+            if self.pub_clock is not None:
+                self.pub_clock.publish(self.clock_msg)
+        if now - self._last_progress >= self.wait_log_period and (
+            now - self._last_wait_log >= self.wait_log_period
+        ):
+            self._last_wait_log = now
+            self.get_logger().warning(self.waiting_message())
+
+    def waiting_message(self) -> str:
+        """Describe what the plant waits for (missing nodes, missing publishers)."""
+        missing = self.gate.missing() if self.mode == "lockstep" else list(self.controlled)
+        parts = []
+        for j in missing:
+            n_pub = self.count_publishers(topics.command_topic(j))
+            parts.append(
+                f"{topics.pid_node_name(j)} ("
+                + ("not running: no publisher on " if n_pub == 0 else "no answer on ")
+                + f"{topics.command_topic(j)})"
+            )
+        if self.count_publishers(topics.REFERENCE) == 0:
+            parts.append(f"trajectory (no publisher on {topics.REFERENCE})")
+        t = self.k * self.dt
+        return f"lockstep waiting at step {self.k} (t = {t:.6f} s) for: " + ", ".join(parts)
+
+    def end_run(self) -> None:
+        """Write the trace, log a summary and end the node with exit code 0."""
+        self.get_logger().info(f"done: {self.k} steps ({self.k * self.dt:g} s)")
+        self.write_trace()
+        self.finish(EXIT_OK)
+
+    # -- real time -----------------------------------------------------------------------
+    def realtime_loop(self) -> None:
+        """Step on a monotonic clock: sleep until each deadline, then step and publish."""
+        log = self.get_logger()
+        while not self._rt_stop.is_set():  # wait until every PID node is there
+            pubs = {j: self.count_publishers(topics.command_topic(j)) for j in self.controlled}
+            subs = self.pub_state.get_subscription_count()
+            if all(pubs.values()) and subs >= len(self.controlled):
+                break
+            now = time.monotonic()
+            if now - self._last_wait_log >= self.wait_log_period:
+                self._last_wait_log = now
+                log.warning(
+                    "real time: waiting for "
+                    + ", ".join(topics.pid_node_name(j) for j, c in pubs.items() if not c)
+                    + f" ({subs} subscribers on {topics.JOINT_STATES})"
+                )
+            time.sleep(0.05)
+        time.sleep(0.2)  # let the last matched endpoints settle
+        dt_ns = self.dt_ns
+        margin_ns = int(self.spin_margin * 1e9)
+        self._t0_ns = time.time_ns()
+        start = time.monotonic_ns()
+        wall = np.zeros(self.n_steps or 600 * int(self.rate_hz), dtype=np.int64)
+        self._wall = wall
+        n_cap = len(wall)
+        log.info("real time: started")
+        while not self._rt_stop.is_set():
+            deadline = start + self.k * dt_ns
+            now = time.monotonic_ns()
+            if deadline - now > margin_ns:
+                time.sleep((deadline - now - margin_ns) * 1e-9)
+            while time.monotonic_ns() < deadline:
+                pass
+            now = time.monotonic_ns()
+            if self.k > 0:
+                # u answering the previous state, zero-order hold
+                prev = self.stamp_ns() - dt_ns
+                self.stale += int(np.count_nonzero(self.u_stamp[self._ctl_idx] != prev))
+                self.advance(self.u_latest.copy())
+                now = time.monotonic_ns()
+            if now - deadline > dt_ns:
+                self.missed += 1
+            self.publish_state()
+            if self.k < n_cap:
+                wall[self.k] = now - start
+            if self.trace_file:
+                self.trace_wall.append(now - start)
+            if self.n_steps and self.k + 1 >= self.n_steps:
+                self.k += 1
+                break
+        if not self._rt_stop.is_set():
+            log.info(self.realtime_summary())
+            self.write_trace()
+            self.finish(EXIT_OK)
+
+    @property
+    def _ctl_idx(self) -> np.ndarray:
+        return np.array([self.index[j] for j in self.controlled], dtype=int)
+
+    def realtime_stats(self) -> dict[str, float]:
+        """Achieved rate and period error statistics of the real-time run so far."""
+        wall = getattr(self, "_wall", None)
+        n = min(self.k, len(wall)) if wall is not None else 0
+        if n < 3:
+            return {}
+        w = wall[:n].astype(float) * 1e-9
+        periods = np.diff(w)
+        err = np.abs(periods - self.dt) * 1e3
+        late = (w - np.arange(n) * self.dt) * 1e3
+        return {
+            "rate_target_hz": self.rate_hz,
+            "rate_achieved_hz": (n - 1) / (w[-1] - w[0]),
+            "period_error_p50_ms": float(np.percentile(err, 50)),
+            "period_error_p99_ms": float(np.percentile(err, 99)),
+            "period_error_max_ms": float(err.max()),
+            "lateness_p99_ms": float(np.percentile(late, 99)),
+            "missed_steps": self.missed,
+            "stale_commands": self.stale,
+        }
+
+    def realtime_summary(self) -> str:
+        """One-line summary of the real-time statistics."""
+        s = self.realtime_stats()
+        return "real time: " + ", ".join(f"{k} = {v:.4g}" for k, v in s.items())
+
+    # -- diagnostics / end ------------------------------------------------------------------
+    def make_status(self):
+        """Diagnostics: step, time, and (real time) achieved rate and jitter."""
+        values: dict[str, object] = {
+            "robot": self.robot,
+            "mode": self.mode,
+            "step": self.k,
+            "sim_time": self.k * self.dt,
+        }
+        level, message = convert.LEVEL_OK, "running"
+        if self.mode == "realtime":
+            values.update(self.realtime_stats())
+            if self.missed:
+                level, message = convert.LEVEL_WARN, f"{self.missed} missed steps"
+        elif time.monotonic() - self._last_progress > self.wait_log_period:
+            level, message = convert.LEVEL_WARN, "waiting"
+            values["waiting_for"] = ", ".join(self.gate.missing())
+        if self.done.done():
+            message = "finished"
+        values["dropped_messages"] = sum(self.dropped.values())
+        return [self.status(level, message, values)]
+
+    def write_trace(self) -> None:
+        """Write the ``trace_file`` npz (once)."""
+        if not self.trace_file or self._written:
+            return
+        self._written = True
+        n = len(self.trace_u)
+        kw = {
+            "t_ns": np.array(self.trace_t[:n], dtype=np.int64),
+            "q": np.array(self.trace_q[:n]).reshape(n, -1),
+            "dq": np.array(self.trace_dq[:n]).reshape(n, -1),
+            "y": np.array(self.trace_y[:n]).reshape(n, -1),
+            "u": np.array(self.trace_u).reshape(n, -1),
+            "joints": np.array(self.joints),
+            "dt": self.dt,
+        }
+        if self.mode == "realtime":
+            kw["wall_ns"] = np.array(self.trace_wall, dtype=np.int64)
+            kw.update({k: np.float64(v) for k, v in self.realtime_stats().items()})
+        np.savez(self.trace_file, **kw)
+
+    def on_shutdown(self) -> None:
+        """Stop the real-time thread and write the trace."""
+        if self.mode == "realtime":
+            self._rt_stop.set()
+            if self._rt_thread.is_alive():
+                self._rt_thread.join(timeout=2.0)
+            if self.k > 2:
+                self.get_logger().info(self.realtime_summary())
+        self.write_trace()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``plant_sim``."""
+    return run_node(PlantSimNode, args, "plant_sim", "exoskeleton plant simulator node")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,183 @@
+"""``trajectory``: publishes the joint reference on ``/exo/reference``.
+
+A thin ROS layer over :mod:`exo_sim.references` (the same functions the offline simulation
+samples): the LLE gait of ``001_…`` eqs. 41–44 or a RAX-1 shoulder exercise.
+
+The node is driven by ``/joint_states``: the first state gives ``q_start`` (the exercise
+starts from the joint's current position) and the time origin; each state stamped t_k is
+answered with the reference for t_{k+1} (pipelined one step ahead, the reference for t_0 is
+sent with the first state). Time is therefore the sim time of the plant in lockstep
+(``use_sim_time``) and the plant's stamps in real time. The reference at step k is
+``reference.sample(k · dt)`` with ``dt = 1 / rate_hz``, as in
+:func:`exo_sim.references.reference_array`.
+
+Parameters
+----------
+robot : str
+    ``lle`` | ``rax1`` | ``rax1_linear``.
+rate_hz : float
+    Control rate, must equal the plant's (default 1000).
+mode : str
+    ``gait`` (LLE; default for ``lle``) or ``exercise`` (RAX-1; default otherwise).
+exercise, form : str
+    ``abduction`` | ``rotation`` | ``flexion``; ``ramp`` | ``sine`` | ``pulse``.
+range_deg : float[2]
+    ``[lo, hi]`` deg, inside the exercise ROM (else the node exits 2 with the reason).
+freq_hz : float
+    Exercise frequency (default 0.25 Hz).
+repetitions : int
+    Number of cycles, 0 = forever.
+v_max : float
+    Exercise velocity limit, rad/s.
+exercise_joint : str
+    RAX-1 joint of the exercise ('' = default: rotation on j1, abduction/flexion on j2).
+gait_freq : float
+    Gait angular frequency f, rad/s (default π: stride period 2 s).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from exo_msgs_py import convert, qos, topics
+from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
+from exo_sim.errors import ConfigError
+from exo_sim.references import (
+    DEFAULT_V_MAX,
+    ExerciseReference,
+    GaitReference,
+    ShoulderExercise,
+)
+
+TRAJECTORY_MODES = ("exercise", "gait")
+
+
+class TrajectoryNode(ExoNode):
+    """The reference generator node (see the module docstring for the parameters)."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.TRAJECTORY_NODE)
+        self.robot = self.param_choice("robot", "lle", topics.NODE_ROBOTS, "robot model")
+        self.joints = topics.joint_names(self.robot)
+        self.rate_hz = self.param_rate()
+        self.dt = 1.0 / self.rate_hz
+        self.dt_ns = convert.dt_ns_of_rate(self.rate_hz)
+        default_mode = "gait" if self.robot == "lle" else "exercise"
+        self.mode = self.param_choice("mode", default_mode, TRAJECTORY_MODES, "reference kind")
+        exercise = self.param("exercise", "abduction", "rotation | abduction | flexion")
+        form = self.param("form", "sine", "ramp | sine | pulse")
+        range_deg = self.param("range_deg", [0.0, 90.0], "[lo, hi] deg inside the ROM")
+        freq_hz = self.param("freq_hz", 0.25, "exercise frequency, Hz")
+        reps = self.param("repetitions", 0, "exercise cycles, 0 = forever")
+        v_max = self.param("v_max", DEFAULT_V_MAX, "exercise velocity limit, rad/s")
+        ex_joint = self.param("exercise_joint", "", "RAX-1 joint ('' = exercise default)")
+        gait_freq = self.param("gait_freq", float(np.pi), "gait angular frequency, rad/s")
+
+        self.exercise: ShoulderExercise | None = None
+        self.gait: GaitReference | None = None
+        if self.mode == "gait":
+            if self.robot != "lle":
+                raise ConfigError("mode", f"= 'gait' needs robot 'lle', got {self.robot!r}")
+            self.gait = GaitReference(f=float(gait_freq))
+        else:
+            if self.robot == "lle":
+                raise ConfigError("mode", "= 'exercise' needs robot 'rax1' or 'rax1_linear'")
+            self.exercise = ShoulderExercise(
+                exercise=exercise,
+                form=form,
+                range_deg=tuple(float(v) for v in range_deg),
+                freq_hz=float(freq_hz),
+                repetitions=None if int(reps) == 0 else int(reps),
+                v_max=float(v_max),
+                joint=ex_joint or None,
+            )
+        self.reference = self.gait  # exercise: built on the first state (needs q_start)
+        self.t0_ns: int | None = None
+        self.q_start: np.ndarray | None = None
+        self.last_state_k = -1
+        self.published_upto = -1
+        self.n_published = 0
+        self.msg = JointTrajectory()
+        self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.DATA_QOS)
+        self.create_subscription(
+            JointState,
+            topics.JOINT_STATES,
+            self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
+            qos.DATA_QOS,
+        )
+        self.start_diagnostics(self.make_status)
+        what = (
+            f"gait f = {gait_freq:g} rad/s"
+            if self.gait
+            else f"{self.exercise.exercise} {self.exercise.form} {self.exercise.range_deg} deg "
+            f"at {self.exercise.freq_hz:g} Hz on {self.exercise.joint}"
+        )
+        self.get_logger().info(f"{self.robot}: {what}, {self.rate_hz:g} Hz")
+
+    # -- message hook ------------------------------------------------------------------------
+    def validate_state(self, msg: JointState) -> tuple[int, np.ndarray] | None:
+        """Return ``(stamp_ns, positions)`` in robot joint order, or raise to drop."""
+        t_ns, q, _, _ = convert.joint_state_to_arrays(msg, self.joints)
+        return t_ns, q
+
+    def on_state(self, value: tuple[int, np.ndarray]) -> None:
+        """Answer state t_k with the reference for t_{k+1} (and t_k if not yet sent)."""
+        t_ns, q = value
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+            self.q_start = q.copy()
+            if self.exercise is not None:
+                try:
+                    self.reference = ExerciseReference(
+                        self.exercise, tuple(q.tolist()), self.joints
+                    )
+                except ConfigError as exc:
+                    self.get_logger().error(f"cannot start the exercise: {exc}")
+                    self.finish(EXIT_CONFIG)
+                    return
+        k = (t_ns - self.t0_ns + self.dt_ns // 2) // self.dt_ns
+        if k < 0:
+            return
+        first = k if k <= self.last_state_k else max(k, self.published_upto + 1)
+        for kk in range(first, k + 2):
+            self.publish(kk)
+        self.last_state_k = max(self.last_state_k, k)
+
+    def publish(self, k: int) -> None:
+        """Publish the reference of step ``k`` (stamp t0 + k·dt_ns, value at t = k·dt)."""
+        pos, vel = self.reference.sample(float(k) * self.dt)
+        convert.reference(self.joints, self.t0_ns + k * self.dt_ns, pos, vel, self.msg)
+        self.pub.publish(self.msg)
+        self.published_upto = max(self.published_upto, k)
+        self.n_published += 1
+
+    def make_status(self):
+        """Diagnostics: mode, references published, q_start."""
+        values = {
+            "mode": self.mode,
+            "references_published": self.n_published,
+            "last_step": self.published_upto,
+            "q_start": "" if self.q_start is None else np.array2string(self.q_start),
+            "dropped_messages": sum(self.dropped.values()),
+        }
+        waiting = self.t0_ns is None
+        return [
+            self.status(
+                convert.LEVEL_OK,
+                f"waiting for {topics.JOINT_STATES}" if waiting else "publishing",
+                values,
+            )
+        ]
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``trajectory``."""
+    return run_node(TrajectoryNode, args, "trajectory", "reference trajectory node")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
