@@ -341,6 +341,38 @@ def gains_from_params(joint: str, values: Mapping[str, Any]) -> np.ndarray:
     return out
 
 
+#: PID output-limit parameters read with the gains (the prediction simulates them).
+PID_CONFIG_PARAMS: tuple[str, ...] = ("u_min", "u_max", "anti_windup", "tt")
+
+
+def pid_configs_for(prob, configs: Mapping[str, Mapping[str, Any]] | None
+                    ) -> tuple[list, list[str]]:
+    """Per-joint :class:`exo_sim.pid.PIDConfig` of ``prob``'s plant, and warnings.
+
+    A joint whose node parameters are in ``configs`` gets its ``u_min``, ``u_max``,
+    ``anti_windup``, ``tt``; the others the offline default (± the joint's input limit,
+    clamping). A warning names every node that differs from the default, because the search
+    itself runs with the default limits.
+    """
+    from exo_sim.pid import PIDConfig
+
+    out, warnings = [], []
+    for j, lim in zip(prob.plant.joint_names, prob.plant.limits, strict=True):
+        default = PIDConfig.symmetric(float(lim.u_max))
+        values = (configs or {}).get(j)
+        if not values or any(values.get(k) is None for k in PID_CONFIG_PARAMS):
+            out.append(default)
+            continue
+        cfg = PIDConfig(float(values["u_min"]), float(values["u_max"]),
+                        str(values["anti_windup"]), float(values["tt"]))
+        if cfg != default:
+            warnings.append(f"pid_{j} runs u in [{cfg.u_min:g}, {cfg.u_max:g}], "
+                            f"{cfg.anti_windup}: the search used [{default.u_min:g}, "
+                            f"{default.u_max:g}], clamping (the predicted costs use the node's)")
+        out.append(cfg)
+    return out, warnings
+
+
 def gains_to_params(joint: str, gains: Sequence[float]) -> dict[str, float]:
     """``{'gains.<joint>.kp': ..., ...}`` of (6,) gains."""
     return {f"gains.{joint}.{g}": float(v) for g, v in zip(GAIN_NAMES, gains, strict=True)}
@@ -428,19 +460,20 @@ def _apply_initial_state(prob, info: PlantInfo) -> None:
     # gait: the reference does not depend on the start
 
 
-def evaluate_gains(prob, gains_all: np.ndarray, ms_max: float) -> dict[str, Any]:
+def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None) -> dict[str, Any]:
     """Metrics of a full gain set ``(n_joints, 6)`` on ``prob``'s tuned joint.
 
     ``cost`` is the objective (the tracking cost alone, no Ms constraint), then ``ise``,
     ``iae``, ``itse``, ``itae``, ``rmse``, ``me``, ``ae``, ``overshoot``, ``rise_time``,
     ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged), and, on the loop
     linearised at the initial position, ``stable`` and ``ms`` (``None`` when
-    :mod:`exo_sim.robustness` is not available, with ``robustness_error``).
+    :mod:`exo_sim.robustness` is not available, with ``robustness_error``). ``pid_config``:
+    the controllers' limits (:func:`exo_sim.closed_loop.simulate_costs`; default ± u_max).
     """
     from exo_sim.closed_loop import simulate_costs
 
     G = np.asarray(gains_all, dtype=float)[None]
-    c = simulate_costs(prob.plant, G, prob.r, prob.dt, prob.x0)
+    c = simulate_costs(prob.plant, G, prob.r, prob.dt, prob.x0, pid_config=pid_config)
     j = prob.joint_index
     out: dict[str, Any] = {}
     for k, v in c.as_dict().items():
@@ -488,6 +521,7 @@ class TuningOutcome:
     cancelled: bool
     wall_time: float
     problems: dict[str, dict] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def nfev(self) -> int:
@@ -509,7 +543,8 @@ ProgressFn = Callable[[dict[str, Any]], None]
 def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
                gains_in_use: Mapping[str, np.ndarray], *,
                on_progress: ProgressFn | None = None,
-               should_stop: Callable[[], bool] | None = None) -> TuningOutcome:
+               should_stop: Callable[[], bool] | None = None,
+               pid_params: Mapping[str, Mapping[str, Any]] | None = None) -> TuningOutcome:
     """Tune ``joints`` one after the other, then evaluate the final gain set.
 
     Each joint's problem holds the other joints at the gains in use, or at the new gains of a
@@ -517,6 +552,8 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
     (``joint``, ``joint_index``, ``n_joints``, ``iteration``, ``iterations``, ``best_cost``,
     ``evaluations`` (this run, all joints), ``elapsed`` (s since the start)).
     ``should_stop`` is polled after every iteration; ``True`` stops the run (``cancelled``).
+    ``pid_params``: ``{joint: {u_min, u_max, anti_windup, tt}}`` read from the PID nodes; the
+    final evaluation simulates those limits (see :func:`pid_configs_for`).
     """
     import exo_tuner
 
@@ -557,6 +594,7 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
         if res.success:
             jr.gains = np.asarray(res.gains, dtype=float)
             current[joint] = jr.gains
+    warnings: list[str] = []
     if not cancelled:
         for joint, jr in results.items():
             prob = build_problem(settings, info, joint, current)
@@ -564,11 +602,14 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
             new = prob.hold_gains.copy()
             old = np.array([gains_in_use.get(j, ZERO_GAINS) if j in info.controlled
                             else ZERO_GAINS for j in names], dtype=float)
+            cfgs, warn = pid_configs_for(prob, pid_params)
+            warnings += [w for w in warn if w not in warnings]
             if jr.gains is not None:
-                jr.metrics = evaluate_gains(prob, new, settings.ms_max)
-            jr.metrics_in_use = evaluate_gains(prob, old, settings.ms_max)
+                jr.metrics = evaluate_gains(prob, new, cfgs)
+            jr.metrics_in_use = evaluate_gains(prob, old, cfgs)
     return TuningOutcome(joints=results, cancelled=cancelled,
-                         wall_time=time.monotonic() - t0, problems=problems)
+                         wall_time=time.monotonic() - t0, problems=problems,
+                         warnings=warnings)
 
 
 # --------------------------------------------------------------------------- checks
@@ -763,6 +804,7 @@ def build_summary(status: str, message: str, *, settings: TunerSettings | None =
         out["evaluations"] = outcome.nfev
         out["wall_time"] = outcome.wall_time
         out["problems"] = outcome.problems
+        out["warnings"] = list(outcome.warnings)
     out["checks"] = [c.as_dict() for c in checks]
     out["push"] = push.as_dict() if push is not None else dict(attempted=False)
     if extra:

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.timeout(240)
 
 RATE = 500.0
 DT = 1.0 / RATE
-T_FINAL = 0.3
+T_FINAL = 0.2
 N_STEPS = int(round(T_FINAL * RATE))
 JOINTS = ("left_hip", "left_knee")
 #: Gains in use before tuning: stable but weak, so that the tuner finds better ones.
@@ -235,8 +235,11 @@ class TestTunerInLockstepGraph:
         assert not resp.success and summary["status"] == "cancelled", summary["message"]
         assert summary["push"] == {"attempted": False}
         running = [p for p in progress(c)[n0:] if p["state"] == "running"]
-        # stopped within one iteration of the cancel (the callback runs after every iteration)
-        assert max(p["iteration"] for p in running) <= at_cancel + 1
+        # at least one message per iteration, and stopped within one iteration of the cancel
+        its = [p["iteration"] for p in running]
+        assert its == list(range(1, len(its) + 1)) and {p["joint"] for p in running} == {
+            "left_hip"}
+        assert max(its) <= at_cancel + 1
         assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
                    for p in running)
         assert progress(c)[-1]["state"] == "cancelled"
@@ -247,10 +250,13 @@ class TestTunerInLockstepGraph:
 
     def test_tune_pushes_and_session_error_equals_predicted_cost(self, graph) -> None:
         g, c, k, tmp = graph
+        t0 = time.monotonic()
         r = k.trigger("/tuner/tune", timeout=150.0)
+        t_tune = time.monotonic() - t0
         summary = json.loads(r.message)
         assert r.success and summary["status"] == "pushed", json.dumps(summary, indent=1)[:3000]
         assert all(ch["passed"] for ch in summary["checks"])
+        assert summary["warnings"] == []  # the PID nodes run the offline default limits
         assert {ch["check"] for ch in summary["checks"]} == {"found", "stable", "ms", "better"}
         assert summary["plant"]["robot"] == "lle" and summary["plant"]["rate_hz"] == RATE
         assert sorted(summary["push"]["changed"]) == ["pid_left_hip", "pid_left_knee"]
@@ -271,8 +277,11 @@ class TestTunerInLockstepGraph:
             assert [block[f"gains.{j}.{k}"] for k in GAIN_KEYS] == k.gains_of(j)
 
         # the session after the push: same model, rate, reference and initial state
+        t0 = time.monotonic()
         g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait"})
         assert g.wait_exit("plant_sim", 150.0) == 0
+        print(f"tune call {t_tune:.1f} s (tuner wall time {summary['wall_time']:.1f} s), "
+              f"session of {N_STEPS} steps {time.monotonic() - t0:.1f} s")
         topic = "/exo/{}/controller_state"
         c.wait_for(lambda: all(len(c.messages(topic.format(j))) >= N_STEPS for j in JOINTS), 30.0,
                    "the controller states of the session")

@@ -247,13 +247,16 @@ class TunerNode(ExoNode):
         needed = [j for j in info.joints if j in info.controlled and any(
             j in ts.problem_joints(info.robot, jt) for jt in joints)]
         in_use: dict[str, np.ndarray] = {}
+        pid_params: dict[str, dict[str, Any]] = {}
         for j in needed:
             node = topics.pid_node_name(j)
-            names = [topics.gain_param(j, g) for g in ts.GAIN_NAMES]
+            names = [topics.gain_param(j, g) for g in ts.GAIN_NAMES] + list(ts.PID_CONFIG_PARAMS)
             try:
-                in_use[j] = ts.gains_from_params(j, self.get_remote_params(node, names, timeout))
+                values = self.get_remote_params(node, names, timeout)
             except TimeoutError as exc:
                 raise TimeoutError(f"cannot read the gains in use of {j}: {exc}") from exc
+            in_use[j] = ts.gains_from_params(j, values)
+            pid_params[j] = {k: values.get(k) for k in ts.PID_CONFIG_PARAMS}
         self.run_state.update(state="running", joints=list(joints),
                               iterations=settings.iterations)
         self.get_logger().info(
@@ -261,7 +264,8 @@ class TunerNode(ExoNode):
             f"{settings.algorithm} {settings.population} x {settings.iterations}, "
             f"{settings.objective} on a {settings.reference}")
         outcome = ts.run_tuning(settings, info, joints, in_use,
-                                on_progress=self.publish_progress, should_stop=self.should_stop)
+                                on_progress=self.publish_progress, should_stop=self.should_stop,
+                                pid_params=pid_params)
         common = dict(settings=settings, info=info, outcome=outcome)
         if outcome.cancelled or self.should_stop():
             summary = ts.build_summary("cancelled", "cancelled by ~/cancel: nothing pushed",
