@@ -178,6 +178,29 @@ def test_settings_errors_name_the_field_and_the_range() -> None:
     assert ts.check_joints(ts.settings_from_params({}), info) == info.joints
 
 
+def test_problem_uses_the_plant_rate_and_initial_state() -> None:
+    """The objective runs at plant_sim's rate from plant_sim's initial state (pure logic)."""
+    info = ts.plant_info_from_params({"robot": "rax1_linear", "rate_hz": 200.0,
+                                      "initial_positions": [0.2, 0.3]})
+    gains = {"j1": np.array([10.0, 9.9485, 5.8094, 0.9521, 0.9198, 100.0]),
+             "j2": np.array([7.229, 10.0, 0.5594, 0.9999, 0.7415, 200.0])}
+    step = ts.build_problem(ts.settings_from_params({"t_final": 0.5, "step": 0.4}), info, "j2",
+                            gains)
+    assert step.dt == 1.0 / 200.0 and step.r.shape == (100, 2)
+    np.testing.assert_allclose(step.plant.positions(step.x0), [0.2, 0.3])
+    np.testing.assert_allclose(step.r[0], [0.2, 0.7])  # the step starts where the plant is
+    np.testing.assert_array_equal(step.hold_gains, [gains["j1"], gains["j2"]])
+    ex = ts.build_problem(ts.settings_from_params({"reference": "exercise", "t_final": 0.5}),
+                          info, "j2", gains)
+    np.testing.assert_allclose(ex.r[0], [0.2, 0.3])  # no jump at the start
+    assert ex.settings["model"] == "linear"
+    # a joint without a PID node is held by zero gains (plant_sim gives it u = 0)
+    info1 = ts.plant_info_from_params({"robot": "rax1_linear", "rate_hz": 200.0,
+                                       "controlled_joints": ["j2"]})
+    p = ts.build_problem(ts.settings_from_params({}), info1, "j2", gains)
+    np.testing.assert_array_equal(p.hold_gains[0], ts.ZERO_GAINS)
+
+
 # --------------------------------------------------------------------------- graph tests
 class TestTunerInLockstepGraph:
     """One graph for these tests, in this order: errors, refusal and cancel, push."""
