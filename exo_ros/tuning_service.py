@@ -717,6 +717,16 @@ class PushReport:
 Setter = Callable[[str, dict[str, float]], tuple[bool, str]]
 
 
+def _safe_set(setter: Setter, node: str, params: dict[str, float]) -> tuple[bool, str]:
+    """``setter(node, params)``; a timeout or any other error counts as a failure."""
+    try:
+        return setter(node, params)
+    except TimeoutError as exc:
+        return False, f"no answer ({exc})"
+    except Exception as exc:  # noqa: BLE001 - a failed call must still trigger the restore
+        return False, f"{type(exc).__name__}: {exc}"
+
+
 def push_all_or_nothing(targets: Sequence[PushTarget], setter: Setter) -> PushReport:
     """Push every target in order; on the first rejection or timeout restore the others.
 
@@ -726,10 +736,7 @@ def push_all_or_nothing(targets: Sequence[PushTarget], setter: Setter) -> PushRe
     report = PushReport()
     failed: PushTarget | None = None
     for t in targets:
-        try:
-            ok, reason = setter(t.node, t.new)
-        except TimeoutError as exc:
-            ok, reason = False, f"no answer ({exc})"
+        ok, reason = _safe_set(setter, t.node, t.new)
         if not ok:
             failed = t
             report.failed[t.node] = reason or "rejected"
@@ -740,10 +747,7 @@ def push_all_or_nothing(targets: Sequence[PushTarget], setter: Setter) -> PushRe
         return report
     changed = [t for t in targets if t.node in report.changed]
     for t in [failed, *reversed(changed)]:
-        try:
-            ok, reason = setter(t.node, t.old)
-        except TimeoutError as exc:
-            ok, reason = False, f"no answer ({exc})"
+        ok, reason = _safe_set(setter, t.node, t.old)
         if t is failed:
             continue  # best effort: it was never reported as changed
         if ok:
