@@ -24,6 +24,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -60,10 +61,18 @@ class Traffic:
         Node that owns the publishers.
     joints : sequence of str
         Joint names.
+    clock_depth : int, optional
+        Override the ``/clock`` history depth of the graph's QoS (depth 1 loses samples
+        for any subscriber whose process is starved of CPU for a step).
     """
 
-    def __init__(self, node: Any, joints: tuple[str, ...] = JOINTS) -> None:
+    def __init__(self, node: Any, joints: tuple[str, ...] = JOINTS,
+                 clock_depth: int | None = None) -> None:
         data_qos, clock_qos, diag_qos = _qos()
+        if clock_depth is not None:
+            clock_qos = QoSProfile(history=clock_qos.history, depth=clock_depth,
+                                   reliability=clock_qos.reliability,
+                                   durability=clock_qos.durability)
         self.joints = joints
         self.pubs: dict[str, tuple[Any, type]] = {}
         self._add(node, "/clock", Clock, clock_qos)
@@ -130,14 +139,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="steps per second")
     ap.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
     ap.add_argument("--realtime", type=float, default=1.0,
-                    help="pace: 1 = real time, 0 = as fast as possible")
+                    help="pace: 1 = real time (no catch-up bursts when late), 0 = flat out")
     ap.add_argument("--wait-subscribers", type=float, default=20.0,
                     help="wait this long for a subscriber on every topic (0: don't)")
+    ap.add_argument("--clock-depth", type=int, default=None,
+                    help="override the graph's /clock history depth")
+    ap.add_argument("--progress", type=int, default=0,
+                    help="print {progress: steps done, time: unix time} every N steps")
     ap.add_argument("--linger", type=float, default=1.0, help="s to stay alive after the end")
     args = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node("traffic")
-    traffic = Traffic(node)
+    traffic = Traffic(node, clock_depth=args.clock_depth)
     if args.wait_subscribers > 0:
         deadline = time.monotonic() + args.wait_subscribers
         while not traffic.matched():
@@ -150,12 +163,18 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps({"started": time.time()}), flush=True)
     t0 = time.monotonic()
     total = 0
+    period = 1.0 / (args.rate * args.realtime) if args.realtime > 0 else 0.0
+    due = t0
     for k in range(steps):
-        if args.realtime > 0:
-            lag = t0 + k / (args.rate * args.realtime) - time.monotonic()
-            if lag > 0:
-                time.sleep(lag)
+        if period:
+            # like the lockstep graph: one step at a time, never a catch-up burst
+            now = time.monotonic()
+            if due > now:
+                time.sleep(due - now)
+            due = max(due + period, time.monotonic() - period)
         total += traffic.publish_step(k, args.rate)
+        if args.progress and (k + 1) % args.progress == 0:
+            print(json.dumps({"progress": k + 1, "time": time.time()}), flush=True)
     elapsed = time.monotonic() - t0
     time.sleep(args.linger)
     print(json.dumps({"sent": traffic.sent, "elapsed_s": elapsed,

@@ -5,22 +5,30 @@
 - The requested QoS follows the publishers' offered QoS (``get_publishers_info_by_topic``),
   as rosbag2 does: reliable if every publisher is reliable, transient-local if every
   publisher is; the history depth is ``max(offered depth, queue_depth)``.
-- Executor callbacks only append ``(topic, time, bytes)`` to a queue; a writer thread
-  (:class:`exo_ros.bag.threaded.QueuedBagWriter`) writes the MCAP file.
+- Taking is polled, not event-driven: the subscriptions live on a helper node
+  (``recorder_taps``) that no executor spins, and the main loop takes every waiting message
+  of every subscription (``take_message``) every ``drain_period_s`` (2 ms). In rclpy an
+  executor callback costs tens of µs per message (the wait set is rebuilt each time); a
+  direct take costs a few µs, and messages wait in the DDS reader history meanwhile
+  (depth >= ``queue_depth``). Taking only appends ``(topic, time, bytes)`` to a queue; a
+  writer thread (:class:`exo_ros.bag.threaded.QueuedBagWriter`) writes the MCAP file.
+  The node itself is spun by an executor thread (parameter services).
 - Time: with sim time (``time_source`` ``sim``, or ``auto`` with ``use_sim_time`` or a
   ``/clock`` publisher at start) the log time is the sim time: the header stamp for
   messages that begin with a ``std_msgs/Header``, the clock value for ``/clock``, the
   last received ``/clock`` for the others. Two identical lockstep runs therefore give the
-  same stamped message streams. Otherwise the log time is the wall receive time.
+  same stamped message streams. Otherwise the log time is the DDS receive time and the
+  publish time the source timestamp (as rosbag2 records them).
 - SIGINT/SIGTERM: stops subscribing, takes what DDS still holds, drains the queue,
   finishes the file (summary, statistics) and ``metadata.yaml``. After SIGKILL every closed
   chunk is on disk; ``exo-bag reindex`` rebuilds the summary and ``metadata.yaml``.
 
 Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHMMSS>``),
 ``split_size_mb``, ``split_duration_s`` (0 = no split), ``chunk_size_kb`` (1024),
-``chunk_interval_s`` (1.0, longest time a chunk stays open), ``queue_depth`` (1000),
-``discovery_period_s`` (0.5), ``time_source`` (auto|sim|wall), ``topics`` (only these;
-empty = all), ``exclude_topics``, ``max_duration_s`` (0 = until stopped).
+``chunk_interval_s`` (1.0, longest time a chunk stays open), ``queue_depth`` (10000),
+``discovery_period_s`` (0.5), ``drain_period_s`` (0.002), ``time_source``
+(auto|sim|wall), ``topics`` (only these; empty = all), ``exclude_topics``,
+``max_duration_s`` (0 = until stopped).
 """
 
 from __future__ import annotations
@@ -139,6 +147,10 @@ def request_qos(offered: Sequence[QoSProfile], queue_depth: int) -> QoSProfile:
     )
 
 
+def _never_called(_msg: bytes) -> None:
+    """Callback of the tap subscriptions; no executor spins them (see ``drain``)."""
+
+
 def _type_hash_str(info: Any) -> str:
     h = getattr(info, "topic_type_hash", None)
     version = getattr(h, "version", -1)
@@ -156,12 +168,12 @@ class Recorder(Node):
         p = self._param
         out_dir = Path(p("output_dir", "bags"))
         name = p("bag_name", "") or default_bag_name()
-        self.queue_depth = int(p("queue_depth", 1000))
+        self.queue_depth = int(p("queue_depth", 10000))
         self.discovery_period = float(p("discovery_period_s", 0.5))
         self.only = set(p("topics", [""]) or []) - {""}
         self.exclude = set(p("exclude_topics", [""]) or []) - {""}
         self.max_duration = float(p("max_duration_s", 0.0))
-        self.drain_batch = int(p("drain_batch", 256))
+        self.drain_period = float(p("drain_period_s", 0.002))
         time_source = p("time_source", "auto")
         if time_source not in ("auto", "sim", "wall"):
             raise ValueError(f"time_source = {time_source!r} is not one of auto, sim, wall")
@@ -183,12 +195,13 @@ class Recorder(Node):
         )
         self._sim_ns = 0
         self.subs: dict[str, Any] = {}
+        self.taps: list[tuple[str, int, Any, Callable[[bytes, dict], tuple[int, int]]]] = []
+        self.taps_node = rclpy.create_node("recorder_taps", context=self.context,
+                                           start_parameter_services=False)
         self.received: dict[str, int] = {}
         self._warned: set[str] = set()
         self.started = time.monotonic()
-        self.spin_error: BaseException | None = None
-        self.discover()
-        self._timer = self.create_timer(self.discovery_period, self.discover)
+        self._next_discovery = 0.0
         self.get_logger().info(
             f"recording to {self.bag_dir} ({'sim' if self.sim_time else 'wall'} time)"
         )
@@ -231,76 +244,75 @@ class Recorder(Node):
             topic, type_name, qos_profiles_yaml(offered), _type_hash_str(infos[0])
         )
         self.received[topic] = 0
-        callback = self._callback(topic, topic_id, type_name)
-        sub = self.create_subscription(
-            msg_type, topic, callback, request_qos(offered, self.queue_depth), raw=True
+        sub = self.taps_node.create_subscription(
+            msg_type, topic, _never_called, request_qos(offered, self.queue_depth), raw=True
         )
-        callback.holder.append(sub)  # type: ignore[attr-defined]
         self.subs[topic] = sub
+        tap = (topic, topic_id, sub, self._stamper(topic, type_name))
+        if topic == CLOCK_TOPIC:
+            self.taps.insert(0, tap)  # drained first: the others see the newest sim time
+        else:
+            self.taps.append(tap)
 
-    def _callback(self, topic: str, topic_id: int, type_name: str) -> Callable[[bytes], None]:
-        """Build the raw callback of one topic.
-
-        The executor hands over one message per callback, and rebuilding its wait set costs
-        far more than taking a message. So the callback takes up to ``drain_batch - 1``
-        further messages of the same subscription directly (``take_message``), and each
-        message costs one clock read and one ``deque.append``.
-        """
-        put = self.out.queue.append
-        received = self.received
-        holder: list[Any] = []
-        batch = self.drain_batch
-        stamp: Callable[[bytes], int]
+    def _stamper(self, topic: str, type_name: str) -> Callable[[bytes, dict], tuple[int, int]]:
+        """Return ``f(data, info) -> (log_time, publish_time)`` for one topic."""
         if not self.sim_time:
-            now = time.time_ns
+            return lambda data, info: (info["received_timestamp"], info["source_timestamp"])
+        if topic == CLOCK_TOPIC:
 
-            def stamp(data: bytes) -> int:
-                return now()
-        elif topic == CLOCK_TOPIC:
-
-            def stamp(data: bytes) -> int:
+            def clock(data: bytes, info: dict) -> tuple[int, int]:
                 t = cdr_stamp_ns(data)
                 if t is None:
-                    return self._sim_ns
+                    t = self._sim_ns
                 self._sim_ns = t
-                return t
-        elif starts_with_header(type_name):
+                return t, t
 
-            def stamp(data: bytes) -> int:
+            return clock
+        if starts_with_header(type_name):
+
+            def stamped(data: bytes, info: dict) -> tuple[int, int]:
                 t = cdr_stamp_ns(data)
-                return self._sim_ns if t is None else t
-        else:
+                t = self._sim_ns if t is None else t
+                return t, t
 
-            def stamp(data: bytes) -> int:
-                return self._sim_ns
+            return stamped
+        return lambda data, info: (self._sim_ns, self._sim_ns)
 
-        def callback(data: bytes) -> None:
-            t = stamp(data)
-            put((topic_id, t, data, t))
-            n = 1
-            if holder:
-                handle = holder[0].handle
-                msg_type = holder[0].msg_type
-                while n < batch:
-                    with handle:
-                        taken = handle.take_message(msg_type, True)
-                    if taken is None:
-                        break
-                    data = taken[0]
-                    t = stamp(data)
-                    put((topic_id, t, data, t))
-                    n += 1
-            received[topic] += n
+    def drain(self) -> int:
+        """Take every message waiting on every subscription; return how many."""
+        put = self.out.queue.append
+        total = 0
+        for topic, topic_id, sub, stamp in self.taps:
+            handle, msg_type = sub.handle, sub.msg_type
+            n = 0
+            while True:
+                with handle:
+                    taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                data, info = taken
+                log_time, pub_time = stamp(data, info)
+                put((topic_id, log_time, data, pub_time))
+                n += 1
+            if n:
+                self.received[topic] += n
+                total += n
+        return total
 
-        callback.holder = holder  # type: ignore[attr-defined]
-        return callback
+    def maybe_discover(self) -> None:
+        """Run :meth:`discover` if ``discovery_period_s`` has passed since the last run."""
+        now = time.monotonic()
+        if now >= self._next_discovery:
+            self._next_discovery = now + self.discovery_period
+            self.discover()
 
     def stop_subscriptions(self) -> None:
-        """Destroy the subscriptions and the discovery timer."""
-        self.destroy_timer(self._timer)
+        """Destroy the tap subscriptions and their node."""
+        self.taps.clear()
         for sub in self.subs.values():
-            self.destroy_subscription(sub)
+            self.taps_node.destroy_subscription(sub)
         self.subs.clear()
+        self.taps_node.destroy_node()
 
     def expired(self) -> bool:
         """True once ``max_duration_s`` (wall time) has passed, if set."""
@@ -308,12 +320,13 @@ class Recorder(Node):
 
 
 def _spin(executor: Any, node: Recorder) -> None:
+    """Spin the node (parameter services) until the executor shuts down."""
     try:
         executor.spin()
     except ExternalShutdownException:
         pass
-    except BaseException as exc:  # noqa: BLE001 - reported by main()
-        node.spin_error = exc
+    except Exception as exc:  # noqa: BLE001 - recording goes on without the services
+        node.get_logger().error(f"executor stopped: {exc!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -345,23 +358,21 @@ def main(argv: list[str] | None = None) -> int:
     spinner = threading.Thread(target=_spin, args=(executor, node), name="spin", daemon=True)
     spinner.start()
     try:
-        while not stop.is_set() and not node.expired() and spinner.is_alive():
-            stop.wait(0.05)
+        while not stop.is_set() and not node.expired():
+            node.maybe_discover()
+            if node.drain() == 0:
+                stop.wait(node.drain_period)
         # keep taking what DDS still holds for us until the topics are quiet, then stop
         quiet_until = time.monotonic() + 0.3
         deadline = time.monotonic() + 5.0
-        last = -1
-        while spinner.is_alive() and time.monotonic() < min(quiet_until, deadline):
-            total = sum(node.received.values())
-            if total != last:
-                last = total
+        while time.monotonic() < min(quiet_until, deadline):
+            if node.drain():
                 quiet_until = time.monotonic() + 0.3
-            time.sleep(0.02)
+            else:
+                time.sleep(node.drain_period)
+        node.stop_subscriptions()
         executor.shutdown(timeout_sec=5.0)
         spinner.join(timeout=5.0)
-        if node.spin_error is not None:
-            raise node.spin_error
-        node.stop_subscriptions()
     except Exception as exc:  # noqa: BLE001 - the bag must still be finished
         node.get_logger().error(f"recorder failed: {exc!r}")
         code = 1

@@ -1,0 +1,125 @@
+"""Benchmark of the ``recorder`` node at the LLE graph's full rate.
+
+Runs the recorder and :mod:`exo_ros.bag.traffic` (the LLE graph's 11 topics per step at
+1 kHz, the graph's QoS) in separate processes over DDS on an isolated domain, then reports:
+
+- messages sent and recorded per topic, and the loss (must be 0);
+- the offered message rate (all topics together) and the recorder's CPU time per message;
+- the bag size, and the bag size per minute of an LLE gait session at 1 kHz
+  (MiB/min, measured on the recorded bytes of the same message types and rates).
+
+Usage: ``python bench/bench_recorder.py [--duration 10] [--rate 1000] [--json]``.
+Exit status 1 if anything was lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(100, 200))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_STATIC_PEERS", None)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (Linux /proc), s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run(duration: float, rate: float, keep: Path | None) -> dict:
+    """One recorder + traffic session; return the measurements."""
+    sys.path.insert(0, str(REPO))
+    from exo_ros.bag.reader import Bag
+
+    env = _env()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
+    rec = subprocess.Popen(
+        [sys.executable, "-m", "exo_ros.nodes.recorder", "--ros-args",
+         "-p", f"output_dir:={tmp}", "-p", "bag_name:=bench"],
+        env=env, cwd=REPO, stdout=open(tmp / "recorder.log", "wb"), stderr=subprocess.STDOUT,
+        start_new_session=True)
+    try:
+        traffic = subprocess.run(
+            [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(rate),
+             "--duration", str(duration), "--wait-subscribers", "60"],
+            env=env, cwd=REPO, capture_output=True, text=True, timeout=duration * 5 + 120)
+        cpu_before_stop = _cpu_seconds(rec.pid)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        rec.wait(timeout=120)
+    lines = [json.loads(x) for x in traffic.stdout.splitlines() if x.startswith("{")]
+    result = {k: v for d in lines for k, v in d.items()}
+    if "sent" not in result:
+        raise SystemExit(f"traffic failed: {traffic.stdout} {traffic.stderr}")
+    bag = Bag(tmp / "bench")
+    summary = bag.summary()
+    sent = result["sent"]
+    recorded = {t: (summary.topics[t].count if t in summary.topics else 0) for t in sent}
+    lost = {t: sent[t] - recorded[t] for t in sent if sent[t] != recorded[t]}
+    n_sent = sum(sent.values())
+    traffic_bytes = sum(f.stat().st_size for f in bag.files)
+    sim_s = duration
+    out = {
+        "rate_hz": rate,
+        "duration_s": duration,
+        "messages_sent": n_sent,
+        "messages_recorded": sum(recorded.values()),
+        "lost": lost,
+        "offered_rate_msgs_s": result["rate_msgs_s"],
+        "recorder_cpu_s": cpu_before_stop,
+        "recorder_cpu_us_per_msg": 1e6 * cpu_before_stop / max(n_sent, 1),
+        "bag_bytes": traffic_bytes,
+        "bag_mib_per_minute": traffic_bytes / sim_s * 60 / 2**20,
+        "recorder_log_tail": (tmp / "recorder.log").read_text(errors="replace")[-300:],
+    }
+    if keep is not None:
+        shutil.copytree(tmp / "bench", keep, dirs_exist_ok=True)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="s of traffic")
+    ap.add_argument("--rate", type=float, default=1000.0, help="graph steps per second")
+    ap.add_argument("--keep", type=Path, help="copy the bag here")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    r = run(args.duration, args.rate, args.keep)
+    if args.json:
+        print(json.dumps(r, indent=2))
+    else:
+        print(f"offered rate        {r['offered_rate_msgs_s']:.0f} msg/s "
+              f"({args.rate:g} Hz x 11 topics + diagnostics)")
+        print(f"sent / recorded     {r['messages_sent']} / {r['messages_recorded']}")
+        print(f"lost                {r['lost'] or 'none'}")
+        print(f"recorder CPU        {r['recorder_cpu_s']:.2f} s "
+              f"= {r['recorder_cpu_us_per_msg']:.1f} us/message")
+        print(f"bag size            {r['bag_bytes'] / 2**20:.2f} MiB for {args.duration:g} s "
+              f"= {r['bag_mib_per_minute']:.1f} MiB per minute of LLE gait session")
+    return 1 if r["lost"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
