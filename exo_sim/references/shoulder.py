@@ -225,9 +225,10 @@ class ShoulderExercise:
         tau = t - t_b
         pos_c, vel_c = self._cycle(np.maximum(tau, 0.0))
 
-        s = np.clip(t / t_b, 0.0, 1.0) if t_b > 0.0 else np.ones_like(t)
+        # blend phase s in [0, 1]; clip before dividing so that a tiny t_b cannot overflow
+        s = np.clip(t, 0.0, t_b) / t_b if t_b > 0.0 else np.ones_like(t)
         pos_b = q_start + 0.5 * d * (1.0 - np.cos(np.pi * s))
-        vel_b = (0.5 * d * np.pi / t_b) * np.sin(np.pi * s) if t_b > 0.0 else np.zeros_like(t)
+        vel_b = np.sign(d) * self.v_max * np.sin(np.pi * s)  # 0.5·d·π/t_b = sign(d)·v_max
 
         done = (
             tau >= self.repetitions * self.period
