@@ -23,7 +23,7 @@ def parse_algorithm(name: str) -> tuple[str, str | None]:
 
 def minimise(objective, bounds, algorithm: str = "abbo", *, iterations: int | None = None,
              population: int | None = None, seed=None, rng=None, max_nfev: int | None = None,
-             callback=None, **settings) -> OptimiseResult:
+             callback=None, verify=None, **settings) -> OptimiseResult:
     """Minimise a batched objective with one of the algorithms.
 
     Parameters
@@ -41,6 +41,8 @@ def minimise(objective, bounds, algorithm: str = "abbo", *, iterations: int | No
         Evaluation budget.
     callback : callable, optional
         ``callback(IntermediateResult)``; return ``True`` to stop.
+    verify : callable, optional
+        ``verify(x) -> bool``, checked on every would-be new best; False makes its cost inf.
     **settings
         Algorithm-specific settings (e.g. ``limit`` for ABC).
 
@@ -60,7 +62,7 @@ def minimise(objective, bounds, algorithm: str = "abbo", *, iterations: int | No
         return fn(objective, bounds, iterations=it_def if iterations is None else iterations,
                   population=pop_def if population is None else population,
                   max_nfev=max_nfev, rng=seed if rng is None else rng, callback=callback,
-                  **settings)
+                  verify=verify, **settings)
     except TypeError as exc:
         raise ConfigError("settings", f"= {sorted(settings)} not accepted by {base}: {exc}"
                           ) from exc
@@ -71,11 +73,12 @@ def tune(problem, algorithm: str = "abbo", *, iterations: int | None = None,
          callback=None, **settings) -> OptimiseResult:
     """Tune the PID gains of ``problem`` (see :func:`exo_tuner.problems.make_problem`).
 
-    Same parameters as :func:`minimise`; the result's ``gains`` holds the best
-    ``[Kp, Ki, Kd, b, c, N]``.
+    Same parameters as :func:`minimise`; every would-be best is checked with
+    ``problem.is_stable`` (linearised loop), so an unstable candidate is never reported.
+    The result's ``gains`` holds the best ``[Kp, Ki, Kd, b, c, N]``.
     """
     res = minimise(problem.objective, problem.bounds, algorithm, iterations=iterations,
                    population=population, seed=seed, rng=rng, max_nfev=max_nfev,
-                   callback=callback, **settings)
+                   callback=callback, verify=getattr(problem, "is_stable", None), **settings)
     res.gains = problem.gains(res.x)
     return res

@@ -126,7 +126,8 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
             cb = None if progress is None else (lambda info, a=algo, r=r: progress(a, r, info))
             res = minimise(problem.objective, problem.bounds, algo, iterations=iterations,
                            population=population, seed=seed + r, max_nfev=max_nfev,
-                           callback=cb, **dict(settings.get(algo, {})))
+                           callback=cb, verify=getattr(problem, "is_stable", None),
+                           **dict(settings.get(algo, {})))
             conv = (convergence_iteration(res.history)
                     if np.isfinite(res.history).any() else None)
             gains = problem.gains(res.x) if hasattr(problem, "gains") else None
@@ -179,3 +180,50 @@ def format_table(res: CompareResult) -> str:
         if m in res.anova_p:
             lines.append(f"one-way ANOVA p-value ({m}): {res.anova_p[m]:.4g}")
     return "\n".join(lines)
+
+
+@dataclass
+class ObjectiveRow:
+    """One controller of an objective table: algorithm, objective, its best run."""
+
+    algorithm: str
+    objective: str
+    x: np.ndarray
+    gains: np.ndarray | None
+    metrics: dict[str, float]
+    normalised_average: float = float("nan")
+
+
+def compare_objectives(make, algorithms: Sequence[str], objectives: Sequence[str], *,
+                       seed: int = 0, iterations: int | None = None,
+                       population: int | None = None,
+                       columns: Sequence[str] = TABLE8_COLUMNS) -> list[ObjectiveRow]:
+    """``000_…`` Table 8: tune once per (algorithm, objective), then normalise (eq. 23) every
+    metric column over **all** the controllers of the table and average each row.
+
+    Parameters
+    ----------
+    make : callable
+        ``make(objective) -> TuningProblem`` (e.g. ``functools.partial(make_problem,
+        'rax1', 'j1')``).
+    algorithms, objectives : sequence of str
+    seed, iterations, population : as in :func:`compare`.
+    columns : metrics entering the normalised average; ``cost`` is the row's own objective.
+    """
+    if not algorithms or not objectives:
+        raise ConfigError("algorithms", "and objectives must both be non-empty")
+    rows = []
+    for obj in objectives:
+        prob = make(obj)
+        for algo in algorithms:
+            res = minimise(prob.objective, prob.bounds, algo, iterations=iterations,
+                           population=population, seed=seed,
+                           verify=getattr(prob, "is_stable", None))
+            met = prob.metrics(res.x) if res.success else {}
+            rows.append(ObjectiveRow(algo, obj, res.x, prob.gains(res.x) if res.success
+                                     else None, met))
+    norm = normalised_averages({f"{r.algorithm}/{r.objective}": r.metrics for r in rows},
+                               columns)
+    for r in rows:
+        r.normalised_average = norm[f"{r.algorithm}/{r.objective}"]
+    return rows

@@ -51,6 +51,27 @@ RAX1_ABC_IAE = {"j1": (10.0, 9.9485, 5.8094, 0.9521, 0.9198),
 DEFAULTS = {"lle": dict(step=0.5, t_final=3.0), "rax1": dict(step=1.0, t_final=2.0)}
 
 
+def structural_channel(A, b, c) -> np.ndarray:
+    """Indices of the states both reachable from the input ``b`` and reaching the output
+    ``c`` in the non-zero pattern of ``A`` (exact structural decoupling, no tolerances)."""
+    nz = np.asarray(A) != 0.0
+
+    def closure(start, adj):
+        seen = set(np.flatnonzero(start))
+        todo = list(seen)
+        while todo:
+            k = todo.pop()
+            for i in np.flatnonzero(adj[:, k]):
+                if i not in seen:
+                    seen.add(int(i))
+                    todo.append(int(i))
+        return seen
+
+    reach = closure(np.asarray(b) != 0.0, nz)        # k -> i if A[i, k] != 0
+    observe = closure(np.asarray(c) != 0.0, nz.T)    # i -> k if A[i, k] != 0 (reverse)
+    return np.array(sorted(reach & observe), dtype=int)
+
+
 def lle_gains(x) -> np.ndarray:
     """MATLAB-form gains ``[Kp, Ki, Kd', 1, 1, N]`` of an eq. 12 vector ``[Kp, Ki, Kd, N]``."""
     from exo_sim.pid import PIDGains
@@ -100,6 +121,7 @@ class TuningProblem:
     ms_max: float | None = None
     n_filter: float | None = None
     settings: dict = field(default_factory=dict)
+    _lin: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def joint_index(self) -> int:
@@ -129,6 +151,40 @@ class TuningProblem:
         from exo_sim.closed_loop import simulate_costs
 
         return simulate_costs(self.plant, self.gains_batch(X), self.r, self.dt, self.x0)
+
+    @property
+    def operating_point(self) -> np.ndarray:
+        """Joint positions the loop is linearised about: the final reference of a step, the
+        initial position of a trajectory."""
+        if self.reference == "step":
+            return np.asarray(self.r[-1], dtype=float)
+        return np.asarray(self.plant.positions(self.x0), dtype=float)
+
+    def growth_rate(self, x) -> float:
+        """Growth rate (1/s, < 0 stable) of the tuned joint's discrete loop linearised at
+        :attr:`operating_point` (:func:`exo_sim.safety.loop_growth_rate`)."""
+        from exo_sim.safety import loop_growth_rate
+
+        if self._lin is None:
+            self._lin = self._siso_channel()
+        A, B, C = self._lin
+        return float(loop_growth_rate(A, B, C, 0, self.gains(x), self.dt))
+
+    def _siso_channel(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``u_j -> q_j`` of the plant linearised at the operating point, without the states
+        this joint structurally neither drives nor sees (e.g. the other, decoupled RAX-1
+        joint's undamped modes, which no gain of this joint can move)."""
+        q = self.operating_point
+        xe = self.plant.equilibrium_state(q)
+        ue = self.plant.equilibrium_input(q)
+        A, B, C, _ = self.plant.linearise(xe, ue)
+        j = self.joint_index
+        keep = structural_channel(A, B[:, j], C[j, :])
+        return A[np.ix_(keep, keep)], B[keep][:, [j]], C[[j]][:, keep]
+
+    def is_stable(self, x) -> bool:
+        """Whether the linearised loop of candidate ``x`` is stable (the ``verify`` hook)."""
+        return self.growth_rate(x) < 0.0
 
     def sensitivity_peaks(self, X) -> np.ndarray:
         """Ms of each candidate's loop linearised at the initial position (inf if unstable)."""
@@ -192,6 +248,7 @@ class TuningProblem:
         out = {k: float(np.asarray(v)[0, j]) if np.ndim(v) == 2 else bool(np.asarray(v)[0])
                for k, v in c.as_dict().items()}
         out["cost"] = float(self.objective(np.atleast_2d(x))[0])
+        out["growth_rate"] = self.growth_rate(x)
         if disturbance and self.reference == "step":
             n = self.r.shape[0]
             r2 = np.vstack([self.r, np.repeat(self.r[-1:], n, axis=0)])

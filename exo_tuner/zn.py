@@ -85,7 +85,8 @@ def zn_gains(ku: float, tu: float) -> tuple[float, float, float]:
 
 def growth_ratio(y: np.ndarray) -> np.ndarray:
     """Oscillation growth of each response row: peak |y − mean| in the last quarter over
-    the quarter before. Non-finite responses give ``inf``."""
+    the quarter before (0 if the last quarter is flat to 1e-9 of max |y|). Non-finite
+    responses give ``inf``."""
     y = np.asarray(y, dtype=float)
     n = y.shape[-1]
     q2, q3 = n // 2, (3 * n) // 4
@@ -94,7 +95,10 @@ def growth_ratio(y: np.ndarray) -> np.ndarray:
         a1 = np.max(np.abs(y[..., q2:q3] - mean), axis=-1)
         a2 = np.max(np.abs(y[..., q3:] - mean), axis=-1)
         ratio = a2 / np.maximum(a1, 1e-300)
+        # a response that has settled to rounding level is stable, whatever the ratio says
+        settled = a2 <= 1e-9 * np.max(np.abs(y), axis=-1)
     bad = ~np.all(np.isfinite(y), axis=-1)
+    ratio = np.where(settled, 0.0, ratio)
     return np.where(bad | ~np.isfinite(ratio), np.inf, ratio)
 
 
@@ -196,6 +200,7 @@ def p_response(plant, joint: str, *, dt: float = 1e-3, t_final: float = 60.0,
     Uses the shared engine :func:`exo_sim.closed_loop.simulate`.
     """
     from exo_sim.closed_loop import simulate
+    from exo_sim.pid import PIDConfig
 
     names = tuple(plant.joint_names)
     if joint not in names:
@@ -211,11 +216,15 @@ def p_response(plant, joint: str, *, dt: float = 1e-3, t_final: float = 60.0,
     base[:, 3:5] = np.where(base[:, 3:5] == 0, 1.0, base[:, 3:5])
     base[:, 5] = np.where(base[:, 5] <= 0, n_filter, base[:, 5])
 
+    # The controller output is limited like the plant input (an unlimited plant, e.g. a
+    # bare LTIPlant, gets a finite but huge limit the PID config accepts).
+    cfg = [PIDConfig.symmetric(min(float(lim.u_max), 1e12)) for lim in plant.limits]
+
     def response(ks: np.ndarray) -> np.ndarray:
         g = np.repeat(base[None], ks.size, axis=0)
         g[:, j, :] = [0.0, 0.0, 0.0, 1.0, 1.0, n_filter]
         g[:, j, 0] = ks
-        res = simulate(plant, g, r, dt, x0)
+        res = simulate(plant, g, r, dt, x0, pid_config=cfg)
         return np.asarray(res.q)[:, :, j]
 
     return response

@@ -45,7 +45,8 @@ def blend_migration(gen: np.random.Generator, xi: np.ndarray, xk: np.ndarray, a:
 
 
 def abbo(objective, bounds, *, iterations: int = 400, population: int = 40,
-         max_nfev: int | None = None, rng=None, callback=None, variant: str = "printed",
+         max_nfev: int | None = None, rng=None, callback=None, verify=None,
+         variant: str = "printed",
          elite_frac: float = 0.2, mutation_prob: float = 0.1, mutation: str = "printed",
          alpha_max: float = 0.5, nonnegative: bool = True) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with ABBO.
@@ -83,6 +84,6 @@ def abbo(objective, bounds, *, iterations: int = 400, population: int = 40,
             return blend_migration(gen, xi, xk, a, alpha_max)
     return bbo_engine(objective, bounds, migration=op, name=f"abbo[{variant}]",
                       iterations=iterations, population=population, max_nfev=max_nfev,
-                      rng=rng, callback=callback, elite_frac=elite_frac,
+                      rng=rng, callback=callback, verify=verify, elite_frac=elite_frac,
                       mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
                       settings={"variant": variant, "alpha_max": alpha_max})

@@ -63,7 +63,7 @@ def scout_index(trials: np.ndarray, limit: int) -> int | None:
 
 
 def abc(objective, bounds, *, iterations: int = 150, population: int = 20,
-        max_nfev: int | None = None, rng=None, callback=None, limit: int = 72,
+        max_nfev: int | None = None, rng=None, callback=None, verify=None, limit: int = 72,
         a: float = 1.0) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with the artificial bee colony.
 
@@ -97,7 +97,7 @@ def abc(objective, bounds, *, iterations: int = 150, population: int = 20,
     a = check_float("a", a, 1e-9, 10.0)
     sn = colony // 2
     gen = as_rng(rng)
-    tr = Tracker(objective, lo, hi, max_nfev, callback)
+    tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
     settings = dict(iterations=iterations, population=colony, food_sources=sn, limit=limit,
                     a=a)
     message = "maximum iterations reached"

@@ -17,6 +17,9 @@ Every optimiser in :mod:`exo_tuner.optimisers` has the same signature::
   evaluated, so ``result.nfev <= max_nfev`` always.
 * ``callback(intermediate: IntermediateResult) -> bool | None``: called after every
   iteration; returning ``True`` (or raising :class:`StopIteration`) stops the run.
+* ``verify(x) -> bool`` (optional): called on a candidate only when it would become the new
+  best; if it returns False the candidate's cost becomes ``inf`` (for the optimiser too).
+  :func:`exo_tuner.tune` passes the problem's linearised-stability check.
 """
 
 from __future__ import annotations
@@ -188,7 +191,8 @@ class Tracker:
     """
 
     def __init__(self, objective: Objective, lo: np.ndarray, hi: np.ndarray,
-                 max_nfev: int | None, callback: Callable | None) -> None:
+                 max_nfev: int | None, callback: Callable | None,
+                 verify: Callable[[np.ndarray], bool] | None = None) -> None:
         if not callable(objective):
             raise ConfigError("objective", f"= {objective!r} is not callable")
         if callback is not None and not callable(callback):
@@ -197,6 +201,8 @@ class Tracker:
         self.lo, self.hi = lo, hi
         self.max_nfev = None if max_nfev is None else check_int("max_nfev", max_nfev, 1)
         self.callback = callback
+        self.verify = verify
+        self.n_rejected = 0
         self.nfev = 0
         self.best_x = 0.5 * (lo + hi)
         self.best_cost = np.inf
@@ -227,10 +233,17 @@ class Tracker:
                               "candidates, expected one cost per candidate")
         costs = np.where(np.isfinite(costs), costs, np.inf)
         self.nfev += X.shape[0]
-        i = int(np.argmin(costs))
-        if costs[i] < self.best_cost:
+        while True:
+            i = int(np.argmin(costs))
+            if not costs[i] < self.best_cost:
+                break
+            if self.verify is not None and not self.verify(X[i]):
+                costs[i] = np.inf  # rejected (e.g. unstable): the optimiser sees inf too
+                self.n_rejected += 1
+                continue
             self.best_cost = float(costs[i])
             self.best_x = X[i].copy()
+            break
         return costs
 
     def end_iteration(self) -> bool:
@@ -259,7 +272,8 @@ class Tracker:
             x=self.best_x.copy(), cost=self.best_cost, history=np.asarray(self.history),
             nfev=self.nfev, nit=len(self.history), wall_time=time.perf_counter() - self.t0,
             algorithm=algorithm, success=success, message=self.stop_message or message,
-            settings=settings)
+            settings=settings if self.verify is None else {**settings,
+                                                           "rejected_by_verify": self.n_rejected})
 
 
 def uniform_population(rng: np.random.Generator, n: int, lo: np.ndarray,

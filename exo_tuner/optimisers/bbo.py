@@ -96,6 +96,7 @@ def rates(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iterations: int,
                population: int, max_nfev: int | None, rng, callback, elite_frac: float,
+               verify=None,
                mutation_prob: float, mutation: str, nonnegative: bool,
                settings: dict) -> OptimiseResult:
     """Run the BBO loop of the module docstring with the given migration operator."""
@@ -110,7 +111,7 @@ def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iteratio
         raise ConfigError("elite_frac", f"= {elite_frac} leaves no habitat to migrate "
                           f"(population {n}); allowed range [0, {(n - 1) / n:.3g}]")
     gen = as_rng(rng)
-    tr = Tracker(objective, lo, hi, max_nfev, callback)
+    tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
     settings = dict(iterations=iterations, population=n, elite_frac=elite_frac,
                     mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
                     **settings)
@@ -153,7 +154,8 @@ def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iteratio
 
 
 def bbo(objective, bounds, *, iterations: int = 400, population: int = 40,
-        max_nfev: int | None = None, rng=None, callback=None, elite_frac: float = 0.2,
+        max_nfev: int | None = None, rng=None, callback=None, verify=None,
+        elite_frac: float = 0.2,
         mutation_prob: float = 0.1, mutation: str = "uniform",
         nonnegative: bool = False) -> OptimiseResult:
     """Simon's BBO: migration copies the emigrant's value, uniform mutation.
@@ -178,12 +180,14 @@ def bbo(objective, bounds, *, iterations: int = 400, population: int = 40,
     """
     return bbo_engine(objective, bounds, migration=_copy, name="bbo", iterations=iterations,
                       population=population, max_nfev=max_nfev, rng=rng, callback=callback,
+                      verify=verify,
                       elite_frac=elite_frac, mutation_prob=mutation_prob, mutation=mutation,
                       nonnegative=nonnegative, settings={"migration": "copy"})
 
 
 def bbo_c(objective, bounds, *, iterations: int = 400, population: int = 40,
-          max_nfev: int | None = None, rng=None, callback=None, elite_frac: float = 0.2,
+          max_nfev: int | None = None, rng=None, callback=None, verify=None,
+          elite_frac: float = 0.2,
           mutation_prob: float = 0.1, mutation: str = "printed", alpha1: float = 0.1,
           nonnegative: bool = True) -> OptimiseResult:
     """BBO-C (``001_…`` Table 6): arithmetic migration ``x_i + α1 (x_k − x_i)``.
@@ -197,13 +201,14 @@ def bbo_c(objective, bounds, *, iterations: int = 400, population: int = 40,
 
     return bbo_engine(objective, bounds, migration=op, name="bbo_c", iterations=iterations,
                       population=population, max_nfev=max_nfev, rng=rng, callback=callback,
+                      verify=verify,
                       elite_frac=elite_frac, mutation_prob=mutation_prob, mutation=mutation,
                       nonnegative=nonnegative,
                       settings={"migration": "arithmetic", "alpha1": alpha1})
 
 
 def bbo_c_alpha(objective, bounds, *, iterations: int = 400, population: int = 40,
-                max_nfev: int | None = None, rng=None, callback=None,
+                max_nfev: int | None = None, rng=None, callback=None, verify=None,
                 variant: str = "printed", elite_frac: float = 0.2, mutation_prob: float = 0.1,
                 mutation: str = "printed", alpha1: float = 0.1, omega: float = 1.2,
                 nonnegative: bool = True) -> OptimiseResult:
@@ -229,6 +234,6 @@ def bbo_c_alpha(objective, bounds, *, iterations: int = 400, population: int = 4
             return blx(gen, xi, xk, alpha1)
     return bbo_engine(objective, bounds, migration=op, name=f"bbo_c_alpha[{variant}]",
                       iterations=iterations, population=population, max_nfev=max_nfev,
-                      rng=rng, callback=callback, elite_frac=elite_frac,
+                      rng=rng, callback=callback, verify=verify, elite_frac=elite_frac,
                       mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
                       settings={"variant": variant, "alpha1": alpha1, "omega": omega})

@@ -32,7 +32,8 @@ from .bbo import blx
 
 
 def ga(objective, bounds, *, iterations: int = 400, population: int = 40,
-       max_nfev: int | None = None, rng=None, callback=None, crossover_prob: float = 0.1,
+       max_nfev: int | None = None, rng=None, callback=None, verify=None,
+       crossover_prob: float = 0.1,
        mutation_prob: float = 0.1, n_elite: int = 2, sigma: float = 0.1,
        tournament: int = 2) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with a real-coded GA.
@@ -70,7 +71,7 @@ def ga(objective, bounds, *, iterations: int = 400, population: int = 40,
     if n - n_elite < 1:
         raise ConfigError("n_elite", f"= {n_elite} leaves no child (population {n})")
     gen = as_rng(rng)
-    tr = Tracker(objective, lo, hi, max_nfev, callback)
+    tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
     settings = dict(iterations=iterations, population=n, crossover_prob=crossover_prob,
                     mutation_prob=mutation_prob, n_elite=n_elite, sigma=sigma,
                     tournament=tournament)
