@@ -124,9 +124,15 @@ class ShoulderExercise:
         set_(self, "freq_hz", check_range("freq_hz", self.freq_hz, *FREQ_HZ_RANGE))
         set_(self, "v_max", check_range("v_max", self.v_max, *V_MAX_RANGE))
         if self.repetitions is not None:
-            reps = check_range("repetitions", self.repetitions, 1, MAX_REPETITIONS)
-            if reps != int(reps):
-                raise ConfigError("repetitions", f"= {self.repetitions!r} must be a whole number")
+            reps = self.repetitions
+            whole = isinstance(reps, float) and reps.is_integer()
+            ok = isinstance(reps, (int, np.integer)) or whole
+            if not ok or not 1 <= reps <= MAX_REPETITIONS:
+                raise ConfigError(
+                    "repetitions",
+                    f"= {reps!r} is not a whole number in the allowed range [1, {MAX_REPETITIONS}] "
+                    "(None repeats forever)",
+                )
             set_(self, "repetitions", int(reps))
 
         need = self.peak_speed
