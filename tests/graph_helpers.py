@@ -233,10 +233,11 @@ class NodeGroup:
         except TimeoutError as exc:
             raise TimeoutError(f"{exc}\n{self.logs()}") from exc
 
-    def check_alive(self) -> None:
-        """Raise ``RuntimeError`` with its log if any process has exited."""
+    def check_alive(self, exclude: Iterable[str] = ()) -> None:
+        """Raise ``RuntimeError`` with its log if any process (but ``exclude``) has exited."""
+        exclude = set(exclude)
         for label, p in self.procs.items():
-            if p.poll() is not None:
+            if label not in exclude and p.poll() is not None:
                 raise RuntimeError(f"{label} exited with {p.poll()}:\n{p.tail()}")
 
     def logs(self, n: int = 20) -> str:

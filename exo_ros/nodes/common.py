@@ -241,14 +241,8 @@ def run_node(
 
 def make_plant(robot: str):
     """Return ``exo_sim.plants.make_plant(robot)`` (the one plant factory)."""
-    try:
-        from exo_sim.plants import make_plant as factory
-    except ImportError:  # TEMPORARY until exo_sim.plants.make_plant lands
-        from exo_sim.plants.lle import LLE
+    from exo_sim.plants import make_plant as factory
 
-        if robot != "lle":
-            raise
-        return LLE()
     return factory(robot)
 
 

@@ -249,6 +249,7 @@ class PlantSimNode(ExoNode):
             self.trace_q.append(np.array(q, dtype=float))
             self.trace_dq.append(np.array(dq, dtype=float))
             self.trace_y.append(np.array(y, dtype=float))
+            self.trace_wall.append(time.monotonic_ns())
 
     def on_command(self, joint: str, stamp: int, u: float) -> None:
         """Store a command; in lockstep, step once every joint answered the current stamp."""
@@ -362,8 +363,6 @@ class PlantSimNode(ExoNode):
             self.publish_state()
             if self.k < n_cap:
                 wall[self.k] = now - start
-            if self.trace_file:
-                self.trace_wall.append(now - start)
             if self.n_steps and self.k + 1 >= self.n_steps:
                 self.k += 1
                 break
@@ -439,8 +438,8 @@ class PlantSimNode(ExoNode):
             "joints": np.array(self.joints),
             "dt": self.dt,
         }
+        kw["wall_ns"] = np.array(self.trace_wall[:n], dtype=np.int64)
         if self.mode == "realtime":
-            kw["wall_ns"] = np.array(self.trace_wall, dtype=np.int64)
             kw.update({k: np.float64(v) for k, v in self.realtime_stats().items()})
         np.savez(self.trace_file, **kw)
 
