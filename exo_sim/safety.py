@@ -543,20 +543,23 @@ class LimitMonitor:
         self.q_min = np.array([lim.hard_min for lim in self.limits])
         self.q_max = np.array([lim.hard_max for lim in self.limits])
         self.v_fault = np.array([lim.v_fault for lim in self.limits])
+        self._lo, self._hi = self.q_min.tolist(), self.q_max.tolist()
+        self._vf = self.v_fault.tolist()
 
     def check(self, t: float, q, dq=None) -> list[Fault]:
         """Return the faults of this sample (the latch deduplicates repeats).
 
         Non-finite positions or velocities are reported as ``non_finite`` faults.
         """
+        # fast path in plain Python (a handful of joints: far cheaper than numpy calls);
+        # every comparison with NaN is False, so NaN falls through to the slow path
+        lo, hi, vf = self._lo, self._hi, self._vf
+        if all(lo[i] <= qi <= hi[i] for i, qi in enumerate(q)) and (
+            dq is None or all(-vf[i] <= v <= vf[i] for i, v in enumerate(dq))
+        ):
+            return []
         q = np.asarray(q, dtype=float)
-        if dq is None:
-            dq_ok = True
-        else:
-            dq = np.asarray(dq, dtype=float)
-            dq_ok = bool(np.all(np.abs(dq) <= self.v_fault))  # False for NaN
-        if dq_ok and bool(np.all((q >= self.q_min) & (q <= self.q_max))):
-            return []  # fast path: the common case costs two vector comparisons
+        dq = None if dq is None else np.asarray(dq, dtype=float)
         faults: list[Fault] = []
         for i, name in enumerate(self.names):
             qi = float(q[i])
@@ -970,16 +973,38 @@ class PlantSupervisor:
             Monotonic wall time for the command watchdogs (defaults to ``t``).
         """
         now = t if now is None else now
-        self._raise(self.limit_monitor.check(t, q, dq))
-        u = np.asarray(u, dtype=float)
-        u = np.where(np.isfinite(u), u, 0.0)
-        if self.watchdogs is not None:
-            u, faults = self.watchdogs.gate(now, u)
+        faults = self.limit_monitor.check(t, q, dq)
+        if faults:
             self._raise(faults)
-        self.machine.update(t)
-        u = u * self.machine.input_scale(t)
-        if self.machine.state is SafetyState.ESTOP:
-            self.counters.steps_zeroed += 1
+        out = [v if math.isfinite(v) else 0.0 for v in np.asarray(u, dtype=float).tolist()]
+        if self.watchdogs is not None:
+            for i, name in enumerate(self.names):
+                dog = self.watchdogs.dogs[name]
+                if dog.last is None:  # never commanded: zero input, not a fault
+                    out[i] = 0.0
+                elif now - dog.last > dog.timeout:
+                    out[i] = 0.0
+                    self._raise(
+                        [
+                            Fault(
+                                name,
+                                FaultReason.COMMAND_TIMEOUT,
+                                t=float(now),
+                                value=dog.age(now),
+                                limit=dog.timeout,
+                                detail="no command; input held at zero",
+                            )
+                        ]
+                    )
+        machine = self.machine
+        if machine.state is not SafetyState.RUNNING:
+            machine.update(t)
+            scale = machine.input_scale(t)
+            if scale != 1.0:
+                out = [scale * v for v in out]
+            if machine.state is SafetyState.ESTOP:
+                self.counters.steps_zeroed += 1
+        u = np.array(out)
         self.last_input = u
         return u
 
