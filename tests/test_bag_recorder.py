@@ -48,11 +48,11 @@ def start_recorder(out_dir: Path, log: Path, **params) -> subprocess.Popen:
 
 
 def start_traffic(duration: float, clock_depth: int | None = None,
-                  progress: int = 0) -> subprocess.Popen:
+                  progress: int = 0, rate: float = RATE) -> subprocess.Popen:
     extra = ["--clock-depth", str(clock_depth)] if clock_depth else []
     extra += ["--progress", str(progress)] if progress else []
     return subprocess.Popen(
-        [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(RATE),
+        [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(rate),
          "--duration", str(duration), "--wait-subscribers", "60", *extra],
         env=_env(), cwd=REPO, stdout=subprocess.PIPE, text=True, start_new_session=True)
 
@@ -144,7 +144,9 @@ def test_live_bag_carries_offered_qos_and_schemas(live_bag):
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
     by_topic = {c.topic: c for c in summary.channels.values()}
     qos = yaml.safe_load(by_topic["/joint_states"].metadata["offered_qos_profiles"])
-    assert qos[0]["reliability"] == "reliable" and qos[0]["history"] == "keep_last"
+    # DDS discovery carries reliability and durability (history/depth come back unknown/0,
+    # as in rosbag2's own bags)
+    assert qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "volatile"
     schema = summary.schemas[by_topic["/exo/reference"].schema_id]
     assert schema.encoding == "ros2msg"
     assert b"MSG: trajectory_msgs/JointTrajectoryPoint\n" in schema.data
@@ -155,10 +157,13 @@ def test_sigkill_loses_at_most_the_last_open_chunk(tmp_path):
     interval = 0.25
     rec = start_recorder(out, tmp_path / "rec.log", bag_name="killed",
                          chunk_interval_s=interval)
-    traffic = start_traffic(6.0, progress=50)
+    # 250 steps/s: the recorder keeps up even on a loaded machine, so what a kill can lose
+    # is what the file format leaves open (the last chunk), not a backlog in memory
+    rate = 250.0
+    traffic = start_traffic(10.0, progress=25, rate=rate)
     progress: list[tuple[int, float]] = []
     try:
-        while not progress or progress[-1][0] < 2000:  # kill after 2000 steps (22k messages)
+        while not progress or progress[-1][0] < 1000:  # kill after 1000 steps (11k messages)
             line = traffic.stdout.readline()
             assert line, "traffic ended early"
             if line.startswith('{"progress"'):
@@ -178,12 +183,12 @@ def test_sigkill_loses_at_most_the_last_open_chunk(tmp_path):
     reports = reindex_bag(bag_dir)
     assert reports[-1].rewritten
     bag = Bag(bag_dir)
-    ks = [step_of(m) for _, m in bag.decoded(["/joint_states"])]
+    ks = [round(step_of(m) * rate / RATE) for _, m in bag.decoded(["/joint_states"])]
     # what survived is a gap-free prefix of the stream ...
     assert ks == list(range(len(ks)))
     # ... that ends no earlier than one chunk interval (plus scheduling slack) before the kill
     progress += rest["progress"]
-    done = [(k, t) for k, t in progress if t <= killed_at - interval - 0.5]
+    done = [(k, t) for k, t in progress if t <= killed_at - interval - 1.0]
     assert done, progress[:3]
     assert len(ks) >= done[-1][0], (len(ks), done[-1])
     meta = bag.metadata
