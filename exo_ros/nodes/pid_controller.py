@@ -114,8 +114,7 @@ class PIDControllerNode(ExoNode):
         self.steps = 0
         self.saturated_steps = 0
         self.cmd_msg = JointState()
-        self.state_msg = Float64MultiArray()
-        convert.controller_state([0.0] * len(convert.CONTROLLER_STATE_FIELDS), self.state_msg)
+        self.state_msg = convert.controller_state([0.0] * len(convert.CONTROLLER_STATE_FIELDS))
         self._joint_idx: int | None = None
         self._names: list[str] | None = None
 
