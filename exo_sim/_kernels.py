@@ -8,9 +8,10 @@ the ROS plant node); the batched closed loop (the tuner) uses blocks of 8–64 l
 exactly one implementation of each plant law, in ``_kernels_lle``, ``_kernels_rax1`` and
 ``_kernels_lti``.
 
-``kind`` is made a compile-time literal (``numba.literally``), so :func:`deriv` and
-:func:`output` compile to a direct, inlined call of the plant's kernel, and the compiled
-code is cached on disk (passing the kernels as first-class functions would defeat the cache).
+:func:`deriv` and :func:`output` dispatch on ``kind`` at run time; each call covers all W
+lanes, so the dispatch costs nothing measurable, and the code is cached on disk (passing the
+kernels as first-class functions, or making ``kind`` a literal, would defeat the cache or
+re-dispatch on every Python call).
 
 The plant kernels use ``_kernels_math.sincos`` (fdlibm polynomials, Cody-Waite reduction,
 within 1 ulp of libm) because libm calls do not vectorise.
@@ -18,7 +19,7 @@ within 1 ulp of libm) because libm calls do not vectorise.
 
 from __future__ import annotations
 
-from numba import literally, njit
+from numba import njit
 
 from exo_sim._kernels_lle import lle_deriv, lle_leg_deriv
 from exo_sim._kernels_lti import lti_deriv, lti_output
@@ -31,9 +32,9 @@ KIND_RAX1 = 2
 KIND_LTI = 3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def deriv(kind, x, u, p, out):
-    """State derivative of plant ``kind`` (a literal ``KIND_*``), all lanes."""
+    """State derivative of plant ``kind`` (``KIND_*``), all lanes."""
     if kind == KIND_LLE_LEG:
         lle_leg_deriv(x, u, p, out)
     elif kind == KIND_LLE:
@@ -44,7 +45,7 @@ def deriv(kind, x, u, p, out):
         lti_deriv(x, u, p, out)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def output(kind, x, p, y):
     """Joint positions (n_joints, W) of plant ``kind``."""
     if kind == KIND_LLE_LEG or kind == KIND_RAX1:
@@ -88,7 +89,7 @@ def rk4_step(kind, x, u, p, dt, substeps, k1, k2, k3, k4, xt):
 
     Parameters
     ----------
-    kind : plant kind (``KIND_*``), made a compile-time literal.
+    kind : plant kind (``KIND_*``).
     x : (n, W) states, one column per lane; overwritten with the states at ``t + dt``.
     u : (m, W) inputs, held over the step; already saturated.
     p : flat plant parameters.
@@ -96,7 +97,6 @@ def rk4_step(kind, x, u, p, dt, substeps, k1, k2, k3, k4, xt):
     substeps : RK4 sub-steps of ``h = dt / substeps`` each.
     k1, k2, k3, k4, xt : (n, W) scratch arrays.
     """
-    literally(kind)
     n, w = x.shape
     h = dt / substeps
     for _ in range(substeps):

@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
-from numba import literally, njit, prange
+from numba import njit, prange
 
 from exo_sim import _kernels as K
 from exo_sim._kernels_math import FASTMATH
@@ -64,7 +64,6 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
     Lanes beyond ``nc`` repeat the last candidate and are discarded. A lane whose state
     turns non-finite or whose |y| exceeds DIVERGENCE_LIMIT is marked unstable and frozen.
     """
-    literally(kind)
     n_steps, nj = r.shape
     n = x0.shape[1]
     x = np.empty((n, w))
@@ -209,7 +208,6 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
 @njit(cache=True, parallel=True, error_model="numpy")
 def _closed_loop_kernel(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist,
                         k_dist, record, q_out, u_out, cost, unstable, w):
-    literally(kind)
     n_cand = gains.shape[0]
     n_blocks = (n_cand + w - 1) // w
     for blk in prange(n_blocks):
