@@ -1,7 +1,7 @@
 """The ``recorder`` node: every topic of the graph to a rosbag2-compatible MCAP bag.
 
 - Subscribes to every topic, also those that appear later (the graph is polled every
-  ``discovery_period`` s), with ``raw=True``: the CDR bytes are stored as received.
+  ``discovery_period_s``, 0.2 s), with ``raw=True``: the CDR bytes are stored as received.
 - The requested QoS follows the publishers' offered QoS (``get_publishers_info_by_topic``),
   as rosbag2 does: reliable if every publisher is reliable, transient-local if every
   publisher is; the history depth is ``max(offered depth, queue_depth)``.
@@ -13,12 +13,14 @@
   (depth >= ``queue_depth``). Taking only appends ``(topic, time, bytes)`` to a queue; a
   writer thread (:class:`exo_ros.bag.threaded.QueuedBagWriter`) writes the MCAP file.
   The node itself is spun by an executor thread (parameter services).
-- Time: with sim time (``time_source`` ``sim``, or ``auto`` with ``use_sim_time`` or a
-  ``/clock`` publisher at start) the log time is the sim time: the header stamp for
-  messages that begin with a ``std_msgs/Header``, the clock value for ``/clock``, the
-  last received ``/clock`` for the others. Two identical lockstep runs therefore give the
-  same stamped message streams. Otherwise the log time is the DDS receive time and the
-  publish time the source timestamp (as rosbag2 records them).
+- Time: with sim time (``time_source`` ``sim``, or ``auto`` with ``use_sim_time``, the
+  graph's ``mode`` = ``lockstep``, or a ``/clock`` publisher at start) the log time is
+  the sim time: the header stamp for messages that begin with a ``std_msgs/Header``, the
+  clock value for ``/clock``, the last received ``/clock`` for the others. Two identical
+  lockstep runs therefore give the same stamped message streams. A header stamp more than
+  1 s away from the last ``/clock`` (a node stamping with the wall clock, e.g.
+  ``/diagnostics``) is replaced by that clock value. Otherwise the log time is the DDS
+  receive time and the publish time the source timestamp (as rosbag2 records them).
 - SIGINT/SIGTERM: stops subscribing, takes what DDS still holds, drains the queue,
   finishes the file (summary, statistics) and ``metadata.yaml``. After SIGKILL every closed
   chunk is on disk; ``exo-bag reindex`` rebuilds the summary and ``metadata.yaml``.
@@ -26,7 +28,7 @@
 Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHMMSS>``),
 ``split_size_mb``, ``split_duration_s`` (0 = no split), ``chunk_size_kb`` (1024),
 ``chunk_interval_s`` (1.0, longest time a chunk stays open), ``queue_depth`` (10000),
-``discovery_period_s`` (0.5), ``drain_period_s`` (0.002), ``time_source``
+``discovery_period_s`` (0.2), ``drain_period_s`` (0.002), ``time_source``
 (auto|sim|wall), ``topics`` (only these; empty = all), ``exclude_topics``,
 ``max_duration_s`` (0 = until stopped).
 """
@@ -55,6 +57,8 @@ from exo_ros.bag.threaded import QueuedBagWriter
 from exo_ros.bag.writer import BagWriteError, BagWriter, qos_profiles_yaml
 
 CLOCK_TOPIC = "/clock"
+#: A header stamp further than this from the last ``/clock`` is not taken as the sim time.
+STAMP_TOLERANCE_NS = 1_000_000_000
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
 
@@ -169,7 +173,7 @@ class Recorder(Node):
         out_dir = Path(p("output_dir", "bags"))
         name = p("bag_name", "") or default_bag_name()
         self.queue_depth = int(p("queue_depth", 10000))
-        self.discovery_period = float(p("discovery_period_s", 0.5))
+        self.discovery_period = float(p("discovery_period_s", 0.2))
         self.only = set(p("topics", [""]) or []) - {""}
         self.exclude = set(p("exclude_topics", [""]) or []) - {""}
         self.max_duration = float(p("max_duration_s", 0.0))
@@ -189,9 +193,14 @@ class Recorder(Node):
             custom_data={"recorder": "exo_ros.nodes.recorder"},
         )
         self.out = QueuedBagWriter(writer)
+        graph_mode = p("mode", "")  # the launcher's global ``mode`` (lockstep|realtime)
         self.sim_time = time_source == "sim" or (
             time_source == "auto"
-            and (self.get_parameter("use_sim_time").value or self._clock_published())
+            and (
+                self.get_parameter("use_sim_time").value
+                or graph_mode == "lockstep"
+                or self._clock_published()
+            )
         )
         self._sim_ns = 0
         self.subs: dict[str, Any] = {}
@@ -272,7 +281,8 @@ class Recorder(Node):
 
             def stamped(data: bytes, info: dict) -> tuple[int, int]:
                 t = cdr_stamp_ns(data)
-                t = self._sim_ns if t is None else t
+                if t is None or abs(t - self._sim_ns) > STAMP_TOLERANCE_NS:
+                    t = self._sim_ns  # not a sim-time stamp (e.g. wall-clock diagnostics)
                 return t, t
 
             return stamped
