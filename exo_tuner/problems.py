@@ -122,6 +122,7 @@ class TuningProblem:
     n_filter: float | None = None
     settings: dict = field(default_factory=dict)
     _lin: tuple | None = field(default=None, repr=False, compare=False)
+    _freq: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def joint_index(self) -> int:
@@ -187,13 +188,48 @@ class TuningProblem:
         return self.growth_rate(x) < 0.0
 
     def sensitivity_peaks(self, X) -> np.ndarray:
-        """Ms of each candidate's loop linearised at the initial position (inf if unstable)."""
-        from exo_sim import robustness
+        """Ms of each candidate's loop linearised at :attr:`operating_point` (``inf`` where
+        that loop is unstable).
 
-        G = self.gains_batch(X)
-        q0 = np.asarray(self.plant.positions(self.x0), dtype=float)
-        return np.array([robustness.sensitivity_peak(self.plant, self.joint, g, q0)
-                         for g in G], dtype=float)
+        Uses :func:`exo_sim.robustness.sensitivity_peak` when that module exists; otherwise
+        composes the shared pieces: the plant's linearisation (the structural SISO channel
+        of :meth:`growth_rate`), :meth:`exo_sim.pid.PIDGains.transfer_function` for
+        ``C(jω)`` and :func:`exo_sim.metrics.sensitivity_peak` for ``max |1/(1 + L)|`` on a
+        log grid of 4000 frequencies from 1e-3 to 1e5 rad/s.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        try:
+            from exo_sim import robustness
+        except ImportError:
+            robustness = None
+        if robustness is not None and hasattr(robustness, "sensitivity_peak"):
+            G = self.gains_batch(X)
+            q0 = self.operating_point
+            return np.array([robustness.sensitivity_peak(self.plant, self.joint, g, q0)
+                             for g in G], dtype=float)
+        from exo_sim import metrics
+        from exo_sim.pid import PIDGains
+
+        w, P = self._plant_frequency_response()
+        out = np.full(X.shape[0], np.inf)
+        for i, x in enumerate(X):
+            if not self.is_stable(x):
+                continue
+            c = PIDGains.from_array(self.gains(x), self.joint).transfer_function()
+            out[i] = float(metrics.sensitivity_peak(np.asarray(c(1j * w)) * P))
+        return out
+
+    def _plant_frequency_response(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._freq is None:
+            if self._lin is None:
+                self._lin = self._siso_channel()
+            A, B, C = self._lin
+            w = np.logspace(-3, 5, 4000)
+            n = A.shape[0]
+            M = 1j * w[:, None, None] * np.eye(n)[None] - A[None]
+            xs = np.linalg.solve(M, np.broadcast_to(B, (w.size, n, 1)).astype(complex))
+            self._freq = (w, (C[None] @ xs)[:, 0, 0])
+        return self._freq
 
     def objective(self, X) -> np.ndarray:
         """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible.
@@ -259,10 +295,7 @@ class TuningProblem:
             size = abs(self.r[-1, j] - self.plant.positions(self.x0)[j])
             out["disturbance_overshoot"] = float(100.0 * c2.disturbance_peak[0, j] / size)
         if ms:
-            try:
-                out["ms"] = float(self.sensitivity_peaks(np.atleast_2d(x))[0])
-            except ImportError:
-                out["ms"] = float("nan")
+            out["ms"] = float(self.sensitivity_peaks(np.atleast_2d(x))[0])
         return out
 
     def describe(self) -> dict:

@@ -86,18 +86,24 @@ def test_unstable_candidate_is_never_best():
     assert res.cost == pytest.approx(p.objective(res.x[None])[0])
 
 
-def test_ms_constraint():
-    p = make_problem("rax1", "j2", "iae", ms_max=1.6)
-    x = np.array([[7.229, 10.0, 0.5594, 0.9999, 0.7415], [20.0, 20.0, 0.01, 1.0, 1.0]])
-    ms = p.sensitivity_peaks(x)
-    c = p.objective(x)
-    free = make_problem("rax1", "j2", "iae").objective(x)
-    for i in range(2):
-        if ms[i] <= 1.6:
-            assert c[i] == pytest.approx(free[i])
-        else:
-            assert c[i] == np.inf
-    assert np.all(ms >= 1.0)
+def test_ms_matches_an_independent_computation_and_constrains():
+    import control
+
+    x = np.array([7.229, 10.0, 0.5594, 0.9999, 0.7415])  # 000_ Table 7 ABC/IAE, j2
+    free = make_problem("rax1", "j2", "iae")
+    ms = float(free.sensitivity_peaks(x[None])[0])
+    # eq. 9: G2 = 6.376 / (s^2 + 25.86); C = Kp + Ki/s + Kd N s/(s + N), N = 200
+    g = free.gains(x)
+    C = control.tf([g[0] + g[2] * g[5], g[0] * g[5] + g[1], g[1] * g[5]], [1.0, g[5], 0.0])
+    P = control.tf([6.376], [1.0, 0.0, 25.86])
+    w = np.logspace(-2, 4, 200_001)
+    ref = np.max(np.abs(1.0 / (1.0 + C(1j * w) * P(1j * w))))
+    assert ms == pytest.approx(ref, rel=1e-3)
+    c_free = free.objective(x[None])[0]
+    assert make_problem("rax1", "j2", "iae", ms_max=ms * 1.01).objective(x[None])[0] == c_free
+    assert make_problem("rax1", "j2", "iae", ms_max=ms * 0.99).objective(x[None])[0] == np.inf
+    unstable = np.array([[20.0, 20.0, 0.01, 1.0, 1.0]])
+    assert not free.is_stable(unstable[0]) and free.sensitivity_peaks(unstable)[0] == np.inf
 
 
 def test_gait_and_exercise_references():
