@@ -191,22 +191,13 @@ class TuningProblem:
         """Ms of each candidate's loop linearised at :attr:`operating_point` (``inf`` where
         that loop is unstable).
 
-        Uses :func:`exo_sim.robustness.sensitivity_peak` when that module exists; otherwise
-        composes the shared pieces: the plant's linearisation (the structural SISO channel
+        Composes the shared pieces: the plant's linearisation (the structural SISO channel
         of :meth:`growth_rate`), :meth:`exo_sim.pid.PIDGains.transfer_function` for
         ``C(jω)`` and :func:`exo_sim.metrics.sensitivity_peak` for ``max |1/(1 + L)|`` on a
-        log grid of 4000 frequencies from 1e-3 to 1e5 rad/s.
+        log grid of 4000 frequencies from 1e-3 to 1e5 rad/s. (``exo_sim.robustness`` did
+        not exist when this was written; switch to it once its signature is fixed.)
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        try:
-            from exo_sim import robustness
-        except ImportError:
-            robustness = None
-        if robustness is not None and hasattr(robustness, "sensitivity_peak"):
-            G = self.gains_batch(X)
-            q0 = self.operating_point
-            return np.array([robustness.sensitivity_peak(self.plant, self.joint, g, q0)
-                             for g in G], dtype=float)
         from exo_sim import metrics
         from exo_sim.pid import PIDGains
 
