@@ -297,6 +297,7 @@ class GraphClient:
         self._lock = threading.Lock()
         self._msgs: dict[str, list[Any]] = defaultdict(list)
         self._subs: list[Any] = []
+        self._clients: dict[tuple[str, str], Any] = {}
         self._stop = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -351,25 +352,47 @@ class GraphClient:
             lambda: node_name in self.node.get_node_names(), timeout, f"node {node_name!r}"
         )
 
+    def wait_for_node_ready(self, node_name: str, timeout: float) -> None:
+        """Wait until ``node_name`` answers ``get_parameters`` (its executor is spinning).
+
+        A node is discovered as soon as rclpy creates it, but it answers services only once
+        its constructor (imports, numba caches, parameter checks) has finished.
+        """
+        self.wait_for_node(node_name, timeout)
+        self.get_parameters(node_name, ["use_sim_time"], timeout=timeout)
+
     def _param_client(self, node_name: str, srv: str, srv_type: type, timeout: float):
-        cli = self.node.create_client(srv_type, f"/{node_name.lstrip('/')}/{srv}")
+        """A cached client of ``/<node>/<srv>``, once the service is discovered."""
+        key = (node_name.lstrip("/"), srv)
+        cli = self._clients.get(key)
+        if cli is None:
+            cli = self.node.create_client(srv_type, f"/{key[0]}/{srv}")
+            self._clients[key] = cli
         if not cli.wait_for_service(timeout_sec=timeout):
-            self.node.destroy_client(cli)
-            raise TimeoutError(f"service /{node_name}/{srv} not available after {timeout} s")
+            raise TimeoutError(f"service /{key[0]}/{srv} not available after {timeout} s")
         return cli
 
-    def _call(self, cli, request, timeout: float):
-        future = cli.call_async(request)
+    def _call(self, cli, request, timeout: float, attempt_s: float = 2.0):
+        """Call a service; re-send the request every ``attempt_s`` until ``timeout``.
+
+        Re-sending covers the DDS start-up race in which the server answers before it has
+        matched this client's response reader (the answer is then lost). Only idempotent
+        requests (get/set parameters) are sent through here.
+        """
         end = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > end:
+        while True:
+            future = cli.call_async(request)
+            until = min(end, time.monotonic() + attempt_s)
+            while not future.done() and time.monotonic() < until:
+                time.sleep(0.005)
+            if future.done():
+                return future.result()
+            cli.remove_pending_request(future)
+            if time.monotonic() >= end:
                 raise TimeoutError(f"no answer from {cli.srv_name} within {timeout} s")
-            time.sleep(0.005)
-        self.node.destroy_client(cli)
-        return future.result()
 
     def set_parameters(
-        self, node_name: str, params: Mapping[str, Any], timeout: float = 10.0
+        self, node_name: str, params: Mapping[str, Any], timeout: float = 30.0
     ) -> list[Any]:
         """Call ``/<node>/set_parameters``; return the ``SetParametersResult`` list."""
         from rcl_interfaces.srv import SetParameters
@@ -381,7 +404,7 @@ class GraphClient:
         return list(self._call(cli, req, timeout).results)
 
     def set_parameters_atomically(
-        self, node_name: str, params: Mapping[str, Any], timeout: float = 10.0
+        self, node_name: str, params: Mapping[str, Any], timeout: float = 30.0
     ) -> Any:
         """Call ``/<node>/set_parameters_atomically``; return the ``SetParametersResult``."""
         from rcl_interfaces.srv import SetParametersAtomically
@@ -395,7 +418,7 @@ class GraphClient:
         return self._call(cli, req, timeout).result
 
     def get_parameters(
-        self, node_name: str, names: Iterable[str], timeout: float = 10.0
+        self, node_name: str, names: Iterable[str], timeout: float = 30.0
     ) -> dict[str, Any]:
         """Call ``/<node>/get_parameters``; return ``{name: python value}``."""
         from rcl_interfaces.srv import GetParameters

@@ -54,7 +54,7 @@ def pid_node(tmp_path_factory):
         client = GraphClient("test_params_client")
         client.collect(topics.DIAGNOSTICS, DiagnosticArray)
         try:
-            client.wait_for_node(NODE, 60.0)
+            client.wait_for_node_ready(NODE, 120.0)
             yield g, client
         finally:
             client.close()
@@ -133,7 +133,7 @@ def test_params_file_is_loaded(tmp_path):
         g.start("pid_controller", {}, name=node, params_files=[f])
         client = GraphClient("test_params_file_client")
         try:
-            client.wait_for_node(node, 60.0)
+            client.wait_for_node_ready(node, 120.0)
             got = client.get_parameters(node, [kp, "joint"])
         finally:
             client.close()
