@@ -9,7 +9,8 @@ Runs the recorder and :mod:`exo_ros.bag.traffic` (the LLE graph's 11 topics per 
   (MiB/min, measured on the recorded bytes of the same message types and rates).
 
 Usage: ``python bench/bench_recorder.py [--duration 10] [--rate 1000] [--json]``.
-Exit status 1 if anything was lost.
+Exit status 1 if anything was lost. ``--size-of BAG --sim-seconds T`` only prints the
+per-topic size budget (MiB/min) of a bag recorded from the real graph.
 """
 
 from __future__ import annotations
@@ -99,13 +100,54 @@ def run(duration: float, rate: float, keep: Path | None) -> dict:
     return out
 
 
+def size_per_minute(bag_path: Path, sim_seconds: float | None = None) -> dict:
+    """Estimate MiB per minute of session from a recorded bag, per topic.
+
+    Per topic: mean CDR size x message rate (messages / session duration), scaled by the
+    bag's overall compression ratio (file bytes / CDR bytes).
+    """
+    sys.path.insert(0, str(REPO))
+    from exo_ros.bag.reader import Bag
+
+    bag = Bag(bag_path)
+    sizes: dict[str, list[int]] = {}
+    for raw in bag.messages():
+        sizes.setdefault(raw.topic, [0, 0])
+        sizes[raw.topic][0] += 1
+        sizes[raw.topic][1] += len(raw.data)
+    duration = sim_seconds or bag.summary().duration_s
+    file_bytes = sum(f.stat().st_size for f in bag.files)
+    cdr_bytes = sum(b for _, b in sizes.values())
+    ratio = file_bytes / cdr_bytes if cdr_bytes else 1.0
+    per_topic = {t: {"count": n, "mean_bytes": b / n, "rate_hz": n / duration,
+                     "mib_per_min": b / duration * 60 * ratio / 2**20}
+                 for t, (n, b) in sorted(sizes.items())}
+    return {"duration_s": duration, "compression_ratio": ratio,
+            "mib_per_min": sum(v["mib_per_min"] for v in per_topic.values()),
+            "topics": per_topic}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="s of traffic")
     ap.add_argument("--rate", type=float, default=1000.0, help="graph steps per second")
     ap.add_argument("--keep", type=Path, help="copy the bag here")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--size-of", type=Path,
+                    help="only estimate MiB/min from this recorded bag (e.g. a real gait run)")
+    ap.add_argument("--sim-seconds", type=float, help="session length of --size-of, s")
     args = ap.parse_args(argv)
+    if args.size_of:
+        est = size_per_minute(args.size_of, args.sim_seconds)
+        if args.json:
+            print(json.dumps(est, indent=2))
+        else:
+            for t, v in est["topics"].items():
+                print(f"{t:<36} {v['rate_hz']:8.1f} Hz  {v['mean_bytes']:7.1f} B  "
+                      f"{v['mib_per_min']:6.2f} MiB/min")
+            print(f"total {est['mib_per_min']:.1f} MiB per minute "
+                  f"(zstd ratio {est['compression_ratio']:.2f})")
+        return 0
     r = run(args.duration, args.rate, args.keep)
     if args.json:
         print(json.dumps(r, indent=2))
@@ -115,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sent / recorded     {r['messages_sent']} / {r['messages_recorded']}")
         print(f"lost                {r['lost'] or 'none'}")
         print(f"recorder CPU        {r['recorder_cpu_s']:.2f} s "
-              f"= {r['recorder_cpu_us_per_msg']:.1f} us/message")
+              f"= {r['recorder_cpu_us_per_msg']:.1f} us/message "
+              f"(~{1e6 / r['recorder_cpu_us_per_msg']:.0f} msg/s per core)")
         print(f"bag size            {r['bag_bytes'] / 2**20:.2f} MiB for {args.duration:g} s "
               f"= {r['bag_mib_per_minute']:.1f} MiB per minute of LLE gait session")
     return 1 if r["lost"] else 0
