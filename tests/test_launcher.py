@@ -717,15 +717,17 @@ LLE_NODES = ("plant_sim", "pid_left_hip", "pid_left_knee", "pid_right_hip", "pid
              "trajectory")  # fmt: skip
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(300)
 @pytest.mark.parametrize("executor", ["single", "events"])
-def test_real_lle_graph_runs_and_stops(tmp_path, launch, executor: str) -> None:
-    """exo-launch lle_gait --duration: D's six nodes run over DDS, then stop on SIGINT.
+def test_real_lle_graph_runs_and_stops_on_ctrl_c(tmp_path, launch, executor: str) -> None:
+    """exo-launch lle_gait: D's six nodes run over DDS, then stop on a forwarded Ctrl-C.
 
-    Run with each rclpy executor the nodes offer (``--executor``, D's nodes/common.py). The
-    plant writes its trace at shutdown: steps in it prove that states, references and
-    commands flowed through the launched graph. Every node must stop on the forwarded
-    SIGINT, without escalation, and no process may remain.
+    Run with each rclpy executor the nodes offer (``--executor``, D's nodes/common.py).
+    Start-up may include numba compiling the kernels (cold cache: a minute or more on a busy
+    machine), so the test waits until every node reports ready, lets the graph step, then
+    sends SIGINT to the launcher. The plant writes its trace at shutdown: steps in it prove
+    that states, references and commands flowed through the launched graph. Every node must
+    stop on the forwarded SIGINT, without escalation, and no process may remain.
     """
     trace = tmp_path / "trace.npz"
     sets = []
@@ -734,15 +736,18 @@ def test_real_lle_graph_runs_and_stops(tmp_path, launch, executor: str) -> None:
     lh = launch(
         "lle_gait", *sets,
         "--set", f"nodes.plant_sim.parameters.trace_file={trace}",
-        "--duration", "30", "--sigint-timeout", "10", "--sigterm-timeout", "3",
+        "--sigint-timeout", "15", "--sigterm-timeout", "3",
     )  # fmt: skip
-    code = lh.wait(timeout=200)
+    lh.wait_for("[plant_sim]: lle lockstep at 1000 Hz", timeout=200)
+    lh.wait_for("u in [-12, 12], anti_windup clamping", timeout=200, count=4)  # 4 PID nodes
+    lh.wait_for("[trajectory]: lle: gait", timeout=200)
+    time.sleep(5.0)  # let the lockstep graph run
+    os.kill(lh.proc.pid, signal.SIGINT)
+    code = lh.wait(timeout=60)
     out, err = lh.text()
     logs = out + err
     assert code == 0, logs[-4000:]
-    for name in LLE_NODES:
-        assert f"[{name}]" in logs, f"no output from {name}"
-    assert "shutting down (--duration 30 s elapsed)" in err
+    assert "shutting down (received SIGINT)" in err
     for name in LLE_NODES:  # stopped by the forwarded SIGINT, without escalation
         assert f"node '{name}' stopped (exit code 0)" in err, logs[-4000:]
     assert "SIGTERM" not in err and "SIGKILL" not in err
