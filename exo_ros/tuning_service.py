@@ -384,19 +384,6 @@ def gains_dict(gains: Sequence[float]) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------- problems
-def robustness_available() -> bool:
-    """True if :mod:`exo_sim.robustness` (Ms, linearised stability) can be imported.
-
-    Without it the search runs without the Ms constraint and the ``stable``/``ms`` checks
-    fail, so nothing can be pushed.
-    """
-    try:
-        from exo_sim import robustness  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def build_problem(settings: TunerSettings, info: PlantInfo, joint: str,
                   gain_set: Mapping[str, np.ndarray]):
     """The tuning problem of ``joint`` on the running plant's model, rate and initial state.
@@ -422,8 +409,7 @@ def build_problem(settings: TunerSettings, info: PlantInfo, joint: str,
     hold = np.array([gain_set.get(j, ZERO_GAINS) if j in info.controlled else ZERO_GAINS
                      for j in names], dtype=float)
     kw: dict[str, Any] = dict(reference=settings.reference, model=model, dt=info.dt,
-                              ms_max=settings.ms_max if robustness_available() else None,
-                              hold_gains=hold)
+                              ms_max=settings.ms_max, hold_gains=hold)
     if settings.t_final:
         kw["t_final"] = settings.t_final
     if settings.step:
@@ -460,15 +446,39 @@ def _apply_initial_state(prob, info: PlantInfo) -> None:
     # gait: the reference does not depend on the start
 
 
-def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None) -> dict[str, Any]:
+def design_vector(prob, gains: Sequence[float]) -> np.ndarray | None:
+    """The design vector of ``prob`` whose gains are exactly ``gains`` (6,), or None.
+
+    LLE: ``[Kp, Ki, Kd·N, N]`` when ``b = c = 1``; RAX-1: ``[Kp, Ki, Kd, b, c]`` when ``N`` is
+    the problem's fixed N. Gains outside that form (possible for gains in use) give None.
+    """
+    g = np.asarray(gains, dtype=float)
+    if prob.robot == "lle":
+        if g[3] != 1.0 or g[4] != 1.0:
+            return None
+        x = np.array([g[0], g[1], g[2] * g[5], g[5]])
+    else:
+        if prob.n_filter is None or g[5] != prob.n_filter:
+            return None
+        x = g[:5].copy()
+    return x if np.allclose(prob.gains(x), g, rtol=1e-12, atol=0.0) else None
+
+
+def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
+                   x: np.ndarray | None = None) -> dict[str, Any]:
     """Metrics of a full gain set ``(n_joints, 6)`` on ``prob``'s tuned joint.
 
     ``cost`` is the objective (the tracking cost alone, no Ms constraint), then ``ise``,
     ``iae``, ``itse``, ``itae``, ``rmse``, ``me``, ``ae``, ``overshoot``, ``rise_time``,
-    ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged), and, on the loop
-    linearised at the initial position, ``stable`` and ``ms`` (``None`` when
-    :mod:`exo_sim.robustness` is not available, with ``robustness_error``). ``pid_config``:
+    ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged). ``pid_config``:
     the controllers' limits (:func:`exo_sim.closed_loop.simulate_costs`; default ± u_max).
+
+    With the tuned joint's design vector ``x`` (its gains must be the tuned joint's row of
+    ``gains_all``), the loop linearised at the problem's operating point gives ``stable``,
+    ``growth_rate`` (1/s, < 0 stable) and ``ms`` — the problem's own
+    :meth:`~exo_tuner.problems.TuningProblem.is_stable` and
+    :meth:`~exo_tuner.problems.TuningProblem.sensitivity_peaks`, the same the search's
+    ``ms_max`` constraint uses. Without ``x`` they are None.
     """
     from exo_sim.closed_loop import simulate_costs
 
@@ -480,19 +490,19 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None) -> dict[str, An
         v = np.asarray(v)
         out[k] = bool(v[0]) if v.ndim == 1 else float(v[0, j])
     out["cost"] = out[prob.objective_name] if not out["unstable"] else math.inf
-    q0 = np.asarray(prob.plant.positions(prob.x0), dtype=float)
-    try:
-        from exo_sim import robustness
-    except ImportError as exc:
-        out.update(stable=None, ms=None, robustness_error=f"exo_sim.robustness: {exc}")
+    out.update(stable=None, growth_rate=None, ms=None)
+    if x is None:
+        out["linearised"] = "gains not of the problem's form: no linearised-loop metrics"
         return out
+    if not np.allclose(prob.gains(x), G[0, j], rtol=1e-12, atol=0.0):
+        raise ConfigError("x", f"= {np.asarray(x).tolist()} does not give the gains of "
+                          f"{prob.joint} in gains_all")
     try:
-        out["stable"] = bool(robustness.closed_loop_stable(prob.plant, prob.joint, G[0], q0))
-        ms = float(robustness.sensitivity_peak(prob.plant, prob.joint, G[0], q0))
-        out["ms"] = ms
+        out["growth_rate"] = float(prob.growth_rate(x))
+        out["stable"] = bool(out["growth_rate"] < 0.0)
+        out["ms"] = float(prob.sensitivity_peaks(np.atleast_2d(x))[0])
     except Exception as exc:  # noqa: BLE001 - reported, and the checks then fail
-        out.update(stable=out.get("stable"), ms=None, robustness_error=f"{type(exc).__name__}: "
-                   f"{exc}")
+        out["linearised"] = f"{type(exc).__name__}: {exc}"
     return out
 
 
@@ -504,6 +514,7 @@ class JointResult:
     joint: str
     gains: np.ndarray | None
     gains_in_use: np.ndarray
+    x: np.ndarray | None = None
     nfev: int = 0
     nit: int = 0
     wall_time: float = 0.0
@@ -592,6 +603,7 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
             cancelled = True
             break
         if res.success:
+            jr.x = np.asarray(res.x, dtype=float)
             jr.gains = np.asarray(res.gains, dtype=float)
             current[joint] = jr.gains
     warnings: list[str] = []
@@ -605,8 +617,9 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
             cfgs, warn = pid_configs_for(prob, pid_params)
             warnings += [w for w in warn if w not in warnings]
             if jr.gains is not None:
-                jr.metrics = evaluate_gains(prob, new, cfgs)
-            jr.metrics_in_use = evaluate_gains(prob, old, cfgs)
+                jr.metrics = evaluate_gains(prob, new, cfgs, jr.x)
+            jr.metrics_in_use = evaluate_gains(prob, old, cfgs,
+                                               design_vector(prob, jr.gains_in_use))
     return TuningOutcome(joints=results, cancelled=cancelled,
                          wall_time=time.monotonic() - t0, problems=problems,
                          warnings=warnings)
@@ -646,11 +659,14 @@ def pre_push_checks(outcome: TuningOutcome, ms_max: float, objective: str) -> li
         stable = m.get("stable")
         if stable is None:
             out.append(Check("stable", joint, False, "cannot verify the linearised loop: "
-                             + str(m.get("robustness_error", "no result"))))
+                             + str(m.get("linearised", "no result"))))
         else:
-            out.append(Check("stable", joint, bool(stable) and not m.get("unstable", False),
-                             "closed loop stable on the linearised model" if stable else
-                             "closed loop unstable on the linearised model"))
+            ok = bool(stable) and not m.get("unstable", False)
+            out.append(Check("stable", joint, ok,
+                             f"closed loop {'stable' if stable else 'UNSTABLE'} on the "
+                             f"linearised model (growth rate {m['growth_rate']:.4g} 1/s)"
+                             + ("" if not m.get("unstable") else
+                                "; the nonlinear simulation diverged")))
         ms = m.get("ms")
         if ms is None or not math.isfinite(ms):
             out.append(Check("ms", joint, False, f"Ms = {ms} (needs a finite Ms <= {ms_max:g})"))

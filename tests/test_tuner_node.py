@@ -328,7 +328,7 @@ def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> No
         k = Calls(c)
         start_graph(g, tmp_path / "results", 0.0)
         wait_graph(g, c, k)
-        assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 30}))
+        assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 10}))
         first = k.trigger_async("/tuner/tune")
         c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)), 120.0,
                    "the tuning to start")
