@@ -1099,7 +1099,11 @@ class ControllerGuard:
         self.state_dog.feed(now)
 
     def state_fresh(self, now: float) -> bool:
-        """False (and a latched ``state_stale`` fault) if the last state is too old."""
+        """False (and a latched ``state_stale`` WARN fault) if the last state is too old.
+
+        The fault is a warning: the node only stops commanding, the plant's command
+        watchdog then zeroes the input and raises the ERROR.
+        """
         st = self.state_dog.status(now)
         if st is WatchdogStatus.EXPIRED:
             self.n_stale += 1
@@ -1107,6 +1111,7 @@ class ControllerGuard:
                 Fault(
                     self.limits.name,
                     FaultReason.STATE_STALE,
+                    FaultLevel.WARN,  # the plant's command watchdog is the safety action
                     t=float(now),
                     value=self.state_dog.age(now),
                     limit=self.state_dog.timeout,

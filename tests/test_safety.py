@@ -400,6 +400,7 @@ def test_controller_guard_stale_state_and_reference_limit():
     assert not g.state_fresh(1.03)
     new = g.latch.take_new()
     assert [f.key for f in new] == [("j1", "state_stale")] and g.n_stale == 2
+    assert new[0].level is FaultLevel.WARN
     r, v, clamped = g.limit_reference(0.0, 3.0, 1.0)
     assert clamped and r == pytest.approx(J1.soft_max) and v == 0.0
 
