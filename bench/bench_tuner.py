@@ -20,6 +20,7 @@ Usage: ``python bench/bench_tuner.py [--iterations 400] [--population 40] [--sub
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 import tracemalloc
@@ -81,9 +82,11 @@ def main(argv=None) -> int:
 
     tracemalloc.start()
     t0 = time.perf_counter()
+    c0 = time.process_time()
     res = exo_tuner.tune(prob, "abbo", iterations=args.iterations,
                          population=args.population, seed=args.seed)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     _, py_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -91,6 +94,9 @@ def main(argv=None) -> int:
     print(f"ABBO {args.population}x{args.iterations}: {res.nfev} evaluations "
           f"(elites are not re-evaluated) in {wall:.2f} s -> {rate:.0f} evals/s")
     print(f"  16,000 evaluations at this rate: {16000 / rate:.2f} s (target <= 15 s)")
+    print(f"  CPU time {cpu:.2f} s (all threads) -> {res.nfev / cpu:.0f} evals per CPU-second; "
+          f"on an idle 2-core machine about {cpu / 2:.2f} s wall "
+          f"(load average now {os.getloadavg()[0]:.1f})")
     print(f"  best RMSE {res.cost:.6g} rad, x = {np.array2string(res.x, precision=4)}")
     print(f"  peak memory: max RSS {rss_mb:.0f} MB, tracemalloc peak {py_peak / 2**20:.1f} MB "
           "(target < 500 MB)")
@@ -99,8 +105,10 @@ def main(argv=None) -> int:
     lo, hi = prob.bounds.T
     sub = np.vstack([res.x, lo + rng.random((args.subset - 1, lo.size)) * (hi - lo)])
     t = time.perf_counter()
+    c0 = time.process_time()
     base = np.array([solve_ivp_rmse(prob, x) for x in sub])
     t_base = time.perf_counter() - t
+    cpu_base = time.process_time() - c0
     base_rate = sub.shape[0] / t_base
     ours = prob.objective(sub)
     ok = np.isfinite(base) & np.isfinite(ours)
@@ -110,7 +118,9 @@ def main(argv=None) -> int:
     print(f"  RMSE agreement with the discrete loop: median relative difference "
           f"{np.median(rel) if rel.size else float('nan'):.3g}")
     ratio = rate / base_rate
-    print(f"ratio (ours / baseline): {ratio:.0f}x (target >= 30x)")
+    print(f"  CPU time {cpu_base:.2f} s -> {sub.shape[0] / cpu_base:.2f} evals per CPU-second")
+    print(f"ratio (ours / baseline): {ratio:.0f}x wall, "
+          f"{(res.nfev / cpu) / (sub.shape[0] / cpu_base):.0f}x per CPU-second (target >= 30x)")
     verdict = wall * 16000 / res.nfev <= 15.0 and rss_mb < 500 and ratio >= 30
     print("PASS" if verdict else "FAIL (see figures above; machine load matters)")
     return 0
