@@ -717,15 +717,79 @@ LLE_NODES = ("plant_sim", "pid_left_hip", "pid_left_knee", "pid_right_hip", "pid
              "trajectory")  # fmt: skip
 
 
-@pytest.mark.timeout(300)
+class StateProbe:
+    """Subscribes to /joint_states in this process (own rclpy context, session domain)."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+
+        self._lock = threading.Lock()
+        self._stamps: list[float] = []
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("launcher_state_probe", context=self.ctx)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(JointState, "/joint_states", self._on_state, qos)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            while self.ctx.ok():
+                self.executor.spin_once(timeout_sec=0.1)
+        except (ExternalShutdownException, RuntimeError):
+            pass
+
+    def _on_state(self, msg) -> None:
+        with self._lock:
+            self._stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+
+    def stamps(self) -> list[float]:
+        with self._lock:
+            return list(self._stamps)
+
+    def reset(self) -> None:
+        with self._lock:
+            self._stamps.clear()
+
+    def close(self) -> None:
+        import rclpy
+
+        rclpy.shutdown(context=self.ctx)
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+
+
+@pytest.fixture()
+def state_probe():
+    """A :class:`StateProbe` for one test."""
+    probe = StateProbe()
+    yield probe
+    probe.close()
+
+
+@pytest.mark.timeout(360)
 @pytest.mark.parametrize("executor", ["single", "events"])
-def test_real_lle_graph_runs_and_stops_on_ctrl_c(tmp_path, launch, executor: str) -> None:
+def test_real_lle_graph_runs_and_stops_on_ctrl_c(
+    tmp_path, launch, state_probe, executor: str
+) -> None:
     """exo-launch lle_gait: D's six nodes run over DDS, then stop on a forwarded Ctrl-C.
 
     Run with each rclpy executor the nodes offer (``--executor``, D's nodes/common.py).
     Start-up may include numba compiling the kernels (cold cache: a minute or more on a busy
-    machine), so the test waits until every node reports ready, lets the graph step, then
-    sends SIGINT to the launcher. The plant writes its trace at shutdown: steps in it prove
+    machine), so the test watches /joint_states until the graph has stepped, then sends
+    SIGINT to the launcher. The plant writes its trace at shutdown: steps in it prove
     that states, references and commands flowed through the launched graph. Every node must
     stop on the forwarded SIGINT, without escalation, and no process may remain.
     """
@@ -738,10 +802,18 @@ def test_real_lle_graph_runs_and_stops_on_ctrl_c(tmp_path, launch, executor: str
         "--set", f"nodes.plant_sim.parameters.trace_file={trace}",
         "--sigint-timeout", "15", "--sigterm-timeout", "3",
     )  # fmt: skip
-    lh.wait_for("[plant_sim]: lle lockstep at 1000 Hz", timeout=200)
-    lh.wait_for("u in [-12, 12], anti_windup clamping", timeout=200, count=4)  # 4 PID nodes
-    lh.wait_for("[trajectory]: lle: gait", timeout=200)
-    time.sleep(5.0)  # let the lockstep graph run
+    # wait until the lockstep graph has run 50 steps (states stamped t >= 0.05 s)
+    deadline = time.monotonic() + 240.0
+    while time.monotonic() < deadline and lh.proc.poll() is None:
+        stamps = state_probe.stamps()
+        if stamps and max(stamps) >= 0.05:
+            break
+        time.sleep(0.2)
+    out, err = lh.text()
+    assert state_probe.stamps() and max(state_probe.stamps()) >= 0.05, (
+        f"the graph did not reach 50 steps; last stamp {max(state_probe.stamps(), default=None)}"
+        f"\n{(out + err)[-4000:]}"
+    )
     os.kill(lh.proc.pid, signal.SIGINT)
     code = lh.wait(timeout=60)
     out, err = lh.text()
@@ -753,7 +825,7 @@ def test_real_lle_graph_runs_and_stops_on_ctrl_c(tmp_path, launch, executor: str
     assert "SIGTERM" not in err and "SIGKILL" not in err
     data = np.load(trace)
     assert list(data["joints"]) == ["left_hip", "left_knee", "right_hip", "right_knee"]
-    assert data["q"].shape[0] >= 1 and data["q"].shape[1] == 4
+    assert data["q"].shape[0] >= 50 and data["q"].shape[1] == 4
     assert np.all(np.isfinite(data["q"]))
     pids = [int(p) for p in re.findall(r"started '\w+' \(pid (\d+)\)", err)]
     assert len(pids) == 6 and not any(_alive(p) for p in pids)
