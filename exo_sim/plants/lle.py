@@ -4,10 +4,10 @@ Assumptions chosen here (see also ``docs/models.md``):
 
 * Inductance: default ``inductance='mH'`` (L = 1.372 mH, MODELS.md reading);
   ``inductance='H'`` is the literal Table 2 value 1.372 H.
-* RK4 sub-steps per control period: 3 for L = 1.372 mH (electrical time constant
-  L/R = 0.37 ms is shorter than the 1 ms control period; sub-step h = 0.33 ms gives
-  h·R/L = 0.9, well inside RK4's stability interval and accurate against ``solve_ivp``),
-  1 for L = 1.372 H.
+* RK4 sub-steps per control period: 4 for L = 1.372 mH (the electrical time constant
+  L/R = 0.37 ms is shorter than the 1 ms control period; h = 0.25 ms gives h·R/L = 0.67).
+  Against ``solve_ivp`` (DOP853, rtol 1e-12) the paper's closed loop stays within 2e-6 rad
+  (3 sub-steps: 4e-5 rad, 2: 2e-4 rad, 1: 2e-2 rad). 1 sub-step for L = 1.372 H.
 * Range of motion (anatomical, not in the paper): hip −0.5…2.0 rad (≈ −29°…115°, extension
   negative), knee −2.0…0.1 rad (≈ −115°…6°, flexion negative as in eqs. 41–44). The knee
   step used for tuning is therefore −0.5 rad (flexion); the model is odd-symmetric in
@@ -35,7 +35,7 @@ LLE_TABLE2 = {
 _PARAM_ORDER = ("m1", "m2", "l1", "l2", "d1", "d2", "I1", "I2", "Km", "R", "L", "Kc", "Kg",
                 "B", "tau_max", "g")
 INDUCTANCE = {"mH": 1.372e-3, "H": 1.372}
-DEFAULT_SUBSTEPS = {"mH": 3, "H": 1}
+DEFAULT_SUBSTEPS = {"mH": 4, "H": 1}
 U_MAX = 12.0
 V_MAX = 6.0
 HIP_ROM = (-0.5, 2.0)
@@ -68,7 +68,7 @@ class LLELeg(Plant):
     ----------
     side : 'left' or 'right'.
     inductance : 'mH' (default, 1.372 mH) or 'H' (literal 1.372 H).
-    substeps : RK4 sub-steps per control step; default 3 ('mH') or 1 ('H').
+    substeps : RK4 sub-steps per control step; default 4 ('mH') or 1 ('H').
     **overrides : Table 2 parameters to replace (see :func:`lle_params`).
     """
 
