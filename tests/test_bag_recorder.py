@@ -20,9 +20,11 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from exo_ros.bag.reader import Bag, BagReadError
 from exo_ros.bag.reindex import reindex_bag
+from exo_ros.nodes.recorder import request_qos
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = 1000.0
@@ -48,8 +50,10 @@ def start_recorder(out_dir: Path, log: Path, **params) -> subprocess.Popen:
 
 
 def start_traffic(duration: float, clock_depth: int | None = None,
-                  progress: int = 0, rate: float = RATE) -> subprocess.Popen:
+                  progress: int = 0, rate: float = RATE,
+                  data_depth: int | None = None) -> subprocess.Popen:
     extra = ["--clock-depth", str(clock_depth)] if clock_depth else []
+    extra += ["--data-depth", str(data_depth)] if data_depth else []
     extra += ["--progress", str(progress)] if progress else []
     return subprocess.Popen(
         [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(rate),
@@ -78,15 +82,16 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 60) 
 
 
 def record_session(tmp: Path, duration: float, clock_depth: int | None = None,
+                   sig: int = signal.SIGINT, data_depth: int | None = None,
                    **params) -> tuple[Path, dict, int, str]:
-    """Recorder + traffic; SIGINT the recorder after the traffic ends."""
+    """Recorder + traffic; stop the recorder with ``sig`` after the traffic ends."""
     out = tmp / "bags"
     tmp.mkdir(parents=True, exist_ok=True)
     rec = start_recorder(out, tmp / "recorder.log", **params)
     try:
-        result = traffic_result(start_traffic(duration, clock_depth))
+        result = traffic_result(start_traffic(duration, clock_depth, data_depth=data_depth))
     finally:
-        rc = stop(rec)
+        rc = stop(rec, sig)
     log = (tmp / "recorder.log").read_text(errors="replace")
     (bag_dir,) = list(out.iterdir())
     return bag_dir, result, rc, log
@@ -100,6 +105,21 @@ def step_of(msg) -> int:
 @pytest.fixture(scope="module")
 def live_bag(tmp_path_factory):
     return record_session(tmp_path_factory.mktemp("live"), 3.0)
+
+
+def test_requested_qos_follows_the_offers():
+    reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    q = request_qos([reliable], 1000)
+    assert q.reliability == ReliabilityPolicy.RELIABLE and q.depth == 1000
+    assert q.durability == DurabilityPolicy.VOLATILE
+    q = request_qos([reliable, best_effort], 10)
+    assert q.reliability == ReliabilityPolicy.BEST_EFFORT and q.depth == 200
+    q = request_qos([latched], 10)
+    assert q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert request_qos([latched, reliable], 10).durability == DurabilityPolicy.VOLATILE
 
 
 def test_live_graph_recorded_in_full_and_decoded_by_mcap_ros2(live_bag):
@@ -140,7 +160,8 @@ def test_live_bag_carries_offered_qos_and_schemas(live_bag):
         reader = make_reader(fh)
         assert reader.get_header().profile == "ros2"
         summary = reader.get_summary()
-    assert summary.statistics.message_count > 3000 * STEP_TOPICS
+    meta = Bag(bag_dir).metadata
+    assert summary.statistics.message_count == meta["message_count"] > 3000 * 10
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
     by_topic = {c.topic: c for c in summary.channels.values()}
     qos = yaml.safe_load(by_topic["/joint_states"].metadata["offered_qos_profiles"])
@@ -197,10 +218,12 @@ def test_sigkill_loses_at_most_the_last_open_chunk(tmp_path):
 
 def test_sim_time_gives_identical_streams_and_splits(tmp_path):
     streams = []
-    for run in ("a", "b"):
+    for run, sig in (("a", signal.SIGINT), ("b", signal.SIGTERM)):
+        # deep publisher histories: this test is about determinism, and a recorder starved
+        # of CPU for > 0.2 s (the graph's depth 200 at 1 kHz) on a loaded machine loses data
         bag_dir, result, rc, log = record_session(
-            tmp_path / run, 2.0, clock_depth=200, bag_name=f"sim_{run}", time_source="sim",
-            split_size_mb=0.3)
+            tmp_path / run, 2.0, clock_depth=5000, data_depth=5000, sig=sig,
+            bag_name=f"sim_{run}", time_source="sim", split_size_mb=0.3)
         assert rc == 0, log
         bag = Bag(bag_dir)
         assert len(bag.files) >= 2  # split by size

@@ -8,7 +8,8 @@ deterministic function of k (gait reference, a lagging "actual" position), so tw
 publish identical streams.
 
 Run ``python -m exo_ros.bag.traffic --rate 1000 --duration 5``: it waits until every topic
-has a subscriber (``--wait-subscribers``), publishes as fast as the rate allows, and
+has a subscriber (``--wait-subscribers``) and step 0 is acknowledged by every reliable
+reader, publishes at the rate (never faster), waits for the acknowledgements, and
 prints ``{"started": <unix time>}`` when it starts publishing and, at the end, one JSON
 line ``{"sent": {topic: count}, "elapsed_s": ..., "rate_msgs_s": ...}``.
 """
@@ -64,11 +65,18 @@ class Traffic:
     clock_depth : int, optional
         Override the ``/clock`` history depth of the graph's QoS (depth 1 loses samples
         for any subscriber whose process is starved of CPU for a step).
+    data_depth : int, optional
+        Override the data topics' history depth (200 in the graph: a subscriber starved
+        of CPU for more than 0.2 s at 1 kHz loses samples).
     """
 
     def __init__(self, node: Any, joints: tuple[str, ...] = JOINTS,
-                 clock_depth: int | None = None) -> None:
+                 clock_depth: int | None = None, data_depth: int | None = None) -> None:
         data_qos, clock_qos, diag_qos = _qos()
+        if data_depth is not None:
+            data_qos = QoSProfile(history=data_qos.history, depth=data_depth,
+                                  reliability=data_qos.reliability,
+                                  durability=data_qos.durability)
         if clock_depth is not None:
             clock_qos = QoSProfile(history=clock_qos.history, depth=clock_depth,
                                    reliability=clock_qos.reliability,
@@ -86,6 +94,17 @@ class Traffic:
 
     def _add(self, node: Any, topic: str, msg_type: type, qos: Any) -> None:
         self.pubs[topic] = (node.create_publisher(msg_type, topic, qos), msg_type)
+
+    def wait_acked(self, timeout: float) -> bool:
+        """Wait until every reliable reader acknowledged everything published so far."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + timeout
+        for pub, _ in self.pubs.values():
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                return False
+        return True
 
     def matched(self) -> bool:
         """True when every topic has at least one subscriber."""
@@ -144,13 +163,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="wait this long for a subscriber on every topic (0: don't)")
     ap.add_argument("--clock-depth", type=int, default=None,
                     help="override the graph's /clock history depth")
+    ap.add_argument("--data-depth", type=int, default=None,
+                    help="override the graph's data-topic history depth")
     ap.add_argument("--progress", type=int, default=0,
                     help="print {progress: steps done, time: unix time} every N steps")
     ap.add_argument("--linger", type=float, default=1.0, help="s to stay alive after the end")
     args = ap.parse_args(argv)
     rclpy.init()
     node = rclpy.create_node("traffic")
-    traffic = Traffic(node, clock_depth=args.clock_depth)
+    traffic = Traffic(node, clock_depth=args.clock_depth, data_depth=args.data_depth)
     if args.wait_subscribers > 0:
         deadline = time.monotonic() + args.wait_subscribers
         while not traffic.matched():
@@ -158,14 +179,22 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps({"error": "no subscriber on every topic"}), flush=True)
                 return 3
             time.sleep(0.05)
-        time.sleep(0.5)  # let the reliable readers' matching finish both ways
     steps = int(round(args.duration * args.rate))
+    total = 0
+    first = 0
+    if args.wait_subscribers > 0 and steps:
+        # handshake: step 0 acknowledged by every reader means both sides have matched, so
+        # nothing later can be dropped by a reader that does not know the writer yet
+        total += traffic.publish_step(0, args.rate)
+        first = 1
+        if not traffic.wait_acked(args.wait_subscribers):
+            print(json.dumps({"error": "step 0 not acknowledged"}), flush=True)
+            return 3
     print(json.dumps({"started": time.time()}), flush=True)
     t0 = time.monotonic()
-    total = 0
     period = 1.0 / (args.rate * args.realtime) if args.realtime > 0 else 0.0
     due = t0
-    for k in range(steps):
+    for k in range(first, steps):
         if period:
             # like the lockstep graph: one step at a time, never a catch-up burst
             now = time.monotonic()
@@ -176,8 +205,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.progress and (k + 1) % args.progress == 0:
             print(json.dumps({"progress": k + 1, "time": time.time()}), flush=True)
     elapsed = time.monotonic() - t0
+    acked = traffic.wait_acked(60.0)  # reliable delivery completes before the writers go
     time.sleep(args.linger)
-    print(json.dumps({"sent": traffic.sent, "elapsed_s": elapsed,
+    print(json.dumps({"sent": traffic.sent, "elapsed_s": elapsed, "acked": acked,
                       "rate_msgs_s": total / elapsed if elapsed > 0 else 0.0}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
