@@ -209,3 +209,13 @@ def test_truncated_bag_says_reindex_and_reindex_repairs(session_bag, tmp_path):
     assert 0 < info["message_count"] < 3000 * 5
     meta = (trunc / "metadata.yaml").read_text()
     assert f"message_count: {info['message_count']}" in meta
+
+
+def test_gain_changes_are_read_from_parameter_events(session_bag):
+    from exo_ros.bag.analysis import load_session
+    from exo_ros.bag.reader import Bag
+
+    session = load_session(Bag(session_bag[0]))
+    assert session.joints["left_hip"].gain_changes == [(pytest.approx(1.5), "kp=42")]
+    assert session.joints["left_knee"].gain_changes == []
+    assert len(session.joints["left_hip"].command) == len(session_bag[1]["t"])
