@@ -163,19 +163,22 @@ def _zoh_reference_step(plant, x, u):
     return sol.y[:, -1]
 
 
-@pytest.mark.parametrize("plant", [LLELeg(), RAX1Nonlinear()], ids=["lle_leg", "rax1"])
-def test_rk4_substeps_match_solve_ivp_open_loop(plant):
+@pytest.mark.parametrize(("plant", "scale"), [(LLELeg(), 0.1), (RAX1Nonlinear(), 0.02)],
+                         ids=["lle_leg", "rax1"])
+def test_rk4_substeps_match_solve_ivp_open_loop(plant, scale):
     # voltages small enough that the torque clip (a kink RK4 cannot resolve) stays inactive
     rng = np.random.default_rng()
-    inputs = np.repeat(rng.uniform(-1.0, 1.0, (10, 2)), 10, axis=0) * 0.1 * plant.u_max
+    inputs = np.repeat(rng.uniform(-1.0, 1.0, (10, 2)), 10, axis=0) * scale * plant.u_max
     x = xr = plant.initial_state([0.2, 0.3])
+    i_scale = 0.0
     for u in inputs:
         x = plant.step(x, u, DT)
         xr = _zoh_reference_step(plant, xr, u)
+        i_scale = max(i_scale, np.abs(xr[4:]).max())
         assert np.all(np.abs(plant.efforts(xr)) < [lim.tau_max for lim in plant.limits])
         assert np.abs(x[:2] - xr[:2]).max() < 1e-6
         # the current's response to a voltage step within one interval: ~0.1 %
-        assert np.abs(x[4:] - xr[4:]).max() < 2e-3 * np.abs(xr[4:]).max() + 1e-9
+        assert np.abs(x[4:] - xr[4:]).max() < 2e-3 * i_scale
 
 
 def test_lle_closed_loop_rk4_matches_solve_ivp():

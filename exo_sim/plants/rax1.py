@@ -60,8 +60,9 @@ RAX1_TABLE2 = {
 }
 _PARAM_ORDER = ("a1", "a2", "d1", "m1", "m2", "ac1", "ac2", "I1", "I2", "g", "Kt", "R", "L",
                 "Kb", "Jm", "Bm", "N1", "N2", "tau_max1", "tau_max2")
-#: RK4 sub-steps per control step: L/R = 0.77 ms; 2 sub-steps keep h·R/L ≈ 0.65 at 1 kHz.
-DEFAULT_SUBSTEPS = 2
+#: RK4 sub-steps per control step: L/R = 0.77 ms (electrical pole ≈ −1285 1/s with the
+#: back-EMF); 3 sub-steps keep h·|λ| ≈ 0.43 at 1 kHz.
+DEFAULT_SUBSTEPS = 3
 
 
 def _limits(u_max: float, tau: tuple[float, float]) -> tuple[JointLimits, ...]:
