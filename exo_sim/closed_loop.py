@@ -292,16 +292,15 @@ def _prepare(plant: Plant, gains, r, dt, x0, u0, pid_config, disturbance):
         g = g[None]
     if g.ndim != 3 or g.shape[1:] != (nj, 6):
         raise ConfigError("gains", f"has shape {g.shape}, expected (n_cand, {nj}, 6)")
-    for c in range(g.shape[0]) if g.shape[0] <= 64 else ():
-        for j, name in enumerate(plant.joint_names):
-            validate_gains(g[c, j], name)
-    if g.shape[0] > 64:  # vectorised bounds check for large batches
-        lo = np.array([0, 0, 0, 0, 0, 0.0])
-        hi = np.array([1e4, 1e4, 1e4, 1, 1, 1e5])
-        bad = (g < lo) | (g > hi) | (g[..., 5:6] <= 0).repeat(6, axis=-1) * (np.arange(6) == 5)
-        if np.any(bad):
-            c, j, m = np.argwhere(bad)[0]
-            validate_gains(g[c, j], plant.joint_names[j])
+    # vectorised bounds check (per-row validate_gains cost as much CPU as the kernel for the
+    # tuner's 32-40 candidate batches); the first bad entry is re-checked by validate_gains
+    # for the usual message
+    lo = np.array([0, 0, 0, 0, 0, 0.0])
+    hi = np.array([1e4, 1e4, 1e4, 1, 1, 1e5])
+    bad = (g < lo) | (g > hi) | (g[..., 5:6] <= 0).repeat(6, axis=-1) * (np.arange(6) == 5)
+    if np.any(bad):
+        c, j, m = np.argwhere(bad)[0]
+        validate_gains(g[c, j], plant.joint_names[j])
     n_cand = g.shape[0]
     r = np.asarray(check_finite("r", r), dtype=float)
     if r.ndim == 1 and nj == 1:
