@@ -9,8 +9,10 @@ Runs the recorder and :mod:`exo_ros.bag.traffic` (the LLE graph's 11 topics per 
   (MiB/min, measured on the recorded bytes of the same message types and rates).
 
 Usage: ``python bench/bench_recorder.py [--duration 10] [--rate 1000] [--json]``.
-Exit status 1 if anything was lost. ``--size-of BAG --sim-seconds T`` only prints the
-per-topic size budget (MiB/min) of a bag recorded from the real graph.
+``--flat-out`` publishes the same steps as fast as the publisher can (with deep
+histories) to measure the recorder's capacity. Exit status 1 if anything was lost.
+``--size-of BAG --sim-seconds T`` only prints the per-topic size budget (MiB/min) of a
+bag recorded from the real graph.
 """
 
 from __future__ import annotations
@@ -48,7 +50,8 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run(duration: float, rate: float, keep: Path | None) -> dict:
+def run(duration: float, rate: float, keep: Path | None, flat_out: bool = False,
+        publishers: int = 1) -> dict:
     """One recorder + traffic session; return the measurements."""
     sys.path.insert(0, str(REPO))
     from exo_ros.bag.reader import Bag
@@ -60,22 +63,31 @@ def run(duration: float, rate: float, keep: Path | None) -> dict:
          "-p", f"output_dir:={tmp}", "-p", "bag_name:=bench"],
         env=env, cwd=REPO, stdout=open(tmp / "recorder.log", "wb"), stderr=subprocess.STDOUT,
         start_new_session=True)
+    cmd = [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(rate),
+           "--duration", str(duration), "--wait-subscribers", "60",
+           *(["--realtime", "0", "--clock-depth", "20000", "--data-depth", "20000"]
+             if flat_out else [])]
     try:
-        traffic = subprocess.run(
-            [sys.executable, "-m", "exo_ros.bag.traffic", "--rate", str(rate),
-             "--duration", str(duration), "--wait-subscribers", "60"],
-            env=env, cwd=REPO, capture_output=True, text=True, timeout=duration * 5 + 120)
+        procs = [subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+                 for _ in range(publishers)]
+        outputs = [p.communicate(timeout=duration * 10 + 120) for p in procs]
         cpu_before_stop = _cpu_seconds(rec.pid)
     finally:
         rec.send_signal(signal.SIGINT)
         rec.wait(timeout=120)
-    lines = [json.loads(x) for x in traffic.stdout.splitlines() if x.startswith("{")]
-    result = {k: v for d in lines for k, v in d.items()}
-    if "sent" not in result:
-        raise SystemExit(f"traffic failed: {traffic.stdout} {traffic.stderr}")
+    sent: dict[str, int] = {}
+    elapsed = 0.0
+    for out, err in outputs:
+        lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
+        result = {k: v for d in lines for k, v in d.items()}
+        if "sent" not in result:
+            raise SystemExit(f"traffic failed: {out} {err[-2000:]}")
+        for t, n in result["sent"].items():
+            sent[t] = sent.get(t, 0) + n
+        elapsed = max(elapsed, result["elapsed_s"])
     bag = Bag(tmp / "bench")
     summary = bag.summary()
-    sent = result["sent"]
     recorded = {t: (summary.topics[t].count if t in summary.topics else 0) for t in sent}
     lost = {t: sent[t] - recorded[t] for t in sent if sent[t] != recorded[t]}
     n_sent = sum(sent.values())
@@ -87,7 +99,8 @@ def run(duration: float, rate: float, keep: Path | None) -> dict:
         "messages_sent": n_sent,
         "messages_recorded": sum(recorded.values()),
         "lost": lost,
-        "offered_rate_msgs_s": result["rate_msgs_s"],
+        "publishers": publishers,
+        "offered_rate_msgs_s": sum(sent.values()) / elapsed if elapsed else 0.0,
         "recorder_cpu_s": cpu_before_stop,
         "recorder_cpu_us_per_msg": 1e6 * cpu_before_stop / max(n_sent, 1),
         "bag_bytes": traffic_bytes,
@@ -132,6 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="s of traffic")
     ap.add_argument("--rate", type=float, default=1000.0, help="graph steps per second")
     ap.add_argument("--keep", type=Path, help="copy the bag here")
+    ap.add_argument("--publishers", type=int, default=1,
+                    help="traffic processes publishing the same topics at once")
+    ap.add_argument("--flat-out", action="store_true",
+                    help="publish as fast as possible (deep histories): recorder capacity")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--size-of", type=Path,
                     help="only estimate MiB/min from this recorded bag (e.g. a real gait run)")
@@ -148,12 +165,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"total {est['mib_per_min']:.1f} MiB per minute "
                   f"(zstd ratio {est['compression_ratio']:.2f})")
         return 0
-    r = run(args.duration, args.rate, args.keep)
+    r = run(args.duration, args.rate, args.keep, args.flat_out, args.publishers)
     if args.json:
         print(json.dumps(r, indent=2))
     else:
         print(f"offered rate        {r['offered_rate_msgs_s']:.0f} msg/s "
-              f"({args.rate:g} Hz x 11 topics + diagnostics)")
+              f"({args.publishers} x {args.rate:g} Hz x 11 topics + diagnostics"
+              f"{', flat out' if args.flat_out else ''})")
         print(f"sent / recorded     {r['messages_sent']} / {r['messages_recorded']}")
         print(f"lost                {r['lost'] or 'none'}")
         print(f"recorder CPU        {r['recorder_cpu_s']:.2f} s "

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from typing import Any
@@ -170,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--linger", type=float, default=1.0, help="s to stay alive after the end")
     args = ap.parse_args(argv)
     rclpy.init()
-    node = rclpy.create_node("traffic")
+    node = rclpy.create_node(f"traffic_{os.getpid()}")
     traffic = Traffic(node, clock_depth=args.clock_depth, data_depth=args.data_depth)
     if args.wait_subscribers > 0:
         deadline = time.monotonic() + args.wait_subscribers
