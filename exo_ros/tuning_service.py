@@ -66,6 +66,22 @@ def _objective_names() -> tuple[str, ...]:
     return tuple(OBJECTIVES)
 
 
+def warm_up() -> None:
+    """Import the tuning stack and run two tiny closed loops (loads the numba kernels)."""
+    import control  # noqa: F401 - imported by PIDGains.transfer_function (Ms of the search)
+
+    import exo_tuner  # noqa: F401
+    from exo_sim import robustness  # noqa: F401
+    from exo_sim.closed_loop import simulate_costs
+    from exo_sim.plants import make_plant
+    from exo_tuner import problems  # noqa: F401
+
+    for name in ("lle_leg", "rax1_linear"):
+        plant = make_plant(name)
+        g = np.tile([1.0, 0.0, 0.0, 1.0, 1.0, 100.0], (1, plant.n_joints, 1))
+        simulate_costs(plant, g, np.zeros((5, plant.n_joints)), 1e-3)
+
+
 # --------------------------------------------------------------------------- settings
 @dataclass(frozen=True)
 class SettingSpec:
@@ -473,37 +489,94 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
     ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged). ``pid_config``:
     the controllers' limits (:func:`exo_sim.closed_loop.simulate_costs`; default ± u_max).
 
-    With the tuned joint's design vector ``x`` (its gains must be the tuned joint's row of
-    ``gains_all``), the loop linearised at the problem's operating point gives ``stable``,
-    ``growth_rate`` (1/s, < 0 stable) and ``ms`` — the problem's own
-    :meth:`~exo_tuner.problems.TuningProblem.is_stable` and
-    :meth:`~exo_tuner.problems.TuningProblem.sensitivity_peaks`, the same the search's
-    ``ms_max`` constraint uses. Without ``x`` they are None.
+    Linearised loop at the problem's operating point (``operating_point``):
+
+    * ``stable`` and ``ms`` (the pre-push checks): :func:`exo_sim.robustness.closed_loop_stable`
+      (every joint of the problem's plant closed by ``gains_all``) and
+      :func:`exo_sim.robustness.sensitivity_peak` (the tuned joint's loop with the other
+      joints closed) — the contract's one implementation. If that module is missing, the
+      problem's own values below are used instead (``robustness`` says which).
+    * ``ms_search``, ``growth_rate``: the problem's
+      :meth:`~exo_tuner.problems.TuningProblem.sensitivity_peaks` and
+      :meth:`~exo_tuner.problems.TuningProblem.growth_rate` (the SISO channel the search's
+      ``ms_max`` constraint uses), when the tuned joint's design vector ``x`` is given.
     """
     from exo_sim.closed_loop import simulate_costs
 
-    G = np.asarray(gains_all, dtype=float)[None]
-    c = simulate_costs(prob.plant, G, prob.r, prob.dt, prob.x0, pid_config=pid_config)
+    G = np.asarray(gains_all, dtype=float)
+    c = simulate_costs(prob.plant, G[None], prob.r, prob.dt, prob.x0, pid_config=pid_config)
     j = prob.joint_index
     out: dict[str, Any] = {}
     for k, v in c.as_dict().items():
         v = np.asarray(v)
         out[k] = bool(v[0]) if v.ndim == 1 else float(v[0, j])
     out["cost"] = out[prob.objective_name] if not out["unstable"] else math.inf
-    out.update(stable=None, growth_rate=None, ms=None)
-    if x is None:
-        out["linearised"] = "gains not of the problem's form: no linearised-loop metrics"
-        return out
-    if not np.allclose(prob.gains(x), G[0, j], rtol=1e-12, atol=0.0):
-        raise ConfigError("x", f"= {np.asarray(x).tolist()} does not give the gains of "
-                          f"{prob.joint} in gains_all")
+    out.update(stable=None, ms=None, ms_search=None, growth_rate=None)
+    notes = []
+    if x is not None:
+        if not np.allclose(prob.gains(x), G[j], rtol=1e-12, atol=0.0):
+            raise ConfigError("x", f"= {np.asarray(x).tolist()} does not give the gains of "
+                              f"{prob.joint} in gains_all")
+        try:
+            out["growth_rate"] = float(prob.growth_rate(x))
+            out["ms_search"] = float(prob.sensitivity_peaks(np.atleast_2d(x))[0])
+        except Exception as exc:  # noqa: BLE001 - reported
+            notes.append(f"search loop: {type(exc).__name__}: {exc}")
+    q0 = np.asarray(prob.operating_point, dtype=float)
     try:
-        out["growth_rate"] = float(prob.growth_rate(x))
+        from exo_sim import robustness
+    except ImportError:
+        robustness = None
+    if robustness is not None:
+        try:
+            out["stable"] = bool(robustness.closed_loop_stable(prob.plant, G, q0))
+            out["ms"] = float(robustness.sensitivity_peak(prob.plant, prob.joint, G, q0))
+            out["robustness"] = "exo_sim.robustness (all joints of the plant closed)"
+        except Exception as exc:  # noqa: BLE001 - reported, and the checks then fail
+            notes.append(f"exo_sim.robustness: {type(exc).__name__}: {exc}")
+    elif out["growth_rate"] is not None:
         out["stable"] = bool(out["growth_rate"] < 0.0)
-        out["ms"] = float(prob.sensitivity_peaks(np.atleast_2d(x))[0])
-    except Exception as exc:  # noqa: BLE001 - reported, and the checks then fail
-        out["linearised"] = f"{type(exc).__name__}: {exc}"
+        out["ms"] = out["ms_search"]
+        out["robustness"] = "the problem's SISO channel (exo_sim.robustness not available)"
+    else:
+        notes.append("no linearised-loop metrics: exo_sim.robustness not available and the "
+                     "gains are not of the problem's form")
+    if notes:
+        out["linearised"] = "; ".join(notes)
     return out
+
+
+def constrained_objective(prob, ms_max: float, joints_checked: Sequence[str]):
+    """``prob``'s objective with the pre-push robustness checks as a hard constraint.
+
+    A candidate costs ``inf`` unless the loop linearised at ``prob.operating_point`` with
+    the candidate and the held gains is stable and ``Ms <= ms_max`` for every joint of
+    ``joints_checked`` (the tuned joint and the joints of the same plant tuned before it),
+    computed by :mod:`exo_sim.robustness` exactly as :func:`pre_push_checks` will. Returns
+    None if :mod:`exo_sim.robustness` is missing (then the problem's own ``ms_max``
+    constraint is used).
+    """
+    try:
+        from exo_sim import robustness
+    except ImportError:
+        return None
+    q0 = np.asarray(prob.operating_point, dtype=float)
+    checked = [j for j in joints_checked if j in prob.plant.joint_names]
+
+    def objective(X) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        cost = np.array(prob.objective(X), dtype=float)
+        ok = np.flatnonzero(np.isfinite(cost))
+        if ok.size:
+            G = prob.gains_batch(X[ok])
+            worst = np.zeros(ok.size)
+            for j in checked:  # inf where the linearised closed loop is unstable
+                ms = np.atleast_1d(robustness.sensitivity_peak(prob.plant, j, G, q0))
+                worst = np.maximum(worst, ms)
+            cost[ok[~(worst <= ms_max)]] = np.inf
+        return cost
+
+    return objective
 
 
 # --------------------------------------------------------------------------- tuning
@@ -559,9 +632,12 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
     """Tune ``joints`` one after the other, then evaluate the final gain set.
 
     Each joint's problem holds the other joints at the gains in use, or at the new gains of a
-    joint tuned before it. ``on_progress`` receives a dict after every iteration
-    (``joint``, ``joint_index``, ``n_joints``, ``iteration``, ``iterations``, ``best_cost``,
-    ``evaluations`` (this run, all joints), ``elapsed`` (s since the start)).
+    joint tuned before it. The search's hard constraint is :func:`constrained_objective`
+    (stable, ``Ms <= ms_max`` for this joint and the joints of its plant tuned before it),
+    so that the final gain set passes the same checks before the push. ``on_progress``
+    receives a dict after every iteration (``joint``, ``joint_index``, ``n_joints``,
+    ``iteration``, ``iterations``, ``best_cost``, ``evaluations`` (this run, all joints),
+    ``elapsed`` (s since the start)).
     ``should_stop`` is polled after every iteration; ``True`` stops the run (``cancelled``).
     ``pid_params``: ``{joint: {u_min, u_max, anti_windup, tt}}`` read from the PID nodes; the
     final evaluation simulates those limits (see :func:`pid_configs_for`).
@@ -591,9 +667,19 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
                                  elapsed=time.monotonic() - t0))
             return bool(stop())
 
-        res = exo_tuner.tune(prob, settings.algorithm, iterations=settings.iterations,
-                             population=settings.population, seed=settings.seed,
-                             callback=callback)
+        tuned_before = [j for j in joints[:ji] if results.get(j) and results[j].gains is not None]
+        constrained = constrained_objective(prob, settings.ms_max, [*tuned_before, joint])
+        if constrained is None:
+            res = exo_tuner.tune(prob, settings.algorithm, iterations=settings.iterations,
+                                 population=settings.population, seed=settings.seed,
+                                 callback=callback)
+        else:
+            prob.ms_max = None  # the constraint is in `constrained`
+            res = exo_tuner.minimise(constrained, prob.bounds, settings.algorithm,
+                                     iterations=settings.iterations,
+                                     population=settings.population, seed=settings.seed,
+                                     callback=callback)
+            res.gains = prob.gains(res.x)
         done_nfev += int(res.nfev)
         jr = JointResult(joint=joint, gains=None, gains_in_use=current[joint].copy(),
                          nfev=int(res.nfev), nit=int(res.nit), wall_time=float(res.wall_time),
@@ -664,7 +750,7 @@ def pre_push_checks(outcome: TuningOutcome, ms_max: float, objective: str) -> li
             ok = bool(stable) and not m.get("unstable", False)
             out.append(Check("stable", joint, ok,
                              f"closed loop {'stable' if stable else 'UNSTABLE'} on the "
-                             f"linearised model (growth rate {m['growth_rate']:.4g} 1/s)"
+                             f"linearised model ({m.get('robustness')})"
                              + ("" if not m.get("unstable") else
                                 "; the nonlinear simulation diverged")))
         ms = m.get("ms")
@@ -815,6 +901,7 @@ def build_summary(status: str, message: str, *, settings: TunerSettings | None =
                 gains_in_use=gains_dict(r.gains_in_use),
                 cost=r.metrics.get("cost"), cost_in_use=r.metrics_in_use.get("cost"),
                 ms=r.metrics.get("ms"), ms_in_use=r.metrics_in_use.get("ms"),
+                ms_search=r.metrics.get("ms_search"),
                 metrics=r.metrics, metrics_in_use=r.metrics_in_use, evaluations=r.nfev,
                 iterations=r.nit, wall_time=r.wall_time, optimiser_message=r.message)
         out["joints"] = joints

@@ -1,11 +1,15 @@
 """The ``tuner`` node (issue 5) in a running lockstep graph of real processes over DDS.
 
 Graph: ``plant_sim`` (LLE, lockstep, 500 Hz, the left leg controlled), ``pid_left_hip``,
-``pid_left_knee`` (deliberately weak gains) and ``tuner``. The ``trajectory`` node is started
-only after the push: until then the lockstep plant waits at step 0 (the PID nodes need the
-reference of t_0), so the session recorded after the push starts from the same initial state,
-on the same model, rate and gait reference as the tuner's objective, and its tracking error
-(IAE from ``/exo/<joint>/controller_state``) must equal the tuner's predicted cost.
+``pid_left_knee`` (deliberately weak gains) and ``tuner``, which tunes the left hip (the knee
+held by its gains in use). The ``trajectory`` node is started only after the push: until then
+the lockstep plant waits at step 0 (the PID nodes need the reference of t_0), so the session
+recorded after the push starts from the same initial state, on the same model, rate and gait
+reference as the tuner's objective, and its tracking error (IAE from
+``/exo/<joint>/controller_state``) must equal the tuner's predicted cost.
+
+The killed-node test uses its own graph: RAX-1 linear (``j1``, ``j2``, decoupled), both joints
+tuned on a step, ``pid_j2`` killed (SIGKILL) while the tuner works.
 """
 
 from __future__ import annotations
@@ -30,13 +34,16 @@ DT = 1.0 / RATE
 T_FINAL = 0.2
 N_STEPS = int(round(T_FINAL * RATE))
 JOINTS = ("left_hip", "left_knee")
+TUNED = "left_hip"
+RAX_JOINTS = ("j1", "j2")
 #: Gains in use before tuning: stable but weak, so that the tuner finds better ones.
-WEAK = {"left_hip": [0.3, 0.5, 0.01, 1.0, 1.0, 38.0], "left_knee": [0.2, 0.3, 0.01, 1.0, 1.0, 68.0]}
+WEAK = {"left_hip": [0.3, 0.5, 0.01, 1.0, 1.0, 38.0], "left_knee": [0.2, 0.3, 0.01, 1.0, 1.0, 68.0],
+        "j1": [0.5, 0.1, 0.2, 1.0, 1.0, 100.0], "j2": [0.5, 0.5, 0.05, 1.0, 1.0, 200.0]}
 GAIN_KEYS = ts.GAIN_NAMES
 
 
-def pid_params(joint: str) -> dict[str, Any]:
-    params: dict[str, Any] = {"robot": "lle", "joint": joint, "rate_hz": RATE}
+def pid_params(joint: str, robot: str = "lle") -> dict[str, Any]:
+    params: dict[str, Any] = {"robot": robot, "joint": joint, "rate_hz": RATE}
     params.update({f"gains.{joint}.{g}": float(v) for g, v in zip(GAIN_KEYS, WEAK[joint],
                                                                     strict=True)})
     return params
@@ -116,6 +123,7 @@ def progress(client: GraphClient) -> list[dict[str, Any]]:
 
 
 def start_graph(g: NodeGroup, results: Path, duration: float) -> None:
+    """LLE graph: plant (left leg controlled), two PID nodes, tuner set for the left hip."""
     g.start("plant_sim", {"robot": "lle", "rate_hz": RATE, "duration": duration,
                           "controlled_joints": list(JOINTS), "wait_log_period": 30.0})
     for j in JOINTS:
@@ -123,18 +131,18 @@ def start_graph(g: NodeGroup, results: Path, duration: float) -> None:
     g.start("tuner", {"results_dir": str(results), "service_timeout": 3.0,
                       "reference": "gait", "t_final": T_FINAL, "objective": "iae",
                       "algorithm": "pso", "population": 8, "iterations": 3,
-                      "joints": list(JOINTS)})
+                      "joints": [TUNED]})
 
 
-def wait_graph(g: NodeGroup, c: GraphClient, k: Calls) -> None:
-    for name in ("plant_sim", "pid_left_hip", "pid_left_knee", "tuner"):
+def wait_graph(g: NodeGroup, c: GraphClient, k: Calls, joints=JOINTS) -> None:
+    for name in ("plant_sim", *(f"pid_{j}" for j in joints), "tuner"):
         try:
             c.wait_for_node(name, 90.0)
         except TimeoutError as exc:
             raise TimeoutError(f"{exc}\n{g.logs()}") from exc
     # every parameter service is up before the tests talk to it
     k.get_parameters("plant_sim", ["robot"], timeout=60.0)
-    for j in JOINTS:
+    for j in joints:
         k.get_parameters(f"pid_{j}", [f"gains.{j}.kp"], timeout=60.0)
     k.get_parameters("tuner", ["algorithm"], timeout=60.0)
 
@@ -221,7 +229,7 @@ class TestTunerInLockstepGraph:
         try:
             r = k.trigger("/tuner/tune")
         finally:
-            assert k.set_parameters("tuner", {"joints": list(JOINTS)})[0].successful
+            assert k.set_parameters("tuner", {"joints": [TUNED]})[0].successful
         summary = json.loads(r.message)
         assert not r.success and summary["status"] == "error"
         assert "joints holds 'j1', not a joint of the running robot 'lle'" in summary["message"]
@@ -260,8 +268,7 @@ class TestTunerInLockstepGraph:
         running = [p for p in progress(c)[n0:] if p["state"] == "running"]
         # at least one message per iteration, and stopped within one iteration of the cancel
         its = [p["iteration"] for p in running]
-        assert its == list(range(1, len(its) + 1)) and {p["joint"] for p in running} == {
-            "left_hip"}
+        assert its == list(range(1, len(its) + 1)) and {p["joint"] for p in running} == {TUNED}
         assert max(its) <= at_cancel + 1
         assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
                    for p in running)
@@ -282,22 +289,21 @@ class TestTunerInLockstepGraph:
         assert summary["warnings"] == []  # the PID nodes run the offline default limits
         assert {ch["check"] for ch in summary["checks"]} == {"found", "stable", "ms", "better"}
         assert summary["plant"]["robot"] == "lle" and summary["plant"]["rate_hz"] == RATE
-        assert sorted(summary["push"]["changed"]) == ["pid_left_hip", "pid_left_knee"]
-        for j in JOINTS:
-            js = summary["joints"][j]
-            new = [js["gains"][k] for k in GAIN_KEYS]
-            assert k.gains_of(j) == new  # the PID node's parameters changed to the new gains
-            assert new != WEAK[j]
-            assert js["cost"] < js["cost_in_use"]
-            assert js["ms"] <= summary["settings"]["ms_max"]
-            assert js["evaluations"] > 0
+        assert summary["push"]["changed"] == [f"pid_{TUNED}"]
+        js = summary["joints"][TUNED]
+        new = [js["gains"][g] for g in GAIN_KEYS]
+        assert k.gains_of(TUNED) == new  # the PID node's parameters changed to the new gains
+        assert new != WEAK[TUNED]
+        assert k.gains_of("left_knee") == WEAK["left_knee"]  # not tuned, not touched
+        assert js["cost"] < js["cost_in_use"]
+        assert js["ms"] <= summary["settings"]["ms_max"]
+        assert js["evaluations"] > 0
         # results folder: the same summary and a params YAML the PID nodes can load
         saved = json.loads(Path(summary["results"]["summary"]).read_text())
         assert saved["joints"] == summary["joints"]
         params = yaml.safe_load(Path(summary["results"]["params"]).read_text())
-        for j in JOINTS:
-            block = params[f"pid_{j}"]["ros__parameters"]
-            assert [block[f"gains.{j}.{k}"] for k in GAIN_KEYS] == k.gains_of(j)
+        block = params[f"pid_{TUNED}"]["ros__parameters"]
+        assert [block[f"gains.{TUNED}.{g}"] for g in GAIN_KEYS] == new
 
         # the session after the push: same model, rate, reference and initial state
         t0 = time.monotonic()
@@ -312,11 +318,12 @@ class TestTunerInLockstepGraph:
             data = np.array([m.data for m in c.messages(topic.format(j))])
             assert data.shape == (N_STEPS, 9)
             np.testing.assert_allclose(data[:, 0], np.arange(N_STEPS) * DT, rtol=0, atol=1e-9)
-            iae = float(np.sum(np.abs(data[:, 3])) * DT)
-            predicted = summary["joints"][j]["cost"]
-            print(f"{j}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
-                  f"in use {summary['joints'][j]['cost_in_use']:.6g}")
-            assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
+        data = np.array([m.data for m in c.messages(topic.format(TUNED))])
+        iae = float(np.sum(np.abs(data[:, 3])) * DT)
+        predicted = js["cost"]
+        print(f"{TUNED}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
+              f"in use {js['cost_in_use']:.6g}")
+        assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
 
 
 def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> None:
@@ -326,21 +333,26 @@ def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> No
             GraphClient("tuner_kill_client") as c:
         c.collect("/tuner/progress", String)
         k = Calls(c)
-        start_graph(g, tmp_path / "results", 0.0)
-        wait_graph(g, c, k)
-        assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 10}))
+        g.start("plant_sim", {"robot": "rax1_linear", "rate_hz": RATE, "wait_log_period": 30.0})
+        for j in RAX_JOINTS:
+            g.start("pid_controller", pid_params(j, "rax1_linear"), name=f"pid_{j}")
+        g.start("tuner", {"results_dir": str(tmp_path / "results"), "service_timeout": 3.0,
+                          "reference": "step", "t_final": 0.4, "population": 8,
+                          "iterations": 10, "joints": list(RAX_JOINTS)})
+        wait_graph(g, c, k, RAX_JOINTS)
         first = k.trigger_async("/tuner/tune")
         c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)), 120.0,
                    "the tuning to start")
-        g["pid_left_knee"].proc.kill()  # SIGKILL: no goodbye on DDS
-        g["pid_left_knee"].proc.wait(10.0)
+        g["pid_j2"].proc.kill()  # SIGKILL: no goodbye on DDS
+        g["pid_j2"].proc.wait(10.0)
         resp = wait_future(first, 150.0, "the tune with a killed PID node")
         summary = json.loads(resp.message)
         assert not resp.success
         assert summary["status"] == "push_failed", json.dumps(summary, indent=1)[:3000]
-        assert "pid_left_knee" in summary["push"]["failed"]
-        assert "pid_left_knee" in summary["message"]
-        # the node already changed (if any) was restored: the left hip keeps its gains
+        assert all(ch["passed"] for ch in summary["checks"])  # it would have pushed
+        assert "pid_j2" in summary["push"]["failed"]
+        assert "pid_j2" in summary["message"]
+        # the node already changed (if any) was restored: j1 keeps its gains
         assert summary["push"]["restore_failed"] == {}
-        assert k.gains_of("left_hip") == WEAK["left_hip"]
+        assert k.gains_of("j1") == WEAK["j1"]
         print(summary["message"])

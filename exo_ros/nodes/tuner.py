@@ -93,8 +93,26 @@ class TunerNode(ExoNode):
         self.srv_cancel = self.create_service(Trigger, "~/cancel", self.on_cancel,
                                               callback_group=self.cancel_group)
         self.start_diagnostics(self.make_status)
+        self.warm = threading.Event()
+        threading.Thread(target=self.warm_up, name="tuner_warm_up", daemon=True).start()
         self.get_logger().info(f"ready: {self.get_fully_qualified_name()}/tune, /cancel, "
                                f"/progress; settings {self.settings_values()}")
+
+    def warm_up(self) -> None:
+        """Import the tuning stack and load the compiled kernels once, in the background.
+
+        The first call would otherwise spend seconds (tens on a loaded machine) importing
+        python-control/scipy and loading numba kernels; a call made meanwhile just waits on
+        the import lock.
+        """
+        t0 = time.monotonic()
+        try:
+            ts.warm_up()
+            self.get_logger().info(f"warm-up done in {time.monotonic() - t0:.1f} s")
+        except Exception as exc:  # noqa: BLE001 - only a speed-up; the call reports errors
+            self.get_logger().warning(f"warm-up failed (the first call will be slower): {exc}")
+        finally:
+            self.warm.set()
 
     # -- parameters ----------------------------------------------------------------------
     def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
