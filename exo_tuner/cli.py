@@ -214,9 +214,13 @@ def _cmd_zn(args) -> int:
     if not u.exists:
         print(f"{prob.robot} {prob.joint}: {u.message}; no Ziegler-Nichols gains")
         return 1
-    io.write_ros_params(args.out / "gains.yaml", {prob.joint: res.gains})
     print(f"{prob.robot} {prob.joint}: Ku = {u.ku:.6g}, Tu = {u.tu:.6g} s")
     print("ZN gains [kp, ki, kd, b, c, n] = " + np.array2string(res.gains, precision=6))
+    try:
+        io.write_ros_params(args.out / "gains.yaml", {prob.joint: res.gains})
+    except ConfigError as exc:
+        print(f"not written as ROS parameters: {exc}", file=sys.stderr)
+        return 1
     return 0
 
 

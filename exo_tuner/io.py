@@ -28,30 +28,24 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from exo_sim.errors import ConfigError, check_finite
+from exo_sim.errors import ConfigError
 
 GAIN_NAMES = ("kp", "ki", "kd", "b", "c", "n")
 
 
 def check_gains(joint: str, gains) -> np.ndarray:
-    """Return ``gains`` as a (6,) array ``[Kp, Ki, Kd, b, c, N]`` after validation.
+    """Return ``gains`` as a (6,) array ``[Kp, Ki, Kd, b, c, N]`` after validation against
+    the PID's allowed ranges (:func:`exo_sim.pid.validate_gains`, the same check the PID
+    nodes apply).
 
     Raises
     ------
     ConfigError
-        If the shape is wrong, a value is not finite, ``Kp, Ki, Kd, b, c < 0`` or ``N <= 0``.
+        Naming ``gains.<joint>.<name>``, the value and the allowed range.
     """
-    g = np.asarray(check_finite(f"gains.{joint}", gains), dtype=float).reshape(-1)
-    if g.shape != (6,):
-        raise ConfigError(f"gains.{joint}", f"has {g.size} values, expected 6 "
-                          f"({', '.join(GAIN_NAMES)})")
-    for name, v in zip(GAIN_NAMES[:5], g[:5], strict=True):
-        if v < 0:
-            raise ConfigError(f"gains.{joint}.{name}",
-                              f"= {v} is outside the allowed range [0, inf)")
-    if g[5] <= 0:
-        raise ConfigError(f"gains.{joint}.n", f"= {g[5]} is outside the allowed range (0, inf)")
-    return g
+    from exo_sim.pid import validate_gains
+
+    return np.asarray(validate_gains(gains, joint), dtype=float).copy()
 
 
 def gains_to_params(joint: str, gains) -> dict[str, float]:
