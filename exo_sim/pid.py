@@ -247,8 +247,10 @@ class PIDConfig:
     Tt: float = 0.0  # noqa: N815
 
     def __post_init__(self) -> None:
-        check_finite("u_min", self.u_min)
-        check_finite("u_max", self.u_max)
+        for field in ("u_min", "u_max"):  # ±inf allowed (no saturation), NaN is not
+            value = getattr(self, field)
+            if not isinstance(value, int | float | np.floating | np.integer) or np.isnan(value):
+                raise ConfigError(field, f"= {value!r} is not a number (±inf allowed)")
         if not self.u_min < self.u_max:
             raise ConfigError("u_min", f"= {self.u_min} must be below u_max = {self.u_max}")
         check_choice("anti_windup", self.anti_windup, ANTI_WINDUP)

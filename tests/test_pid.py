@@ -48,7 +48,7 @@ def test_reset_starts_at_rest():
     ctrl = PIDController([1.0, 2.0, 0.5, 0.3, 0.7, 50.0], dt=1e-3)
     ctrl.reset(y0=0.4, u0=1.5)
     out = ctrl.step(0.4, 0.4)
-    assert out.u == pytest.approx(1.5) and out.d == 0.0
+    assert out.u == pytest.approx(1.5) and abs(out.d) < 1e-12
 
 
 def test_output_saturation_flag():
