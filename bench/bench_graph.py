@@ -31,7 +31,9 @@ JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"
 
 
-def run_graph(mode: str, rate_hz: float, duration: float, executor: str, tmp: Path) -> dict:
+def run_graph(
+    mode: str, rate_hz: float, duration: float, executor: str, tmp: Path, prio: int = 0
+) -> dict:
     """Run the LLE graph once; return the plant's trace as a dict of arrays."""
     env = isolated_env()
     trace = tmp / f"trace_{mode}.npz"
@@ -49,7 +51,13 @@ def run_graph(mode: str, rate_hz: float, duration: float, executor: str, tmp: Pa
         g.start("trajectory", {**common, "mode": "gait"}, extra_args=extra)
         g.start(
             "plant_sim",
-            {**common, "mode": mode, "duration": float(duration), "trace_file": str(trace)},
+            {
+                **common,
+                "mode": mode,
+                "duration": float(duration),
+                "trace_file": str(trace),
+                "sched_priority": prio,
+            },
             extra_args=extra,
         )
         rc = g.wait_exit("plant_sim", timeout=duration * 20 + 300)
@@ -79,7 +87,7 @@ def lockstep(args, tmp: Path) -> bool:
 def realtime(args, tmp: Path) -> bool:
     """Achieved rate, p99 period error and missed steps at 500 Hz."""
     rate_hz = args.rate
-    tr = run_graph("realtime", rate_hz, args.duration, args.executor, tmp)
+    tr = run_graph("realtime", rate_hz, args.duration, args.executor, tmp, args.sched_priority)
     wall = tr["wall_ns"].astype(float) * 1e-9
     dt = 1.0 / rate_hz
     periods = np.diff(wall)
@@ -89,7 +97,10 @@ def realtime(args, tmp: Path) -> bool:
     missed = int(tr["missed_steps"]) if "missed_steps" in tr else int(np.sum(periods > 2 * dt))
     stale = int(tr["stale_commands"]) if "stale_commands" in tr else -1
     rate_ok = abs(achieved - rate_hz) <= 0.01 * rate_hz
-    print(f"real time LLE graph at {rate_hz:g} Hz for {args.duration:g} s ({len(wall)} steps)")
+    print(
+        f"real time LLE graph at {rate_hz:g} Hz for {args.duration:g} s ({len(wall)} steps, "
+        f"SCHED_FIFO {args.sched_priority or 'off'})"
+    )
     print(f"  achieved rate: baseline {rate_hz:g} Hz, ours {achieved:.2f} Hz, "
           f"ratio {achieved / rate_hz:.4f} (target within 1 %) -> {'PASS' if rate_ok else 'FAIL'}")
     print(f"  period error p99: baseline 1.000 ms, ours {p99:.3f} ms, ratio {p99 / 1.0:.3f} "
@@ -108,6 +119,9 @@ def main(argv=None) -> int:
     p.add_argument("--lockstep-duration", type=float, default=5.0, help="lockstep run, sim s")
     p.add_argument("--rate", type=float, default=500.0, help="real-time rate, Hz")
     p.add_argument("--executor", choices=("events", "single"), default="events")
+    p.add_argument(
+        "--sched-priority", type=int, default=0, help="plant stepping thread SCHED_FIFO (0 off)"
+    )
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = p.parse_args(argv)
     t0 = time.monotonic()

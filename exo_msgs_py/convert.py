@@ -12,6 +12,7 @@ stamped ``k * dt_ns`` with ``dt_ns = round(1e9 / rate_hz)``.
 
 from __future__ import annotations
 
+import math
 from array import array
 from collections.abc import Mapping, Sequence
 
@@ -115,7 +116,9 @@ def clock_to_ns(msg: Clock) -> int:
 
 # --- helpers -------------------------------------------------------------------------------
 def _darr(values) -> array:
-    return array("d", np.asarray(values, dtype=float).ravel().tolist())
+    out = array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).ravel().tobytes())
+    return out
 
 
 def _read(field: str, seq, n: int, *, allow_empty: bool = False) -> np.ndarray | None:
@@ -224,14 +227,17 @@ def command_to_value(msg: JointState, joint: str | None = None) -> tuple[int, fl
     ConfigError
         If it names another joint, carries not exactly one effort, or a non-finite one.
     """
-    if joint is not None and (len(msg.name) != 1 or msg.name[0] != joint):
-        raise ConfigError("command.name", f"= {list(msg.name)}, expected [{joint!r}]")
-    if len(msg.effort) != 1:
-        raise ConfigError("command.effort", f"has {len(msg.effort)} values, expected 1")
-    u = float(msg.effort[0])
-    if not np.isfinite(u):
+    names = msg.name
+    if joint is not None and (len(names) != 1 or names[0] != joint):
+        raise ConfigError("command.name", f"= {list(names)}, expected [{joint!r}]")
+    effort = msg.effort
+    if len(effort) != 1:
+        raise ConfigError("command.effort", f"has {len(effort)} values, expected 1")
+    u = effort[0]
+    if not math.isfinite(u):
         raise ConfigError("command.effort", f"= {u} must be finite (no NaN or inf)")
-    return time_to_ns(msg.header.stamp), u
+    stamp = msg.header.stamp
+    return stamp.sec * _NS + stamp.nanosec, u
 
 
 # --- reference -----------------------------------------------------------------------------
@@ -335,8 +341,12 @@ def diagnostic_status(
 
 
 def _fmt(v: object) -> str:
-    if isinstance(v, float):
-        return repr(v)
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (float, np.floating)):
+        return repr(float(v))
+    if isinstance(v, np.integer):
+        return str(int(v))
     return str(v)
 
 

@@ -25,6 +25,15 @@ DATA_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+#: Real-time subscribers that act on the newest sample only (the PID nodes in real time):
+#: a node that falls behind skips stale states instead of queueing them.
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 #: ``/clock`` publisher.
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -44,6 +53,7 @@ DIAGNOSTICS_QOS = QoSProfile(
 #: Human-readable summary used by the README table.
 QOS_SUMMARY: dict[str, str] = {
     "data": f"reliable, keep_last {DATA_DEPTH}, volatile",
+    "latest": "reliable, keep_last 1, volatile (real-time PID subscriptions)",
     "clock": "reliable, keep_last 1, volatile",
     "diagnostics": "reliable, keep_last 10, volatile",
 }

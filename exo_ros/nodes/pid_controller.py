@@ -124,17 +124,19 @@ class PIDControllerNode(ExoNode):
         self.pub_state = self.create_publisher(
             Float64MultiArray, topics.controller_state_topic(self.joint), qos.DATA_QOS
         )
+        # lockstep: lose nothing; real time: act on the newest sample, skip stale ones
+        sub_qos = qos.DATA_QOS if self.mode == "lockstep" else qos.LATEST_QOS
         self.create_subscription(
             JointTrajectory,
             topics.REFERENCE,
             self.guarded(topics.REFERENCE, self.validate_reference, self.on_reference),
-            qos.DATA_QOS,
+            sub_qos,
         )
         self.create_subscription(
             JointState,
             topics.JOINT_STATES,
             self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
-            qos.DATA_QOS,
+            sub_qos,
         )
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.apply_parameters)

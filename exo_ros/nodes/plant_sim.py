@@ -30,10 +30,14 @@ wait_log_period : float
     Seconds between two "waiting for ..." messages (default 2).
 spin_margin_us : float
     Real time: busy-wait this long before each deadline instead of sleeping (default 200).
+sched_priority : int
+    Real time: run the stepping thread at this ``SCHED_FIFO`` priority (1..99; needs
+    CAP_SYS_NICE; 0 = normal scheduling, the default).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Sequence
@@ -166,6 +170,9 @@ class PlantSimNode(ExoNode):
         self.trace_file = self.param("trace_file", "", "npz trace written at the end")
         self.wait_log_period = self.param_float("wait_log_period", 2.0, 0.05, 3600.0)
         self.spin_margin = self.param_float("spin_margin_us", 200.0, 0.0, 1e5) * 1e-6
+        self.sched_priority = int(self.param("sched_priority", 0, "SCHED_FIFO priority, 0 = off"))
+        if not 0 <= self.sched_priority <= 99:
+            raise ConfigError("sched_priority", f"= {self.sched_priority} is outside [0, 99]")
 
         # state of the run
         self.k = 0
@@ -179,6 +186,7 @@ class PlantSimNode(ExoNode):
         self.trace_y: list[np.ndarray] = []
         self.trace_u: list[np.ndarray] = []
         self.trace_wall: list[int] = []
+        self.trace_lag: list[int] = []  # real time: steps the oldest command lagged
         self.stale = 0
         self.missed = 0
         self._written = False
@@ -324,7 +332,8 @@ class PlantSimNode(ExoNode):
         while not self._rt_stop.is_set():  # wait until every PID node is there
             pubs = {j: self.count_publishers(topics.command_topic(j)) for j in self.controlled}
             subs = self.pub_state.get_subscription_count()
-            if all(pubs.values()) and subs >= len(self.controlled):
+            refs = self.count_publishers(topics.REFERENCE)
+            if all(pubs.values()) and subs >= len(self.controlled) and refs:
                 break
             now = time.monotonic()
             if now - self._last_wait_log >= self.wait_log_period:
@@ -332,10 +341,17 @@ class PlantSimNode(ExoNode):
                 log.warning(
                     "real time: waiting for "
                     + ", ".join(topics.pid_node_name(j) for j, c in pubs.items() if not c)
+                    + ("" if refs else ", trajectory")
                     + f" ({subs} subscribers on {topics.JOINT_STATES})"
                 )
             time.sleep(0.05)
-        time.sleep(0.2)  # let the last matched endpoints settle
+        time.sleep(0.5)  # let the last matched endpoints settle
+        if self.sched_priority > 0:  # this thread only (Linux: pid 0 = calling thread)
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.sched_priority))
+                log.info(f"real time: stepping thread at SCHED_FIFO {self.sched_priority}")
+            except (OSError, AttributeError) as exc:
+                log.warning(f"real time: SCHED_FIFO {self.sched_priority} refused ({exc})")
         dt_ns = self.dt_ns
         margin_ns = int(self.spin_margin * 1e9)
         self._t0_ns = time.time_ns()
@@ -343,37 +359,38 @@ class PlantSimNode(ExoNode):
         wall = np.zeros(self.n_steps or 600 * int(self.rate_hz), dtype=np.int64)
         self._wall = wall
         n_cap = len(wall)
+        ctl_idx = np.array([self.index[j] for j in self.controlled], dtype=int)
         log.info("real time: started")
+        i = 0  # step index; self.k == i after the step
         while not self._rt_stop.is_set():
-            deadline = start + self.k * dt_ns
+            deadline = start + i * dt_ns
             now = time.monotonic_ns()
             if deadline - now > margin_ns:
                 time.sleep((deadline - now - margin_ns) * 1e-9)
             while time.monotonic_ns() < deadline:
                 pass
             now = time.monotonic_ns()
-            if self.k > 0:
+            if i > 0:
                 # u answering the previous state, zero-order hold
-                prev = self.stamp_ns() - dt_ns
-                self.stale += int(np.count_nonzero(self.u_stamp[self._ctl_idx] != prev))
+                prev = self.stamp_ns()  # stamp of state i - 1
+                got = self.u_stamp[ctl_idx]
+                lag = (prev - got) // dt_ns  # 0 = answered in time
+                self.stale += int(np.count_nonzero(lag))
+                if self.trace_file:  # -1: a joint has sent no command yet
+                    self.trace_lag.append(-1 if got.min() < 0 else int(lag.max()))
                 self.advance(self.u_latest.copy())
-                now = time.monotonic_ns()
             if now - deadline > dt_ns:
                 self.missed += 1
             self.publish_state()
-            if self.k < n_cap:
-                wall[self.k] = now - start
-            if self.n_steps and self.k + 1 >= self.n_steps:
-                self.k += 1
+            if i < n_cap:
+                wall[i] = now - start
+            i += 1
+            if self.n_steps and i >= self.n_steps:
                 break
         if not self._rt_stop.is_set():
             log.info(self.realtime_summary())
             self.write_trace()
             self.finish(EXIT_OK)
-
-    @property
-    def _ctl_idx(self) -> np.ndarray:
-        return np.array([self.index[j] for j in self.controlled], dtype=int)
 
     def realtime_stats(self) -> dict[str, float]:
         """Achieved rate and period error statistics of the real-time run so far."""
@@ -440,6 +457,7 @@ class PlantSimNode(ExoNode):
         }
         kw["wall_ns"] = np.array(self.trace_wall[:n], dtype=np.int64)
         if self.mode == "realtime":
+            kw["command_lag"] = np.array(self.trace_lag, dtype=np.int64)
             kw.update({k: np.float64(v) for k, v in self.realtime_stats().items()})
         np.savez(self.trace_file, **kw)
 
