@@ -369,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     spinner.start()
     try:
         while not stop.is_set() and not node.expired():
+            if node.out.error is not None:  # e.g. disk full: stop, finish what can be finished
+                raise RuntimeError(f"bag writer failed: {node.out.error!r}")
             node.maybe_discover()
             if node.drain() == 0:
                 stop.wait(node.drain_period)
