@@ -235,7 +235,6 @@ class TestTunerInLockstepGraph:
         assert "joints holds 'j1', not a joint of the running robot 'lle'" in summary["message"]
         assert [k.gains_of(j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
 
-
     def test_concurrent_call_is_refused_and_cancel_stops_without_push(self, graph) -> None:
         g, c, k, _ = graph
         assert all(r.successful for r in k.set_parameters("tuner", {"iterations": 100000}))
@@ -272,11 +271,11 @@ class TestTunerInLockstepGraph:
         assert max(its) <= at_cancel + 1
         assert all(p["iteration"] <= 100000 and p["evaluations"] > 0 and p["elapsed"] >= 0
                    for p in running)
-        assert progress(c)[-1]["state"] == "cancelled"
+        c.wait_for(lambda: progress(c)[-1]["state"] == "cancelled", 10.0,
+                   "the final progress message")
         assert [k.gains_of(j) for j in JOINTS] == [WEAK[j] for j in JOINTS]
         print(f"refused in {refused_in:.3f} s, parameters answered in {params_in:.3f} s, "
               f"cancelled at iteration {at_cancel}")
-
 
     def test_tune_pushes_and_session_error_equals_predicted_cost(self, graph) -> None:
         g, c, k, tmp = graph
