@@ -645,13 +645,13 @@ class TrackingErrorMonitor:
         self._t_last = -math.inf
 
     @classmethod
-    def from_limits(cls, limits: Sequence[JointSafetyLimits], release=0.0) -> TrackingErrorMonitor:
-        """Build from the per-joint tracking settings of ``limits``."""
+    def from_limits(cls, limits: Sequence[JointSafetyLimits]) -> TrackingErrorMonitor:
+        """Build from the per-joint tracking settings (threshold, window, release)."""
         return cls(
             [lim.name for lim in limits],
             [lim.tracking_threshold for lim in limits],
             [lim.tracking_window for lim in limits],
-            release,
+            [lim.tracking_release for lim in limits],
         )
 
     def reset(self) -> None:

@@ -500,3 +500,18 @@ def test_limiter_passes_a_feasible_reference_bit_exactly():
     out = np.array([lim.apply(ti, ri).pos for ti, ri in zip(t, r, strict=True)])
     assert np.array_equal(out, r)
     assert lim.n_clamped == 0 and lim.n_rate_limited == 0
+
+
+def test_controller_guard_uses_the_joint_tracking_release():
+    lim = JointSafetyLimits(
+        "j", -1.0, 1.0, 2.0, tracking_threshold=0.1, tracking_window=0.2, tracking_release=0.25
+    )
+    g = ControllerGuard(lim)
+    assert g.tracking.release.tolist() == [0.25]
+    # a growing oscillation at 3 Hz: every lobe shorter than the window, caught anyway
+    ts = np.arange(0.0, 3.0, 0.004)
+    new = []
+    for t in ts:
+        new += g.check_tracking(t, 0.05 * np.exp(t) * np.sin(2 * np.pi * 3.0 * t))
+    assert [f.key for f in new] == [("j", "tracking_error")]
+    assert new[0].t < 1.5
