@@ -32,10 +32,21 @@ STABILITY_TOL = 1e-9
 
 
 def pid_state_space(g) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """``(Ac, Bc, Cc, Dc)`` of ``C(s) = Kp + Ki/s + Kd N s/(s+N)`` (input e, output u)."""
+    """Minimal ``(Ac, Bc, Cc, Dc)`` of ``C(s) = Kp + Ki/s + Kd N s/(s+N)`` (input e, output u).
+
+    The integrator state exists only if Ki ≠ 0 and the filter state only if Kd ≠ 0 (an
+    unused state would add an uncontrollable pole at 0 or −N to the closed loop).
+    """
     kp, ki, kd, n = g[G_KP], g[G_KI], g[G_KD], g[G_N]
-    return (np.array([[0.0, 0.0], [0.0, -n]]), np.array([1.0, 1.0]),
-            np.array([ki, -kd * n * n]), kp + kd * n)
+    poles, outs = [], []
+    if ki != 0.0:
+        poles.append(0.0)
+        outs.append(ki)
+    if kd != 0.0:
+        poles.append(-n)
+        outs.append(-kd * n * n)
+    k = len(poles)
+    return np.diag(poles).reshape(k, k), np.ones(k), np.array(outs), kp + kd * n
 
 
 def pid_frequency_response(g, omega) -> np.ndarray:
@@ -70,12 +81,14 @@ def linearise_at(plant: Plant, q0=None) -> tuple[np.ndarray, np.ndarray, np.ndar
 def _close(A, B, C, gains, closed: list[int]):
     """Plant with the joints in ``closed`` under their PIDs (r = 0); states [x, z_closed]."""
     n = A.shape[0]
-    nz = 2 * len(closed)
+    parts = [pid_state_space(gains[j]) for j in closed]
+    nz = sum(p[0].shape[0] for p in parts)
     Acl = np.zeros((n + nz, n + nz))
     Acl[:n, :n] = A
-    for idx, j in enumerate(closed):
-        ac, bc, cc, dc = pid_state_space(gains[j])
-        zs = slice(n + 2 * idx, n + 2 * idx + 2)
+    start = n
+    for (ac, bc, cc, dc), j in zip(parts, closed, strict=True):
+        zs = slice(start, start + ac.shape[0])
+        start += ac.shape[0]
         # u_j = cc·z − dc·y_j,  y_j = C[j] x;   ż = ac z − bc y_j
         Acl[:n, :n] -= dc * np.outer(B[:, j], C[j])
         Acl[:n, zs] += np.outer(B[:, j], cc)
@@ -154,16 +167,17 @@ def loop_transfer(plant: Plant, joint, gains_all, q0=None, *, linear=None) -> Lo
 
 
 def closed_loop_poles(plant: Plant, gains, q0=None, *, linear=None) -> np.ndarray:
-    """Eigenvalues of the linearised closed loop, (n_cand, n_states + 2·n_joints)."""
+    """Eigenvalues of the linearised closed loop: an array for one gain set, a list of arrays
+    for a batch (the number of controller states depends on which gains are zero)."""
     g, single = _gains_batch(plant, gains)
     A, B, C = linearise_at(plant, q0) if linear is None else linear
-    poles = np.array([np.linalg.eigvals(_close(A, B, C, gc, list(range(plant.n_joints))))
-                      for gc in g])
+    poles = [np.linalg.eigvals(_close(A, B, C, gc, list(range(plant.n_joints)))) for gc in g]
     return poles[0] if single else poles
 
 
-def _stable(poles: np.ndarray) -> np.ndarray:
-    return np.all(poles.real < -STABILITY_TOL * np.maximum(1.0, np.abs(poles)), axis=-1)
+def _stable(poles) -> np.ndarray:
+    return np.array([bool(np.all(p.real < -STABILITY_TOL * np.maximum(1.0, np.abs(p))))
+                     for p in poles])
 
 
 def closed_loop_stable(plant: Plant, gains, q0=None, *, linear=None):
