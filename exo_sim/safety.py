@@ -642,6 +642,7 @@ class TrackingErrorMonitor:
             check_range(f"safety.{name}.tracking_release", self.release[i], 0.0, 1e4)
         self.since = np.full(n, np.nan)
         self.last_above = np.full(n, np.nan)
+        self.peak = np.zeros(n)
         self._t_last = -math.inf
 
     @classmethod
@@ -658,6 +659,7 @@ class TrackingErrorMonitor:
         """Forget every exceedance (after a reset)."""
         self.since[:] = np.nan
         self.last_above[:] = np.nan
+        self.peak[:] = 0.0
         self._t_last = -math.inf
 
     def update(self, t: float, e) -> list[Fault]:
@@ -673,6 +675,7 @@ class TrackingErrorMonitor:
         with np.errstate(invalid="ignore"):
             lasting = above | (t - self.last_above <= self.release) & (self.release > 0)
         self.since = np.where(lasting, np.where(np.isnan(self.since), t, self.since), np.nan)
+        self.peak = np.where(lasting, np.maximum(self.peak, mag), 0.0)
         faults = []
         for i in np.flatnonzero(lasting & (t - self.since > self.windows)):
             faults.append(
@@ -680,7 +683,7 @@ class TrackingErrorMonitor:
                     self.names[i],
                     FaultReason.TRACKING_ERROR,
                     t=t,
-                    value=float(e[i]),
+                    value=float(self.peak[i]),  # peak |e| of the exceedance
                     limit=float(self.thresholds[i]),
                     detail=f"for more than {self.windows[i]:g} s",
                 )

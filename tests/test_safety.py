@@ -515,3 +515,4 @@ def test_controller_guard_uses_the_joint_tracking_release():
         new += g.check_tracking(t, 0.05 * np.exp(t) * np.sin(2 * np.pi * 3.0 * t))
     assert [f.key for f in new] == [("j", "tracking_error")]
     assert new[0].t < 1.5
+    assert new[0].value > new[0].limit == 0.1  # the peak |e| of the exceedance is reported
