@@ -219,3 +219,11 @@ def test_gain_changes_are_read_from_parameter_events(session_bag):
     assert session.joints["left_hip"].gain_changes == [(pytest.approx(1.5), "kp=42")]
     assert session.joints["left_knee"].gain_changes == []
     assert len(session.joints["left_hip"].command) == len(session_bag[1]["t"])
+
+
+def test_info_rates_are_per_topic(session_bag):
+    res = exo_bag("info", session_bag[0], "--json")
+    assert res.returncode == 0, res.stderr
+    rates = {t["name"]: t["rate_hz"] for t in json.loads(res.stdout)["topics"]}
+    assert rates["/joint_states"] == pytest.approx(1000.0)  # 3000 samples 1 ms apart
+    assert rates["/parameter_events"] == pytest.approx(1 / 2.999)  # one event in the bag

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,6 +37,14 @@ def _time_text(ns: int | None) -> str:
     return f"{stamp} ({ns * 1e-9:.9f})"
 
 
+def _rate(t: Any, bag_duration_s: float) -> float:
+    """Mean rate of a topic: over its own span when known, else over the bag's."""
+    if t.first_ns is not None and t.last_ns is not None and t.count > 1:
+        span = (t.last_ns - t.first_ns) * 1e-9
+        return (t.count - 1) / span if span > 0 else 0.0
+    return t.count / bag_duration_s if bag_duration_s > 0 else 0.0
+
+
 def info_dict(s: BagSummary) -> dict[str, Any]:
     """Bag summary as plain data (for ``--json``)."""
     dur = s.duration_s
@@ -50,8 +59,7 @@ def info_dict(s: BagSummary) -> dict[str, Any]:
         "message_count": s.message_count,
         "truncated_files": [str(f) for f in s.truncated],
         "topics": [
-            {"name": t.name, "type": t.type, "count": t.count,
-             "rate_hz": (t.count / dur) if dur > 0 else 0.0}
+            {"name": t.name, "type": t.type, "count": t.count, "rate_hz": _rate(t, dur)}
             for t in sorted(s.topics.values(), key=lambda t: t.name)
         ],
     }
@@ -82,16 +90,13 @@ def _jsonable(v: float) -> float | None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    bag = Bag(args.bag)
-    s = bag.summary()
+    s = Bag(args.bag).summary(scan=not args.fast)
     print(json.dumps(info_dict(s), indent=2) if args.json else info_text(s))
     if s.truncated:
         raise BagReadError(
             "truncated (no summary, recording interrupted): "
             + ", ".join(str(f) for f in s.truncated) + "; run 'exo-bag reindex' to repair it"
         )
-    if not args.fast:
-        bag.verify()
     return EXIT_OK
 
 
@@ -153,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag")
     p.add_argument("--json", action="store_true")
     p.add_argument("--fast", action="store_true",
-                   help="trust the summaries; do not decompress and CRC-check every chunk")
+                   help="trust the summaries (no per-topic rates over the topic's own span); "
+                        "do not decompress and CRC-check every chunk")
     p.set_defaults(func=cmd_info)
     p = sub.add_parser("export", help="topics to CSV")
     p.add_argument("bag")
@@ -182,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except BrokenPipeError:  # output piped into e.g. `head`: not an error of the bag
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except BagReadError as exc:
         print(f"exo-bag: error: {exc}", file=sys.stderr)
     except (OSError, ValueError) as exc:

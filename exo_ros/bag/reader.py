@@ -223,19 +223,32 @@ class Bag:
             _check_magic(f)
 
     # -- summary --------------------------------------------------------------------------
-    def summary(self) -> BagSummary:
+    def summary(self, scan: bool = False) -> BagSummary:
         """Summarise the bag from the files' summary sections (scanning where missing).
+
+        Parameters
+        ----------
+        scan : bool
+            Read every message instead (chunks decompressed and CRC-checked): gives each
+            topic's first and last time, and raises :class:`BagReadError` on corruption.
+            A truncated file is still summarised up to its last complete chunk and listed
+            in ``truncated``.
 
         Returns
         -------
         BagSummary
-            Topics with type, count, first and last time; start, end, size.
+            Topics with type, count (and with ``scan``, first and last time); start, end,
+            size.
         """
         out = BagSummary(self.path, list(self.files), sum(f.stat().st_size for f in self.files),
                          0, None, None)
         spans: list[tuple[int, int]] = []
         for f in self.files:
-            topics, span, truncated = self._file_topics(f)
+            if scan:
+                topics, truncated = self._scan_topics(f, strict=True)
+                span = _span(topics)
+            else:
+                topics, span, truncated = self._file_topics(f)
             if truncated:
                 out.truncated.append(f)
             if span is not None:
@@ -245,6 +258,11 @@ class Bag:
                     name, TopicSummary(name, t.type, offered_qos_profiles=t.offered_qos_profiles)
                 )
                 agg.count += t.count
+                if t.first_ns is not None:
+                    agg.first_ns = t.first_ns if agg.first_ns is None else min(agg.first_ns,
+                                                                                t.first_ns)
+                    agg.last_ns = t.last_ns if agg.last_ns is None else max(agg.last_ns,
+                                                                            t.last_ns)
         out.message_count = sum(t.count for t in out.topics.values())
         out.start_ns = min(s[0] for s in spans) if spans else None
         out.end_ns = max(s[1] for s in spans) if spans else None
@@ -270,16 +288,29 @@ class Bag:
             st = summary.statistics
             span = (st.message_start_time, st.message_end_time) if st.message_count else None
             return topics, span, False
-        topics = self._scan_topics(path)
-        firsts = [t.first_ns for t in topics.values() if t.first_ns is not None]
-        lasts = [t.last_ns for t in topics.values() if t.last_ns is not None]
-        return topics, ((min(firsts), max(lasts)) if firsts else None), True
+        topics, _ = self._scan_topics(path, strict=False)
+        return topics, _span(topics), True
 
-    def _scan_topics(self, path: Path) -> dict[str, TopicSummary]:
+    def _scan_topics(self, path: Path, strict: bool) -> tuple[dict[str, TopicSummary], bool]:
+        """Per-topic counts and times by reading every record; (topics, truncated).
+
+        With ``strict``, corruption raises; truncation is reported, not raised.
+        """
         topics: dict[str, TopicSummary] = {}
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
-        for rec in iter_records(path, strict=False):
+        truncated = False
+        records = iter_records(path, strict=strict)
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except BagReadError as exc:
+                if "truncated" not in str(exc):
+                    raise
+                truncated = True
+                break
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
@@ -293,7 +324,7 @@ class Bag:
                 t.count += 1
                 t.first_ns = rec.log_time if t.first_ns is None else min(t.first_ns, rec.log_time)
                 t.last_ns = rec.log_time if t.last_ns is None else max(t.last_ns, rec.log_time)
-        return topics
+        return topics, truncated
 
     def verify(self) -> int:
         """Read every record of every file (chunks decompressed, CRCs checked).
@@ -356,6 +387,12 @@ class Bag:
         decoder = MessageDecoder()
         for raw in self.messages(topics, strict=strict):
             yield raw, decoder.decode(raw)
+
+
+def _span(topics: dict[str, TopicSummary]) -> tuple[int, int] | None:
+    firsts = [t.first_ns for t in topics.values() if t.first_ns is not None]
+    lasts = [t.last_ns for t in topics.values() if t.last_ns is not None]
+    return (min(firsts), max(lasts)) if firsts else None
 
 
 class MessageDecoder:
