@@ -122,7 +122,6 @@ class TuningProblem:
     n_filter: float | None = None
     settings: dict = field(default_factory=dict)
     _lin: tuple | None = field(default=None, repr=False, compare=False)
-    _freq: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def joint_index(self) -> int:
@@ -188,39 +187,14 @@ class TuningProblem:
         return self.growth_rate(x) < 0.0
 
     def sensitivity_peaks(self, X) -> np.ndarray:
-        """Ms of each candidate's loop linearised at :attr:`operating_point` (``inf`` where
-        that loop is unstable).
+        """Ms of each candidate (:func:`exo_sim.robustness.sensitivity_peak`): the tuned
+        joint's loop linearised at :attr:`operating_point`, opened at its input, the other
+        joints closed by their held gains; ``inf`` where that loop is unstable."""
+        from exo_sim import robustness
 
-        Composes the shared pieces: the plant's linearisation (the structural SISO channel
-        of :meth:`growth_rate`), :meth:`exo_sim.pid.PIDGains.transfer_function` for
-        ``C(jω)`` and :func:`exo_sim.metrics.sensitivity_peak` for ``max |1/(1 + L)|`` on a
-        log grid of 4000 frequencies from 1e-3 to 1e5 rad/s. (``exo_sim.robustness`` did
-        not exist when this was written; switch to it once its signature is fixed.)
-        """
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        from exo_sim import metrics
-        from exo_sim.pid import PIDGains
-
-        w, P = self._plant_frequency_response()
-        out = np.full(X.shape[0], np.inf)
-        for i, x in enumerate(X):
-            if not self.is_stable(x):
-                continue
-            c = PIDGains.from_array(self.gains(x), self.joint).transfer_function()
-            out[i] = float(metrics.sensitivity_peak(np.asarray(c(1j * w)) * P))
-        return out
-
-    def _plant_frequency_response(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._freq is None:
-            if self._lin is None:
-                self._lin = self._siso_channel()
-            A, B, C = self._lin
-            w = np.logspace(-3, 5, 4000)
-            n = A.shape[0]
-            M = 1j * w[:, None, None] * np.eye(n)[None] - A[None]
-            xs = np.linalg.solve(M, np.broadcast_to(B, (w.size, n, 1)).astype(complex))
-            self._freq = (w, (C[None] @ xs)[:, 0, 0])
-        return self._freq
+        G = self.gains_batch(np.atleast_2d(np.asarray(X, dtype=float)))
+        return np.asarray(robustness.sensitivity_peak(self.plant, self.joint, G,
+                                                      self.operating_point), dtype=float)
 
     def objective(self, X) -> np.ndarray:
         """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible.
