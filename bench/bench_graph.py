@@ -78,8 +78,10 @@ def lockstep(args, tmp: Path) -> bool:
     base = 1000.0
     print(f"lockstep LLE graph, {n} steps ({args.lockstep_duration:g} s sim at 1 kHz)")
     print(f"  baseline (target, real time at 1 kHz): {base:.0f} steps/s")
-    print(f"  ours:  {rate:.0f} steps/s   (step wall time p50 {np.percentile(per_step, 50):.3f}"
-          f" ms, p99 {np.percentile(per_step, 99):.3f} ms)")
+    print(
+        f"  ours:  {rate:.0f} steps/s   (step wall time p50 {np.percentile(per_step, 50):.3f}"
+        f" ms, p99 {np.percentile(per_step, 99):.3f} ms)"
+    )
     print(f"  ratio: {rate / base:.2f}  -> {'PASS' if rate >= base else 'FAIL'}")
     return rate >= base
 
@@ -101,13 +103,19 @@ def realtime(args, tmp: Path) -> bool:
         f"real time LLE graph at {rate_hz:g} Hz for {args.duration:g} s ({len(wall)} steps, "
         f"SCHED_FIFO {args.sched_priority or 'off'})"
     )
-    print(f"  achieved rate: baseline {rate_hz:g} Hz, ours {achieved:.2f} Hz, "
-          f"ratio {achieved / rate_hz:.4f} (target within 1 %) -> {'PASS' if rate_ok else 'FAIL'}")
-    print(f"  period error p99: baseline 1.000 ms, ours {p99:.3f} ms, ratio {p99 / 1.0:.3f} "
-          f"-> {'PASS' if p99 <= 1.0 else 'FAIL'}  (p50 {np.percentile(err_ms, 50):.3f} ms, "
-          f"max {err_ms.max():.3f} ms)")
-    print(f"  missed steps: baseline 0, ours {missed} -> {'PASS' if missed == 0 else 'FAIL'}"
-          f"  (commands not yet answered when the next step ran: {stale})")
+    print(
+        f"  achieved rate: baseline {rate_hz:g} Hz, ours {achieved:.2f} Hz, "
+        f"ratio {achieved / rate_hz:.4f} (target within 1 %) -> {'PASS' if rate_ok else 'FAIL'}"
+    )
+    print(
+        f"  period error p99: baseline 1.000 ms, ours {p99:.3f} ms, ratio {p99 / 1.0:.3f} "
+        f"-> {'PASS' if p99 <= 1.0 else 'FAIL'}  (p50 {np.percentile(err_ms, 50):.3f} ms, "
+        f"max {err_ms.max():.3f} ms)"
+    )
+    print(
+        f"  missed steps: baseline 0, ours {missed} -> {'PASS' if missed == 0 else 'FAIL'}"
+        f"  (commands not yet answered when the next step ran: {stale})"
+    )
     return rate_ok and p99 <= 1.0 and missed == 0
 
 

@@ -41,9 +41,12 @@ def diag_gains(client: GraphClient, after: int = 0) -> dict[str, str]:
     raise AssertionError("unreachable")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def pid_node(tmp_path_factory):
-    """One pid_j2 process (no plant: parameters only) and a client in the test process."""
+    """One pid_j2 process (no plant: parameters only) and a client in the test process.
+
+    Class-scoped: it must be gone before other tests start their own ``pid_j2``.
+    """
     tmp = tmp_path_factory.mktemp("params")
     with NodeGroup(env=isolated_env(), log_dir=tmp) as g:
         g.start(
@@ -60,63 +63,65 @@ def pid_node(tmp_path_factory):
             client.close()
 
 
-@pytest.mark.parametrize(
-    ("name", "value", "why"),
-    [
-        (topics.gain_param(J, "kp"), -1.0, "allowed range"),
-        (topics.gain_param(J, "ki"), math.nan, "finite"),
-        (topics.gain_param(J, "kd"), math.inf, "finite"),
-        (topics.gain_param(J, "kp"), 1e9, "allowed range"),
-        (topics.gain_param(J, "b"), 1.5, "allowed range"),
-        (topics.gain_param(J, "n"), 0.0, "allowed range"),
-        (topics.gain_param(J, "kp"), "fast", "must be a number"),
-        ("u_min", 50.0, "u_max"),
-        ("anti_windup", "sometimes", "clamping"),
-        ("joint", "j1", "read-only"),
-    ],
-)
-def test_bad_parameter_update_is_rejected_with_a_reason(pid_node, name, value, why):
-    _, client = pid_node
-    before = client.get_parameters(NODE, [name])[name]
-    (res,) = client.set_parameters(NODE, {name: value})
-    assert not res.successful
-    assert why in res.reason
-    if name.startswith("gains."):
-        assert name in res.reason  # the reason names the field
-    after = client.get_parameters(NODE, [name])[name]
-    assert after == before
+class TestPIDParameters:
+    """Updates of a running PID node's parameters over the rcl_interfaces services."""
 
+    @pytest.mark.parametrize(
+        ("name", "value", "why"),
+        [
+            (topics.gain_param(J, "kp"), -1.0, "allowed range"),
+            (topics.gain_param(J, "ki"), math.nan, "finite"),
+            (topics.gain_param(J, "kd"), math.inf, "finite"),
+            (topics.gain_param(J, "kp"), 1e9, "allowed range"),
+            (topics.gain_param(J, "b"), 1.5, "allowed range"),
+            (topics.gain_param(J, "n"), 0.0, "allowed range"),
+            (topics.gain_param(J, "kp"), "fast", "must be a number"),
+            ("u_min", 50.0, "u_max"),
+            ("anti_windup", "sometimes", "clamping"),
+            ("joint", "j1", "read-only"),
+        ],
+    )
+    def test_bad_parameter_update_is_rejected_with_a_reason(self, pid_node, name, value, why):
+        _, client = pid_node
+        before = client.get_parameters(NODE, [name])[name]
+        (res,) = client.set_parameters(NODE, {name: value})
+        assert not res.successful
+        assert why in res.reason
+        if name.startswith("gains."):
+            assert name in res.reason  # the reason names the field
+        after = client.get_parameters(NODE, [name])[name]
+        assert after == before
 
-def test_accepted_update_is_the_gain_in_use(pid_node):
-    _, client = pid_node
-    kp = topics.gain_param(J, "kp")
-    (res,) = client.set_parameters(NODE, {kp: 3.25})
-    assert res.successful, res.reason
-    assert client.get_parameters(NODE, [kp])[kp] == 3.25
-    n_before = len(client.messages(topics.DIAGNOSTICS))
-    client.wait_for(
-        lambda: diag_gains(client, n_before).get("kp") == repr(3.25), 30.0, "kp = 3.25 in use"
-    )
-    # a rejected update afterwards leaves both the parameter and the gain in use alone
-    (res,) = client.set_parameters(NODE, {kp: -3.0})
-    assert not res.successful
-    n_before = len(client.messages(topics.DIAGNOSTICS))
-    assert diag_gains(client, n_before)["kp"] == repr(3.25)
-    assert client.get_parameters(NODE, [kp])[kp] == 3.25
-    # atomic update of several gains: all or nothing
-    res = client.set_parameters_atomically(NODE, {kp: 4.0, topics.gain_param(J, "ki"): -1.0})
-    assert not res.successful and f"gains.{J}.ki" in res.reason
-    assert client.get_parameters(NODE, [kp])[kp] == 3.25
-    res = client.set_parameters_atomically(NODE, {kp: 4.0, topics.gain_param(J, "ki"): 2.0})
-    assert res.successful
-    n_before = len(client.messages(topics.DIAGNOSTICS))
-    client.wait_for(
-        lambda: (lambda d: d.get("kp") == repr(4.0) and d.get("ki") == repr(2.0))(
-            diag_gains(client, n_before)
-        ),
-        30.0,
-        "kp = 4, ki = 2 in use",
-    )
+    def test_accepted_update_is_the_gain_in_use(self, pid_node):
+        _, client = pid_node
+        kp = topics.gain_param(J, "kp")
+        (res,) = client.set_parameters(NODE, {kp: 3.25})
+        assert res.successful, res.reason
+        assert client.get_parameters(NODE, [kp])[kp] == 3.25
+        n_before = len(client.messages(topics.DIAGNOSTICS))
+        client.wait_for(
+            lambda: diag_gains(client, n_before).get("kp") == repr(3.25), 30.0, "kp = 3.25 in use"
+        )
+        # a rejected update afterwards leaves both the parameter and the gain in use alone
+        (res,) = client.set_parameters(NODE, {kp: -3.0})
+        assert not res.successful
+        n_before = len(client.messages(topics.DIAGNOSTICS))
+        assert diag_gains(client, n_before)["kp"] == repr(3.25)
+        assert client.get_parameters(NODE, [kp])[kp] == 3.25
+        # atomic update of several gains: all or nothing
+        res = client.set_parameters_atomically(NODE, {kp: 4.0, topics.gain_param(J, "ki"): -1.0})
+        assert not res.successful and f"gains.{J}.ki" in res.reason
+        assert client.get_parameters(NODE, [kp])[kp] == 3.25
+        res = client.set_parameters_atomically(NODE, {kp: 4.0, topics.gain_param(J, "ki"): 2.0})
+        assert res.successful
+        n_before = len(client.messages(topics.DIAGNOSTICS))
+        client.wait_for(
+            lambda: (lambda d: d.get("kp") == repr(4.0) and d.get("ki") == repr(2.0))(
+                diag_gains(client, n_before)
+            ),
+            30.0,
+            "kp = 4, ki = 2 in use",
+        )
 
 
 def test_params_file_is_loaded(tmp_path):
@@ -203,5 +208,3 @@ def test_bad_plant_parameter_exits_with_the_reason():
     assert "initial_positions[2] (right_hip)" in res.stderr and "allowed range" in res.stderr
     res = run_node("plant_sim", {"robot": "rax2"}, env=isolated_env(), timeout=120.0)
     assert res.returncode == 2 and "robot" in res.stderr
-
-

@@ -99,5 +99,7 @@ def test_realtime_lle_graph_holds_the_rate_and_reports_jitter(tmp_path):
         assert math.isfinite(float(last[key]))
     assert "rate_achieved_hz" in out and "period_error_p99_ms" in out
     p99 = float(tr["period_error_p99_ms"])
-    print(f"real time {RATE:g} Hz: achieved {achieved:.2f} Hz, p99 period error {p99:.3f} ms, "
-          f"missed {int(tr['missed_steps'])}, answered in time {answered:.1%}")
+    print(
+        f"real time {RATE:g} Hz: achieved {achieved:.2f} Hz, p99 period error {p99:.3f} ms, "
+        f"missed {int(tr['missed_steps'])}, answered in time {answered:.1%}"
+    )
