@@ -75,20 +75,22 @@ def test_stability_on_a_double_integrator():
 def test_stability_agrees_with_simulation():
     plant = RAX1Linear(u_max=1e6)
     rng = np.random.default_rng()
-    gains = rng.uniform(0.0, 3.0, (12, 2, 6))
+    gains = rng.uniform(0.0, 3.0, (30, 2, 6))
     gains[..., 3:5] = 1.0
     gains[..., 5] = 100.0
-    gains[:, :, 2] *= rng.integers(0, 2, (12, 2))  # some without derivative action
+    gains[:, :, 2] *= rng.integers(0, 2, (30, 2))  # some without derivative action
+    gains[0] = [[4.0, 2.0, 2.0, 1, 1, 100.0], [6.0, 3.0, 2.0, 1, 1, 200.0]]  # stable
+    gains[1] = [[4.0, 8.0, 0.0, 1, 1, 100.0], [6.0, 3.0, 2.0, 1, 1, 200.0]]  # unstable
     stable = closed_loop_stable(plant, gains)
-    r = np.zeros((20000, 2))
-    r[:, 0] = 0.1
-    r[:, 1] = 0.1
+    margin = np.array([p.real.max() for p in closed_loop_poles(plant, gains)])
+    r = np.full((20000, 2), 0.1)
     res = simulate(plant, gains, r, 1e-3)
-    late = np.abs(res.e[:, -2000:]).max(axis=(1, 2))
-    late = np.where(res.unstable, np.inf, late)
-    assert np.all(late[stable] < 1e-2)  # converging (slow modes allowed)
-    assert np.all(late[~stable] > 1e-2)  # diverging or oscillating
-    assert stable.any() and (~stable).any()
+    late = np.where(res.unstable, np.inf, np.abs(res.e[:, -2000:]).max(axis=(1, 2)))
+    clear_stable = stable & (margin < -0.3)  # decays by > e^-5 over the run
+    clear_unstable = ~stable & (margin > 0.3)  # grows by > e^5
+    assert clear_stable[0] and clear_unstable[1]
+    assert np.all(late[clear_stable] < 1e-3)
+    assert np.all(late[clear_unstable] > 1e-1)
 
 
 def test_bad_joint_names_the_field():
