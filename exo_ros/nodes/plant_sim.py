@@ -31,7 +31,7 @@ wait_log_period : float
 spin_margin_us : float
     Real time: busy-wait this long before each deadline instead of sleeping (default 200).
 sched_priority : int
-    Real time: run the stepping thread at this ``SCHED_FIFO`` priority (1..99; needs
+    Real time: run the node's threads at this ``SCHED_FIFO`` priority (1..99; needs
     CAP_SYS_NICE; 0 = normal scheduling, the default).
 """
 
@@ -227,6 +227,16 @@ class PlantSimNode(ExoNode):
             self.publish_state()
             self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
         else:
+            if self.sched_priority > 0:
+                # the executor thread too (it holds the GIL the stepping thread needs, a
+                # preempted GIL holder would stall the loop); threads started now inherit it
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.sched_priority))
+                    self.get_logger().info(f"real time: SCHED_FIFO {self.sched_priority}")
+                except (OSError, AttributeError) as exc:
+                    self.get_logger().warning(
+                        f"real time: SCHED_FIFO {self.sched_priority} refused ({exc})"
+                    )
             self._rt_stop = threading.Event()
             self._rt_thread = threading.Thread(target=self.realtime_loop, daemon=True)
             self._rt_thread.start()
@@ -346,12 +356,6 @@ class PlantSimNode(ExoNode):
                 )
             time.sleep(0.05)
         time.sleep(0.5)  # let the last matched endpoints settle
-        if self.sched_priority > 0:  # this thread only (Linux: pid 0 = calling thread)
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.sched_priority))
-                log.info(f"real time: stepping thread at SCHED_FIFO {self.sched_priority}")
-            except (OSError, AttributeError) as exc:
-                log.warning(f"real time: SCHED_FIFO {self.sched_priority} refused ({exc})")
         dt_ns = self.dt_ns
         margin_ns = int(self.spin_margin * 1e9)
         self._t0_ns = time.time_ns()
