@@ -325,7 +325,19 @@ class TestTunerInLockstepGraph:
         assert iae == pytest.approx(predicted, rel=1e-9, abs=1e-12)
 
 
-def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> None:
+def test_hung_or_killed_pid_node_leaves_the_others_unchanged(tmp_path) -> None:
+    """A PID node that does not answer (SIGSTOP), then one killed (SIGKILL), before the push.
+
+    Hung: ``pid_j1`` takes the new gains, ``pid_j2`` times out, ``pid_j1`` is restored; once
+    ``pid_j2`` runs again it handles the queued push and then the tuner's restore, so it
+    too ends with its old gains. (The push comes a few seconds after the SIGSTOP, well
+    before the ~20 s DDS lease after which a hung node counts as gone and nothing is pushed
+    at all.) Killed: the others are left unchanged, whether the tuner sees ``pid_j2`` gone
+    (nothing pushed) or not yet (``pid_j1`` changed, ``pid_j2`` times out, ``pid_j1``
+    restored).
+    """
+    import signal
+
     from std_msgs.msg import String
 
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
@@ -335,23 +347,40 @@ def test_pid_node_killed_before_push_leaves_the_others_unchanged(tmp_path) -> No
         g.start("plant_sim", {"robot": "rax1_linear", "rate_hz": RATE, "wait_log_period": 30.0})
         for j in RAX_JOINTS:
             g.start("pid_controller", pid_params(j, "rax1_linear"), name=f"pid_{j}")
-        g.start("tuner", {"results_dir": str(tmp_path / "results"), "service_timeout": 3.0,
+        g.start("tuner", {"results_dir": str(tmp_path / "results"), "service_timeout": 2.0,
                           "reference": "step", "t_final": 0.4, "population": 8,
-                          "iterations": 10, "joints": list(RAX_JOINTS)})
+                          "iterations": 4, "joints": list(RAX_JOINTS)})
         wait_graph(g, c, k, RAX_JOINTS)
-        first = k.trigger_async("/tuner/tune")
-        c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)), 120.0,
-                   "the tuning to start")
-        g["pid_j2"].proc.kill()  # SIGKILL: no goodbye on DDS
-        g["pid_j2"].proc.wait(10.0)
-        resp = wait_future(first, 150.0, "the tune with a killed PID node")
-        summary = json.loads(resp.message)
-        assert not resp.success
-        assert summary["status"] == "push_failed", json.dumps(summary, indent=1)[:3000]
-        assert all(ch["passed"] for ch in summary["checks"])  # it would have pushed
-        assert "pid_j2" in summary["push"]["failed"]
-        assert "pid_j2" in summary["message"]
-        # the node already changed (if any) was restored: j1 keeps its gains
-        assert summary["push"]["restore_failed"] == {}
+        pid_j2 = g["pid_j2"].proc
+
+        def tune_with(action) -> dict[str, Any]:
+            n0 = len(progress(c))
+            first = k.trigger_async("/tuner/tune")
+            c.wait_for(lambda: any(p["state"] == "running" for p in progress(c)[n0:]), 120.0,
+                       "the tuning to start")
+            action()
+            resp = wait_future(first, 150.0, "the tune")
+            summary = json.loads(resp.message)
+            assert not resp.success
+            assert summary["status"] == "push_failed", json.dumps(summary, indent=1)[:3000]
+            assert all(ch["passed"] for ch in summary["checks"])  # it would have pushed
+            assert "pid_j2" in summary["push"]["failed"] and "pid_j2" in summary["message"]
+            assert summary["push"]["restore_failed"] == {}
+            print(summary["message"])
+            return summary
+
+        # hung: the service is there but never answers
+        hung = tune_with(lambda: pid_j2.send_signal(signal.SIGSTOP))
+        assert hung["push"]["changed"] == ["pid_j1"] and hung["push"]["restored"] == ["pid_j1"]
+        assert "no answer" in hung["push"]["failed"]["pid_j2"]
         assert k.gains_of("j1") == WEAK["j1"]
-        print(summary["message"])
+        pid_j2.send_signal(signal.SIGCONT)
+        c.wait_for(lambda: k.gains_of("j2") == WEAK["j2"], 30.0, "pid_j2 back at its gains")
+
+        # killed: no goodbye on DDS
+        def kill() -> None:
+            pid_j2.kill()
+            pid_j2.wait(10.0)
+
+        tune_with(kill)
+        assert k.gains_of("j1") == WEAK["j1"]

@@ -275,6 +275,13 @@ class TunerNode(ExoNode):
                 raise TimeoutError(f"cannot read the gains in use of {j}: {exc}") from exc
             in_use[j] = ts.gains_from_params(j, values)
             pid_params[j] = {k: values.get(k) for k in ts.PID_CONFIG_PARAMS}
+        if settings.push:  # match the push clients now, not after a long run
+            for j in joints:
+                node = topics.pid_node_name(j)
+                cli = self._client(node, "set_parameters", SetParameters)
+                if not cli.wait_for_service(timeout_sec=timeout):
+                    raise TimeoutError(f"cannot push to {node}: /{node}/set_parameters is not "
+                                       f"available after {timeout:g} s")
         self.run_state.update(state="running", joints=list(joints),
                               iterations=settings.iterations)
         self.get_logger().info(
