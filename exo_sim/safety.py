@@ -200,6 +200,13 @@ class FaultLatch:
         """Highest latched level (OK if nothing is latched)."""
         return max((f.level for f in self._active.values()), default=FaultLevel.OK)
 
+    def release(self, joint: str, reason: FaultReason | str) -> bool:
+        """Unlatch one self-clearing fault (a warning whose condition ended).
+
+        Returns True if it was latched; raised again, it is reported again.
+        """
+        return self._active.pop((joint, str(reason)), None) is not None
+
     def clear(self) -> list[Fault]:
         """Unlatch everything (the reset); return what was cleared."""
         cleared = list(self._active.values())
@@ -1122,7 +1129,10 @@ class ControllerGuard:
                 )
             )
             return False
-        return st is WatchdogStatus.OK
+        if st is WatchdogStatus.OK:
+            self.latch.release(self.limits.name, FaultReason.STATE_STALE)  # states are back
+            return True
+        return False
 
     def check_tracking(self, t: float, e: float) -> list[Fault]:
         """Feed the tracking error; return the *new* faults (latched, reported once)."""
