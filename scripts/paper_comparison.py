@@ -405,20 +405,31 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
         for row, ind in enumerate(("mH", "H")):
             for col, joint in enumerate(LLE_JOINTS):
                 ax = axes[row, col]
-                hold = {k: list(P.LLE_TABLE8[k]) for k in LLE_JOINTS}
-                hold_g = np.array([lle_gains(hold[k]) for k in LLE_JOINTS])
-                prob = make_problem("lle", f"left_{joint}", "rmse", reference="gait",
-                                    t_final=GAIT_T, inductance=ind, hold_gains=hold_g)
-                ji = prob.joint_index
-                cands = {"Table 8 gains (literal eq. 12)": hold[joint]}
-                for lab, v in t8.get("ours", {}).get(joint, {}).items():
-                    if "gait" in lab:
-                        cands[f"ours {lab}"] = v["x"]
-                for i, (lab, x) in enumerate(cands.items()):
-                    res = prob.simulate(np.asarray(x, dtype=float))
+                # (label, eq. 12 vector, reading of the held joint)
+                cands = [("Table 8 gains, literal eq. 12", "literal", None)]
+                if ind == "mH":
+                    for lab, v in t8.get("ours", {}).get(joint, {}).items():
+                        if "gait" in lab:
+                            algo = lab.split(" ")[0]
+                            cands.append((f"ours {LABELS.get(algo, algo)} "
+                                          f"{lab[len(algo) + 1:]}", "literal", v["x"]))
+                else:
+                    cands.append(("Table 8 gains, Kd read as MATLAB Kd'", "matlab", None))
+                lo, hi = None, None
+                for i, (lab, reading, x) in enumerate(cands):
+                    hold = {k: _lle_reading(P.LLE_TABLE8[k], reading) for k in LLE_JOINTS}
+                    hold_g = np.array([lle_gains(hold[k]) for k in LLE_JOINTS])
+                    prob = make_problem("lle", f"left_{joint}", "rmse", reference="gait",
+                                        t_final=GAIT_T, inductance=ind, hold_gains=hold_g)
+                    ji = prob.joint_index
+                    res = prob.simulate(np.asarray(hold[joint] if x is None else x,
+                                                   dtype=float))
                     if i == 0:
                         ax.plot(res.t, res.r[:, ji], "k--", lw=1, label="reference")
+                        lo, hi = float(res.r[:, ji].min()), float(res.r[:, ji].max())
                     ax.plot(res.t, res.q[0, :, ji], color=f"C{i}", label=lab)
+                span = hi - lo
+                ax.set_ylim(lo - 0.5 * span, hi + 0.5 * span)
                 ax.set_title(f"left {joint}, gait (eqs. 41–44), L = 1.372 {ind}")
                 ax.set_ylabel("position (rad)")
                 ax.grid(True, alpha=0.3)
