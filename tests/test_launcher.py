@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from exo_ros import launcher
@@ -217,6 +217,7 @@ scalars = st.one_of(
 )
 
 
+@settings(deadline=None, max_examples=100)  # no per-example deadline on a busy machine
 @given(
     value=st.one_of(
         scalars, st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=5)
