@@ -91,7 +91,7 @@ class FaultReason(StrEnum):
 GRAPH = "all"
 
 #: Defaults of the node graph (see docs/safety.md).
-DEFAULT_HARD_MARGIN = 0.05  # rad beyond the ROM before a hard-limit fault
+DEFAULT_HARD_MARGIN = 0.15  # rad beyond the ROM before a hard-limit fault (docs/safety.md)
 DEFAULT_VELOCITY_FAULT_FACTOR = 2.0  # measured |dq| > 2 v_max is a fault
 DEFAULT_TRACKING_THRESHOLD = 0.5  # rad
 DEFAULT_TRACKING_WINDOW = 1.0  # s

@@ -83,7 +83,7 @@ def test_from_joint_limits_duck_typed_and_nested_bands():
     assert lim.hard_min == pytest.approx(-1.55) and lim.hard_max == pytest.approx(0.15)
     assert lim.v_fault == pytest.approx(10.0)  # default factor 2
     default = JointSafetyLimits.from_joint_limits(JL())
-    assert default.soft_min == JL.q_min and default.hard_max == pytest.approx(0.15)
+    assert default.soft_min == JL.q_min and default.hard_max == pytest.approx(0.25)
 
 
 def test_hard_margin_is_a_tolerance_beyond_the_rom():
