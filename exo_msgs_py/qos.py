@@ -5,8 +5,9 @@ history (a reliable Fast DDS writer with ``KEEP_LAST`` never blocks the publishe
 subscriber that falls more than ``depth`` samples behind loses the oldest ones, which in
 lockstep cannot happen because the plant waits for every command).
 
-``/clock`` is published reliable, depth 1: compatible with rclpy's ``TimeSource``
-subscription (best effort, depth 1) and with reliable subscribers.
+``/clock`` is published reliable, depth 100: compatible with rclpy's ``TimeSource``
+subscription (best effort, depth 1) and with reliable subscribers; the depth lets a reliable
+reader (the recorder) that is starved for a few steps catch up without losing clock samples.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Depth of the data topics (``/joint_states``, ``/exo/reference``, commands, states).
-DATA_DEPTH = 200
+DATA_DEPTH = 1000
 
 #: ``/joint_states``, ``/exo/reference``, ``/exo/<joint>/command``,
 #: ``/exo/<joint>/controller_state``.
@@ -37,7 +38,7 @@ LATEST_QOS = QoSProfile(
 #: ``/clock`` publisher.
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1,
+    depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
@@ -54,6 +55,6 @@ DIAGNOSTICS_QOS = QoSProfile(
 QOS_SUMMARY: dict[str, str] = {
     "data": f"reliable, keep_last {DATA_DEPTH}, volatile",
     "latest": "reliable, keep_last 1, volatile (real-time PID subscriptions)",
-    "clock": "reliable, keep_last 1, volatile",
+    "clock": "reliable, keep_last 100, volatile",
     "diagnostics": "reliable, keep_last 10, volatile",
 }

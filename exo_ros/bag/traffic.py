@@ -67,7 +67,7 @@ class Traffic:
         Override the ``/clock`` history depth of the graph's QoS (depth 1 loses samples
         for any subscriber whose process is starved of CPU for a step).
     data_depth : int, optional
-        Override the data topics' history depth (200 in the graph: a subscriber starved
+        Override the data topics' history depth (1000 in the graph: a subscriber starved
         of CPU for more than 0.2 s at 1 kHz loses samples).
     """
 
