@@ -64,11 +64,11 @@ class Traffic:
     joints : sequence of str
         Joint names.
     clock_depth : int, optional
-        Override the ``/clock`` history depth of the graph's QoS (depth 1 loses samples
+        Override the ``/clock`` history depth of the graph's QoS (100; depth 1 loses samples
         for any subscriber whose process is starved of CPU for a step).
     data_depth : int, optional
         Override the data topics' history depth (1000 in the graph: a subscriber starved
-        of CPU for more than 0.2 s at 1 kHz loses samples).
+        of CPU for more than 1 s at 1 kHz loses samples).
     """
 
     def __init__(self, node: Any, joints: tuple[str, ...] = JOINTS,
