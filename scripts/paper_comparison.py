@@ -189,6 +189,7 @@ def run_rax1(cfg: argparse.Namespace) -> dict:
         prow = {f"{c}/{o}": dict(zip(TABLE8_COLUMNS, vals[:6], strict=True))
                 for (c, o), vals in P.RAX1_TABLE8[j].items() if c != "zn"}
         norm_check = normalised_averages(prow, TABLE8_COLUMNS)
+        zn_d["t_final"] = cfg.zn_t_final
         out[j] = dict(zn=zn_d, ours=ours, paper_gains_on_ours=paper_on_ours,
                       paper_norm_recomputed=norm_check, wall_time=time.perf_counter() - t0)
     return out
@@ -518,6 +519,8 @@ def render(data: dict, figures: Sequence[str]) -> str:
           "(Tables 6–7) simulated on our model, not gains we derived.\n")
         for j in ("j1", "j2"):
             w(f"### Table 8, {j}: ours (tuned here) beside the paper\n")
+            if j == "j1":
+                w("(S.T –: not settled within the metrics window.)\n")
             head = ["controller", "cost", "O.S (%)", "R.T (s)", "S.T (s)",
                     "dist. O.S (%)", "Ms", "norm. avg"]
             rows = []
@@ -666,7 +669,7 @@ def render(data: dict, figures: Sequence[str]) -> str:
           "the printed Kd: *literal* (eq. 12, Kd the high-frequency derivative gain) and "
           "*matlab* (the printed Kd taken as MATLAB's Kd', i.e. eq. 12's Kd = Kd'·N). Step: "
           "0.5 rad, 3 s; gait: one stride; both joints of the leg carry the same reading. "
-          "∞ = the run diverged.\n")
+          "S.T –: not settled within the window.\n")
         head = ["L / reading", "joint", "step O.S (%)", "step S.T (s)", "step AE (rad)",
                 "gait AE (rad)", "gait ME (rad)", "gait RMSE (rad)", "gait IAE"]
         rows = []
@@ -728,73 +731,177 @@ def render(data: dict, figures: Sequence[str]) -> str:
     return "\n".join(L)
 
 
+def _ratio_range(num: str, den: str) -> str:
+    """Range over the PSO/ABC rows of both joints of the paper's Table 8 ratio of two costs
+    (e.g. ITAE/IAE), from the published numbers."""
+    r = [P.RAX1_TABLE8[j][(a, num)][0] / P.RAX1_TABLE8[j][(a, den)][0]
+         for j in ("j1", "j2") for a in RAX1_ALGOS]
+    return f"{min(r):.3g}–{max(r):.3g}"
+
+
 def _rax1_discussion(rax: dict) -> str:
     """Why the RAX-1 numbers differ (text with the run's numbers)."""
-    def ours(j, key, m):
+    import re
+
+    def om(j, key, m):
         return _g(rax, j, "ours", key, "metrics", m)
 
-    c1 = ours("j1", "abc/iae", "cost")
+    def pm(j, key, m):
+        return _g(rax, j, "paper_gains_on_ours", key, "metrics", m)
+
+    c1 = om("j1", "abc/iae", "cost")
     p1 = P.RAX1_TABLE8["j1"][("abc", "iae")][0]
-    zn1 = _g(rax, "j1", "paper_gains_on_ours", "zn/-", "metrics", "overshoot")
-    zn2 = _g(rax, "j2", "paper_gains_on_ours", "zn/-", "metrics", "overshoot")
+    ours_r = [om(j, f"{a}/itae", "cost") / om(j, f"{a}/iae", "cost")
+              for j in ("j1", "j2") for a in RAX1_ALGOS
+              if om(j, f"{a}/itae", "cost") and om(j, f"{a}/iae", "cost")]
+    x1 = [_g(rax, "j1", "ours", f"{a}/{o}", "x") for a in RAX1_ALGOS for o in OBJECTIVES]
+    ki_low = sum(1 for x in x1 if x and x[1] <= 0.011)
+    kd1 = [x[2] for x in x1 if x]
+    z1 = _g(rax, "j1", "zn", "message") or ""
+    mk = re.search(r"near K = ([0-9.eE+-]+)", z1)
+    zn_note = ""
+    if mk:
+        k = float(mk.group(1))
+        zn_note = (f" The j1 'boundary near K = {k:.3g}' is an artefact of the record length: "
+                   "the undamped P loop 31.66 K/(s² + 31.66 K) oscillates with period "
+                   f"2π/√(31.66 K) = {2 * math.pi / math.sqrt(31.66 * k):.0f} s there, too few "
+                   f"periods in the {_g(rax, 'j1', 'zn', 't_final') or 60:g} s record to tell "
+                   "growth from decay; no gain makes the loop decay, so no Ku exists.")
+    ms_all = [om(j, k, "ms") for j in ("j1", "j2") for k in _g(rax, j, "ours") or {}]
+    ms_all = [m for m in ms_all if m is not None]
+    ms_rng = f"{min(ms_all):.3g}–{max(ms_all):.3g}" if ms_all else "–"
+    rt_p = pm("j1", "abc/iae", "rise_time")
+    rt_pub = P.RAX1_TABLE8["j1"][("abc", "iae")][2]
     return "\n".join([
         "### Why the RAX-1 numbers differ\n",
-        "- **Costs.** Our ABC/IAE cost on j1 is " + fmt(c1) + f" against the paper's {p1} "
-        f"({diff(c1, p1)}). The paper does not give the step size, the window or the "
-        "saturation limits behind its costs (we use 1 rad, 2 s, |u| ≤ 10, MODELS.md §2), "
-        "and the integral of a step error scales with all three; only the ranking within a "
-        "column is comparable.",
-        "- **Our tuners reach the bounds.** On the undamped eq. 9 plants the best PID within "
-        "Table 5's box tends to put Kp (and often Kd) on its upper bound; the paper's Table "
-        "6–7 gains do so too (many 10 and 20 entries). Where both tuners end on the same "
-        "corner our PSO and ABC rows coincide, which the paper's do not.",
-        "- **ZN.** We find no Ku, so the ZN rows are the paper's gains on our model: "
-        f"overshoot {fmt(zn1, 3)} % (j1) and {fmt(zn2, 3)} % (j2) against the paper's "
-        f"{P.RAX1_TABLE8['j1'][('zn', '-')][1]} % and {P.RAX1_TABLE8['j2'][('zn', '-')][1]} %. "
-        "Those gains cannot come from eq. 9 (no Ku); they presumably come from the "
-        "hardware or the nonlinear model, which the paper does not say.",
-        "- **Disturbance overshoot** depends on a load size the paper does not give (ours: "
-        "10 % of the input limit), so only its ranking is comparable.",
-        "- **Ms** is computed on the same loop as the paper (eq. 22, linear plant), so it is "
-        "the most comparable column; the differences come from different gains.",
+        "- **Cost scale.** Our ABC/IAE cost on j1 is " + fmt(c1) + f" against the paper's "
+        f"{p1} ({diff(c1, p1)}). The paper gives neither the step size, nor the window, nor "
+        "the saturation limits behind its costs (ours: 1 rad, 2 s, |u| ≤ 10, MODELS.md §2), "
+        "and every integral of the error scales with them. Its time-weighted costs are "
+        f"much larger than the unweighted ones (ITAE/IAE = {_ratio_range('itae', 'iae')} s, "
+        f"ITSE/ISE = {_ratio_range('itse', 'ise')} s in Table 8; ours "
+        + (f"{min(ours_r):.2g}–{max(ours_r):.2g} s" if ours_r else "–") + "), as if its error "
+        "occurred some 5–10 s after t = 0 (a delayed step, or a longer record); this is our "
+        "reading, the paper does not say. Only rankings within a column are comparable.",
+        f"- **Different optima.** On j1 our tuners put Kp on its bound (10) and keep Kd small "
+        f"(Kd = {min(kd1):.2g}–{max(kd1):.2g}), with Ki at its lower bound 0.01 in {ki_low} of "
+        "8 rows: on the double integrator 31.66/s² no integral action is needed for a step. "
+        "The paper's gains have Ki ≈ 10 and Kd = 2.3–10. On our model those gains damp the "
+        f"loop heavily (Kd·N·31.66 ≫ Kp·31.66 leaves a slow closed-loop pole): the paper's "
+        f"ABC/IAE gains rise in {fmt(rt_p, 3)} s on our model against the paper's "
+        f"{rt_pub} s. No reading of eq. 9 and eq. 11 that we know reproduces the paper's "
+        "rise times with its own gains; the paper's simulation must differ from what it "
+        "prints.",
+        "- **PSO and ABC agree** on our model (same cost to 3 digits in most rows) because "
+        "the optimum is on the bounds of Table 5; in the paper they differ.",
+        "- **ZN.** We find no Ku (above), so the ZN rows are the paper's gains on our "
+        f"model: overshoot {fmt(pm('j1', 'zn/-', 'overshoot'), 3)} % (j1) and "
+        f"{fmt(pm('j2', 'zn/-', 'overshoot'), 3)} % (j2) against the paper's "
+        f"{P.RAX1_TABLE8['j1'][('zn', '-')][1]} % and {P.RAX1_TABLE8['j2'][('zn', '-')][1]} %; "
+        f"on j2 they rise in {fmt(pm('j2', 'zn/-', 'rise_time'), 3)} s and do not settle "
+        f"within {RAX1_EVAL_T:g} s. The paper's Ku, Tu cannot come from eq. 9; it does not "
+        "say where they come from (hardware or the nonlinear model)." + zn_note,
+        "- **Disturbance overshoot** depends on a load the paper does not give (ours: 10 % "
+        "of the input limit), so only its ranking is comparable.",
+        "- **Ms** (eq. 22 on the linear loop) is the most comparable column; our tuned "
+        f"loops have Ms = {ms_rng}, inside the 1.2–2.0 'robust' range or below it. Some of "
+        "the paper's j2 gains (PSO ITSE, ITAE) are close to instability on our model "
+        f"(Ms = {fmt(pm('j2', 'pso/itse', 'ms'), 3)} and {fmt(pm('j2', 'pso/itae', 'ms'), 3)}).",
+        "- **Normalised average.** Our eq. 23 reading reproduces the paper's printed values "
+        "for most j1 rows from the paper's own numbers, but not for j2 (see the check lines "
+        "above): the paper's normalisation set is not stated.",
         "- **Randomness.** One seed per (algorithm, objective), as the paper shows one "
-        "result; another seed can end on another corner of the box.\n",
+        "result per cell.\n",
     ])
 
 
 def _lle_discussion(data: dict) -> str:
     """Why the LLE numbers differ."""
     t8 = data.get("lle_table8", {})
+    t5 = data.get("lle_table5", {})
     os_mh = _g(t8, "published", "mH/literal", "left", "hip", "step", "overshoot")
     os_h = _g(t8, "published", "H/literal", "left", "hip", "step", "overshoot")
     os_hm = _g(t8, "published", "H/matlab", "left", "hip", "step", "overshoot")
+    ae_mm = _g(t8, "published", "mH/matlab", "left", "hip", "gait", "ae")
     t7 = data.get("lle_table7", {})
     ae_abbo = _g(t7, "hip", "algorithms", "abbo", "ae", "mean")
-    return "\n".join([
+    costs5 = [v["cost"] for j in t5.values() for v in j.values() if v.get("cost")]
+    spread5 = {j: (min(v["cost"] for v in d.values()), max(v["cost"] for v in d.values()))
+               for j, d in t5.items()}
+    c8 = {j: {a: _g(v, "algorithms", a, "conv80", "mean") for a in v.get("algorithms", {})}
+          for j, v in t7.items()}
+    iae_ae = [P.LLE_TABLE9[s][j][3] / P.LLE_TABLE9[s][j][1]
+              for s in P.LLE_TABLE9 for j in LLE_JOINTS]
+    kos = _g(t8, "published", "mH/literal", "left", "knee", "step", "overshoot")
+    k_ratio = f"{kos / P.LLE_TABLE5['knee']['abbo'][1]:.1f} times" if kos else "more"
+    ts5 = [_g(v, "metrics", "settling_time") for j in t5.values() for v in j.values()]
+    ts5 = [t for t in ts5 if t is not None]
+    ts_rng = f"{min(ts5):.2g}–{max(ts5):.2g} s" if ts5 else "–"
+    ae_ratio = (f"about {P.LLE_TABLE7['hip']['abbo'] / ae_abbo:.0f} times below"
+                if ae_abbo else "below")
+    best_hip = _g(t8, "ours", "hip")
+    corner = ""
+    if best_hip:
+        xs = [v["x"] for k, v in best_hip.items() if "gait" in k]
+        if xs:
+            corner = ", ".join(fmt(c, 3) for c in xs[0])
+    lines = [
         "### Why the LLE numbers differ\n",
-        "- **Model reading (MODELS.md §1).** With L = 1.372 mH the armature is fast and the "
-        "leg tracks far better than the paper's prototype: the Table 8 gains give "
-        f"{fmt(os_mh, 3)} % hip step overshoot on mH, {fmt(os_h, 3)} % on the printed "
-        f"1.372 H, and {fmt(os_hm, 3)} % with the MATLAB reading of Kd on 1.372 H "
-        "(∞: diverges), against the paper's 4.3 %. No reading of the printed model "
-        "reproduces Table 5 with Table 8's gains, so the paper's simulation must differ from "
-        "what it prints (a missing value, a unit, or the motor model).",
-        "- **Our tuned gains are much better than the paper's on our model**: the tuners "
-        "exploit the fast electrical dynamics and the wide bounds (docs/tuning.md), so our "
-        f"gait AE (e.g. ABBO hip mean {fmt(ae_abbo, 3)} rad) is far below Table 7's "
-        "0.03–0.05 rad. The bounds are ours: the paper gives none beyond gains ≥ 0.",
+        "- **Model reading (MODELS.md §1).** The Table 8 gains give "
+        f"{fmt(os_mh, 3)} % hip step overshoot on L = 1.372 mH (paper: 4.3 %), "
+        f"{fmt(os_h, 3)} % on the printed 1.372 H, and {fmt(os_hm, 3)} % with the MATLAB "
+        "reading of Kd on 1.372 H (a large oscillation bounded only by the 12 V supply). "
+        "The mH/literal reading matches the paper's hip overshoot but settles later and "
+        f"overshoots the knee {k_ratio} as much; no reading reproduces all of Table 5 with "
+        "Table 8's gains, so the paper's simulation must differ from what it prints (a "
+        "missing value, a unit or the motor model). With the MATLAB reading on mH the same "
+        f"gains track the gait much better (hip AE {fmt(ae_mm, 3)} rad), another hint that "
+        "the printed form is ambiguous.",
+        "- **Our tuned gains are much better than the paper's on our model.** With a fast "
+        "armature (mH) and the wide bounds of docs/tuning.md (the paper gives none beyond "
+        "gains ≥ 0) the tuners push the gains towards the box (hip gait optimum "
+        f"[{corner}]). Our tuned steps settle in {ts_rng} instead of the paper's 0.2–1.6 s, "
+        f"and our gait AE (ABBO hip mean {fmt(ae_abbo, 3)} rad) is {ae_ratio} Table 7's "
+        "0.0355 rad.",
+        "- **Table 5: the algorithms tie.** On the step every algorithm reaches the same "
+        "RMSE to three digits (" + ", ".join(f"{j} {fmt(a, 4)}–{fmt(b, 4)}" for j, (a, b)
+                                             in spread5.items())
+        + "): the rise is limited by the 12 V supply, and the optimum is flat, so the "
+        "differences in overshoot and settling between our rows come from where on that "
+        "flat optimum each run stopped, not from the quality of the algorithm. The paper's "
+        "large differences (49 % vs 4.3 % overshoot) are not reproduced."
+        if costs5 else "",
+        "- **Table 7: tiny spread, tiny p-values.** Runs of one algorithm end at nearly the "
+        "same corner of the box, so the standard deviations are tiny and the ANOVA p-values "
+        "far below the paper's 0.03–0.04, even with few runs. ABBO[printed] and BBO-C-α "
+        "reach nearly the same gait AE, ABBO[blend] close to it; BBO-C (arithmetic "
+        "migration with α = 0.1) is the worst, as in the paper. The paper's ordering "
+        "ABBO < BBO-C-α is not reproduced: on our model they tie.",
+        "- **80 % iterations measure the shape of a curve, not speed.** BBO-C's "
+        + ", ".join(f"{j} {fmt(v.get('bbo_c'), 3)}" for j, v in c8.items())
+        + " means its best cost did not improve after the first iteration at all "
+        "(`convergence_iteration` returns the first iteration when there is no "
+        "improvement): its small moves (0.1 of the distance to the emigrant, mutation "
+        "x + σ with σ ≤ 1 on a 0–100 box) never beat the elites, so it stalls at the worst "
+        "final cost; the paper's 39/57 are not comparable to that. "
+        "ABBO[printed] reaches 80 % of its improvement within the first few iterations "
+        "(the paper: 13 and 33), earlier than BBO (Simon) on both joints, in the paper's "
+        "order. With a reduced budget the 80 % point moves earlier for every algorithm.",
+        "- **Table 9 (hardware) is not a simulation.** Its IAE/AE ratio is "
+        f"{min(iae_ae):.0f}–{max(iae_ae):.0f} s, i.e. a record of about that length (some six "
+        "strides); ours is one 2 s stride, so our IAE is not comparable, and the prototype's "
+        "friction, backlash and sensor noise are not in the model.",
         "- **Step size, window, reference period** (Table 5, Table 7, eqs. 41–44) are not "
-        "given; ours are 0.5 rad / 3 s, one 2 s stride. AE and RMSE scale with them.",
+        "given; ours are 0.5 rad / 3 s and one 2 s stride. AE and RMSE scale with them.",
         "- **Printed operators.** ABBO[printed] implements eq. 16 literally, "
-        "ω(x_k − x_i + 5): a constant offset, not a blend, so it behaves like a random "
-        "restart that fades as ω → 0; ABBO[blend] is the BLX-α the text describes. The "
-        "paper's ordering ABBO < BBO-C-α < BBO-C is a claim about its operators as it "
-        "ran them; ours test the operators as printed and as described.",
-        "- **Randomness and budget.** The spread over runs is of the order of the "
-        "differences between algorithms; with fewer runs than the paper's ten the ANOVA "
-        "has little power, so a p-value above 0.05 here does not contradict the paper, and "
-        "one below does not confirm it on the same grounds.\n",
-    ])
+        "ω(x_k − x_i + 5): a constant offset, not a blend (a random push that fades as "
+        "ω → 0); ABBO[blend] is the BLX-α the text describes. On our problems both end at "
+        "the same optimum.",
+        "- **Randomness and budget.** Fewer runs and iterations than the paper (see "
+        "Settings). We expect the full budget to bring the runs closer to the same corner, "
+        "not to change the ranking, but that was not run.\n",
+    ]
+    return "\n".join(x for x in lines if x)
 
 
 # --------------------------------------------------------------------------- main
