@@ -87,6 +87,7 @@ class RobotSetup:
     budget: tuple[int, int]     # (population, iterations), default
     quick_budget: tuple[int, int]
     full_budget: tuple[int, int]  # the published one
+    joints: tuple[str, ...]        # tuned by default
     quick_joints: tuple[str, ...]  # --quick tunes only these (a 0.5 s session moves little)
 
 
@@ -95,13 +96,14 @@ ROBOTS: dict[str, RobotSetup] = {
         config="lle_gait", gains_source="ABBO gains of 001_ Table 8 (lle_abbo_gains.yaml)",
         algorithm="abbo", reference="gait", session_s=2.0, quick_session_s=0.5,
         budget=(20, 10), quick_budget=(6, 2), full_budget=(40, 400),
+        joints=("left_hip", "left_knee", "right_hip", "right_knee"),
         quick_joints=("left_hip", "right_hip")),
     "rax1": RobotSetup(
         config="rax1_abduction",
         gains_source="ABC-PID (IAE) gains of 000_ Tables 6-7 (rax1_abc_gains.yaml)",
         algorithm="abc", reference="exercise", session_s=4.0, quick_session_s=0.5,
         budget=(20, 10), quick_budget=(6, 2), full_budget=(20, 150),
-        quick_joints=("j1", "j2")),
+        joints=("j2",), quick_joints=("j2",)),
 }
 
 
@@ -654,7 +656,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="tuner algorithm (default abbo for lle, abc for rax1; any of "
                         "exo_tuner.ALGORITHM_NAMES)")
     p.add_argument("--joints", metavar="J,J", help="joints to tune, comma-separated "
-                   "(default: every joint of the robot; --quick: the LLE hips)")
+                   "(default: LLE every joint, --quick the hips; RAX-1 j2, the abduction "
+                   "joint: j1 only holds its position in this exercise)")
     p.add_argument("--session", type=float, metavar="S",
                    help="session length in sim seconds (default LLE "
                         f"{lle.session_s:g}, RAX-1 {rax.session_s:g})")
@@ -702,7 +705,7 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
     if args.joints:
         joints = [j.strip() for j in args.joints.split(",") if j.strip()]
     else:
-        joints = list(setup.quick_joints) if args.quick else all_joints
+        joints = list(setup.quick_joints if args.quick else setup.joints)
     bad = [j for j in joints if j not in all_joints]
     if bad or not joints:
         parser.error(f"--joints: {', '.join(bad) or '(none)'} not joints of {robot_model} "
