@@ -95,7 +95,7 @@ ROBOTS: dict[str, RobotSetup] = {
     "lle": RobotSetup(
         config="lle_gait", gains_source="ABBO gains of 001_ Table 8 (lle_abbo_gains.yaml)",
         algorithm="abbo", reference="gait", session_s=2.0, quick_session_s=0.5,
-        budget=(20, 10), quick_budget=(6, 2), full_budget=(40, 400),
+        budget=(10, 5), quick_budget=(6, 2), full_budget=(40, 400),
         joints=("left_hip", "left_knee", "right_hip", "right_knee"),
         quick_joints=("left_hip", "right_hip")),
     "rax1": RobotSetup(
