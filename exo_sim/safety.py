@@ -1112,7 +1112,9 @@ class ControllerGuard:
         """False (and a latched ``state_stale`` WARN fault) if the last state is too old.
 
         The fault is a warning: the node only stops commanding, the plant's command
-        watchdog then zeroes the input and raises the ERROR.
+        watchdog then zeroes the input and raises the ERROR. Like every fault it is
+        reported once and stays latched until the reset (``n_stale`` counts the checks that
+        found the state stale).
         """
         st = self.state_dog.status(now)
         if st is WatchdogStatus.EXPIRED:
@@ -1129,10 +1131,7 @@ class ControllerGuard:
                 )
             )
             return False
-        if st is WatchdogStatus.OK:
-            self.latch.release(self.limits.name, FaultReason.STATE_STALE)  # states are back
-            return True
-        return False
+        return st is WatchdogStatus.OK
 
     def check_tracking(self, t: float, e: float) -> list[Fault]:
         """Feed the tracking error; return the *new* faults (latched, reported once)."""

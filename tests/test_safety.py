@@ -401,11 +401,9 @@ def test_controller_guard_stale_state_and_reference_limit():
     new = g.latch.take_new()
     assert [f.key for f in new] == [("j1", "state_stale")] and g.n_stale == 2
     assert new[0].level is FaultLevel.WARN
-    g.on_state(1.04)  # states are back: the warning clears, and is reported again next time
-    assert g.state_fresh(1.041) and len(g.latch) == 0
-    assert not g.state_fresh(1.07) and [f.key for f in g.latch.take_new()] == [
-        ("j1", "state_stale")
-    ]
+    g.on_state(1.04)  # states are back; the warning stays latched, reported once
+    assert g.state_fresh(1.041) and len(g.latch) == 1
+    assert not g.state_fresh(1.07) and g.latch.take_new() == [] and g.n_stale == 3
     r, v, clamped = g.limit_reference(0.0, 3.0, 1.0)
     assert clamped and r == pytest.approx(J1.soft_max) and v == 0.0
 
