@@ -500,12 +500,17 @@ def check_pushed(ctx: Ctx, summary: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def bag_metrics(bag_dir: Path) -> dict[str, dict[str, float]]:
-    """Per-joint metrics of a bag, exactly as ``exo-bag metrics`` computes them."""
+def bag_metrics(bag_dir: Path) -> tuple[Any, dict[str, dict[str, float]]]:
+    """The session of a bag and its per-joint metrics, as ``exo-bag metrics`` computes them."""
     from exo_ros.bag.analysis import load_session, session_metrics
     from exo_ros.bag.reader import Bag
 
-    return session_metrics(load_session(Bag(bag_dir)))
+    session = load_session(Bag(bag_dir))
+    return session, session_metrics(session)
+
+
+def _json_metrics(m: dict[str, dict[str, float]]) -> dict[str, dict[str, float | None]]:
+    return {j: {k: (v if math.isfinite(v) else None) for k, v in d.items()} for j, d in m.items()}
 
 
 def fmt_num(v: float | None) -> str:
@@ -545,18 +550,18 @@ def table_text(rows: list[list[str]]) -> str:
 
 
 def write_demo_report(plan: Plan, before_bag: Path, after_bag: Path, summary: dict[str, Any],
-                      rows: list[list[str]], budget_text: str) -> Path:
-    """exo-bag report of each bag plus ``report.md`` with the comparison and the gains."""
-    from exo_ros.bag.analysis import load_session, session_metrics
-    from exo_ros.bag.reader import Bag
+                      rows: list[list[str]], budget_text: str,
+                      sessions: dict[str, tuple[Any, dict[str, dict[str, float]]]]) -> Path:
+    """exo-bag report of each session plus ``report.md`` with the comparison and the gains.
+
+    ``sessions``: ``{'before'|'after': (session, metrics)}`` from :func:`bag_metrics`.
+    """
     from exo_ros.bag.report import write_report
 
     out = plan.run_dir / "report"
     pages = {}
-    for name, bag in (("before", before_bag), ("after", after_bag)):
-        session = load_session(Bag(bag))
-        pages[name] = write_report(session, session_metrics(session), out / name,
-                                   f"{plan.run_dir.name}/{name}")
+    for name, (session, metrics) in sessions.items():
+        pages[name] = write_report(session, metrics, out / name, f"{plan.run_dir.name}/{name}")
     lines = [f"# exo-demo: {plan.robot}, {plan.setup.config}", "",
              f"- session: {plan.session_s:g} s sim, lockstep; bags `{before_bag}` and "
              f"`{after_bag}`",
@@ -782,20 +787,21 @@ def run(plan: Plan, env: dict[str, str]) -> int:
             node.close()
     say("[4/4] metrics from the bags (exo-bag metrics) and report")
     try:
-        before, after = bag_metrics(before_bag), bag_metrics(after_bag)
+        sessions = {"before": bag_metrics(before_bag), "after": bag_metrics(after_bag)}
     except Exception as exc:  # noqa: BLE001 - a bag that cannot be read is a failure
         raise DemoError(f"cannot compute the metrics from the bags: {exc}") from exc
+    before, after = sessions["before"][1], sessions["after"][1]
     rows = comparison_rows(before, after)
     (plan.run_dir / "metrics.json").write_text(json.dumps(
-        {"before": before, "after": after, "bags": {"before": str(before_bag),
-                                                    "after": str(after_bag)}},
-        indent=2, default=lambda v: None) + "\n")
-    page = write_demo_report(plan, before_bag, after_bag, summary, rows, budget)
+        {"before": _json_metrics(before), "after": _json_metrics(after),
+         "bags": {"before": str(before_bag), "after": str(after_bag)}}, indent=2) + "\n")
     say("")
     say(f"Before ({plan.setup.gains_source.split(' (')[0]}) / after (tuned) per joint, "
         f"{plan.session_s:g} s session:")
     say(table_text(rows))
     say("")
+    say("      writing the report (plots)...")
+    page = write_demo_report(plan, before_bag, after_bag, summary, rows, budget, sessions)
     say(f"bags:   {before_bag}  {after_bag}")
     say(f"report: {page}")
     say(f"exo-demo: done in {time.monotonic() - t_all:.1f} s")
