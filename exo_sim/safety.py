@@ -378,14 +378,20 @@ class SafetyConfig:
         s; after a reset the input (plant) and the reference (PID) ramp in over this time.
     estop_on_fault : bool
         If True, any ERROR fault puts the graph in ESTOP (latched until reset).
+    command_arm_delay : float
+        s; a joint's stale command is a *fault* only once the joint has been commanded for
+        this long (start-up: the first commands of a node come irregularly). Before that a
+        stale command still gives zero input, without a fault.
     """
 
     command_timeout: float = 0.010
     state_timeout: float = 0.010
     ramp_time: float = DEFAULT_RAMP_TIME
     estop_on_fault: bool = True
+    command_arm_delay: float = 0.5
 
     def __post_init__(self) -> None:
+        check_range("safety.command_arm_delay", self.command_arm_delay, 0.0, 3600.0)
         check_range("safety.command_timeout", self.command_timeout, 1e-5, 60.0)
         check_range("safety.state_timeout", self.state_timeout, 1e-5, 60.0)
         check_range("safety.ramp_time", self.ramp_time, 0.0, 60.0)
@@ -721,10 +727,13 @@ class Watchdog:
     def __init__(self, timeout: float) -> None:
         self.timeout = float(check_range("watchdog.timeout", timeout, 1e-6, 3600.0))
         self.last: float | None = None
+        self.first: float | None = None
 
     def feed(self, now: float) -> None:
         """Record an event at time ``now``."""
         self.last = float(now)
+        if self.first is None:
+            self.first = self.last
 
     def age(self, now: float) -> float:
         """s since the last event (inf if never fed; 0 if the clock ran backwards)."""
@@ -745,6 +754,7 @@ class Watchdog:
     def clear(self) -> None:
         """Back to WAITING."""
         self.last = None
+        self.first = None
 
 
 class CommandWatchdogs:
@@ -994,6 +1004,8 @@ class PlantSupervisor:
                     out[i] = 0.0
                 elif now - dog.last > dog.timeout:
                     out[i] = 0.0
+                    if now - dog.first < self.config.command_arm_delay:
+                        continue  # not armed yet: zero input, no fault
                     self._raise(
                         [
                             Fault(
@@ -1178,59 +1190,26 @@ def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
 
 
 # --------------------------------------------------------------------------------------
-# Stability of a gain set (linearised loop of one joint, the discrete PID of exo_sim.pid)
+# Stability of a gain set: the sampled loop of one joint (exo_sim.robustness)
 # --------------------------------------------------------------------------------------
 def pid_loop_matrix(A, B, C, joint: int, gains, dt: float) -> np.ndarray:
-    """Discrete closed-loop matrix of one joint under the ``exo_sim.pid`` law, r = 0.
+    """Discrete closed-loop matrix of one joint under the ``exo_sim.pid`` law, r = 0:
+    :func:`exo_sim.robustness.pid_loop_matrix` (the one implementation)."""
+    from exo_sim import robustness
 
-    The plant ``dx/dt = A x + B u, y = C x`` is discretised with a zero-order hold over
-    ``dt``. Only input/output ``joint`` is closed; the other inputs are held at their
-    operating point. The controller is :func:`exo_sim.pid.pid_step` without saturation::
-
-        u_k = -Kp y_k + I_k + D_k
-        I_{k+1} = I_k - Ki dt y_k
-        D_k = (D_{k-1} - Kd N (y_k - y_{k-1})) / (1 + N dt)
-
-    Returns
-    -------
-    np.ndarray
-        ``M`` with ``z_{k+1} = M z_k``, ``z = [x, I, D_{k-1}, y_{k-1}]`` (without ``I`` when
-        ``Ki = 0``).
-    """
-    from scipy.linalg import expm
-
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)[:, [joint]]
-    C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])[[joint], :]
-    n = A.shape[0]
-    aug = np.zeros((n + 1, n + 1))
-    aug[:n, :n] = A
-    aug[:n, n:] = B
-    e = expm(aug * dt)
-    Ad, Bd = e[:n, :n], e[:n, n:]
-    kp, ki, kd, _b, _c, nf = (float(v) for v in np.asarray(gains, dtype=float)[:6])
-    a = 1.0 / (1.0 + nf * dt)
-    # rows: u_k and D_k as functions of z_k
-    d_row = np.hstack([-a * kd * nf * C, [[0.0, a, a * kd * nf]]])
-    u_row = np.hstack([-kp * C, [[1.0, 0.0, 0.0]]]) + d_row
-    M = np.zeros((n + 3, n + 3))
-    M[:n, :] = np.hstack([Ad, np.zeros((n, 3))]) + Bd @ u_row
-    M[n, :] = np.hstack([-ki * dt * C, [[1.0, 0.0, 0.0]]])
-    M[n + 1, :] = d_row
-    M[n + 2, :n] = C
-    if ki == 0.0:  # the integrator is then a constant, decoupled mode (eigenvalue 1): drop it
-        keep = [i for i in range(n + 3) if i != n]
-        M = M[np.ix_(keep, keep)]
-    return M
+    return robustness.pid_loop_matrix(A, B, C, joint, gains, dt)
 
 
 def loop_growth_rate(A, B, C, joint: int, gains, dt: float) -> float:
-    """``ln(rho) / dt`` (1/s) of :func:`pid_loop_matrix`: < 0 stable, > 0 unstable.
+    """``ln(rho) / dt`` (1/s) of the sampled loop of ``joint``: < 0 stable, > 0 unstable
+    (:func:`exo_sim.robustness.discrete_growth_rate`, the one implementation; the other
+    joints are held at their operating point, their decoupled modes do not count).
 
     A growth rate of ``s`` multiplies the amplitude of the slowest mode by ``e^s`` per second.
     """
-    rho = float(np.max(np.abs(np.linalg.eigvals(pid_loop_matrix(A, B, C, joint, gains, dt)))))
-    return math.log(max(rho, 1e-300)) / dt
+    from exo_sim import robustness
+
+    return robustness.discrete_growth_rate(A, B, C, joint, gains, dt)
 
 
 def plant_loop_growth_rate(plant, joint: int, gains, dt: float, q0=None) -> float:
@@ -1238,8 +1217,7 @@ def plant_loop_growth_rate(plant, joint: int, gains, dt: float, q0=None) -> floa
     ROM point nearest 0), with the plant's ``linearise``/``equilibrium_*`` methods."""
     if q0 is None:
         q0 = [min(max(0.0, lim.q_min), lim.q_max) for lim in plant.limits]
-    q0 = np.asarray(q0, dtype=float)
-    x0 = plant.equilibrium_state(q0)
-    u0 = plant.equilibrium_input(q0)
-    A, B, C, _ = plant.linearise(x0, u0)
+    from exo_sim import robustness
+
+    A, B, C = robustness.linearise_at(plant, np.asarray(q0, dtype=float))
     return loop_growth_rate(A, B, C, joint, gains, dt)

@@ -322,7 +322,9 @@ def test_estop_state_machine_transitions():
 
 # --- plant supervisor ----------------------------------------------------------------------
 def test_plant_supervisor_command_timeout_zeroes_input_and_latches():
-    sup = PlantSupervisor(LIMITS, SafetyConfig(command_timeout=0.01, ramp_time=0.2))
+    sup = PlantSupervisor(
+        LIMITS, SafetyConfig(command_timeout=0.01, ramp_time=0.2, command_arm_delay=0.0)
+    )
     q, dq = [0.0, 1.0], [0.0, 0.0]
     for k in range(20):  # both PID nodes alive for 20 ms
         t = k * 0.001
@@ -519,3 +521,23 @@ def test_controller_guard_uses_the_joint_tracking_release():
     assert [f.key for f in new] == [("j", "tracking_error")]
     assert new[0].t < 1.5
     assert new[0].value > new[0].limit == 0.1  # the peak |e| of the exceedance is reported
+
+
+def test_command_watchdog_arms_after_a_delay_but_always_zeroes_a_stale_input():
+    sup = PlantSupervisor(LIMITS, SafetyConfig(command_timeout=0.01, command_arm_delay=0.5))
+    q, dq = [0.0, 1.0], [0.0, 0.0]
+    t = 0.0
+    sup.on_command("j1", 0.0)
+    sup.on_command("j2", 0.0)
+    u = sup.filter_input(0.05, q, dq, [1.0, 2.0])  # start-up gap of 50 ms on both joints
+    np.testing.assert_array_equal(u, [0.0, 0.0])  # zero input ...
+    assert len(sup.latch) == 0 and sup.state is SafetyState.RUNNING  # ... but no fault
+    for k in range(51, 700):  # then steady commands: armed after 0.5 s
+        t = k * 0.001
+        sup.on_command("j1", t)
+        if t < 0.6:
+            sup.on_command("j2", t)
+        sup.filter_input(t, q, dq, [1.0, 2.0])
+    (f,) = sup.latch.take_new()
+    assert f.key == ("j2", "command_timeout") and 0.6 < f.t <= 0.6111
+    assert sup.state is SafetyState.ESTOP
