@@ -492,14 +492,17 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
     Linearised loop at the problem's operating point (``operating_point``):
 
     * ``stable`` and ``ms`` (the pre-push checks): :func:`exo_sim.robustness.closed_loop_stable`
-      (every joint of the problem's plant closed by ``gains_all``) and
+      (every controlled joint of the problem's plant closed by ``gains_all``; a joint held by
+      zero gains has no controller and stays open) and
       :func:`exo_sim.robustness.sensitivity_peak` (the tuned joint's loop with the other
       joints closed) — the contract's one implementation. If that module is missing, the
       problem's own values below are used instead (``robustness`` says which).
     * ``ms_search``, ``growth_rate``: the problem's
       :meth:`~exo_tuner.problems.TuningProblem.sensitivity_peaks` and
-      :meth:`~exo_tuner.problems.TuningProblem.growth_rate` (the SISO channel the search's
-      ``ms_max`` constraint uses), when the tuned joint's design vector ``x`` is given.
+      :meth:`~exo_tuner.problems.TuningProblem.growth_rate` (the same functions of
+      :mod:`exo_sim.robustness`, with the other joints at the problem's held gains, which
+      differ from ``gains_all`` once another joint has been tuned), when the tuned joint's
+      design vector ``x`` is given.
     """
     from exo_sim.closed_loop import simulate_costs
 
@@ -531,13 +534,13 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
         try:
             out["stable"] = bool(robustness.closed_loop_stable(prob.plant, G, q0))
             out["ms"] = float(robustness.sensitivity_peak(prob.plant, prob.joint, G, q0))
-            out["robustness"] = "exo_sim.robustness (all joints of the plant closed)"
+            out["robustness"] = "exo_sim.robustness (the controlled joints closed)"
         except Exception as exc:  # noqa: BLE001 - reported, and the checks then fail
             notes.append(f"exo_sim.robustness: {type(exc).__name__}: {exc}")
     elif out["growth_rate"] is not None:
         out["stable"] = bool(out["growth_rate"] < 0.0)
         out["ms"] = out["ms_search"]
-        out["robustness"] = "the problem's SISO channel (exo_sim.robustness not available)"
+        out["robustness"] = "the problem's own values (exo_sim.robustness not available)"
     else:
         notes.append("no linearised-loop metrics: exo_sim.robustness not available and the "
                      "gains are not of the problem's form")

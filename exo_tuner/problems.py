@@ -53,23 +53,10 @@ DEFAULTS = {"lle": dict(step=0.5, t_final=3.0), "rax1": dict(step=1.0, t_final=2
 
 def structural_channel(A, b, c) -> np.ndarray:
     """Indices of the states both reachable from the input ``b`` and reaching the output
-    ``c`` in the non-zero pattern of ``A`` (exact structural decoupling, no tolerances)."""
-    nz = np.asarray(A) != 0.0
+    ``c`` in the non-zero pattern of ``A``: :func:`exo_sim.robustness.structural_channel`."""
+    from exo_sim.robustness import structural_channel as channel
 
-    def closure(start, adj):
-        seen = set(np.flatnonzero(start))
-        todo = list(seen)
-        while todo:
-            k = todo.pop()
-            for i in np.flatnonzero(adj[:, k]):
-                if i not in seen:
-                    seen.add(int(i))
-                    todo.append(int(i))
-        return seen
-
-    reach = closure(np.asarray(b) != 0.0, nz)        # k -> i if A[i, k] != 0
-    observe = closure(np.asarray(c) != 0.0, nz.T)    # i -> k if A[i, k] != 0 (reverse)
-    return np.array(sorted(reach & observe), dtype=int)
+    return channel(A, b, c)
 
 
 def lle_gains(x) -> np.ndarray:
@@ -160,31 +147,32 @@ class TuningProblem:
             return np.asarray(self.r[-1], dtype=float)
         return np.asarray(self.plant.positions(self.x0), dtype=float)
 
-    def growth_rate(self, x) -> float:
-        """Growth rate (1/s, < 0 stable) of the tuned joint's discrete loop linearised at
-        :attr:`operating_point` (:func:`exo_sim.safety.loop_growth_rate`)."""
-        from exo_sim.safety import loop_growth_rate
+    def _linear(self):
+        """``exo_sim.robustness.linearise_at`` the operating point (cached)."""
+        from exo_sim import robustness
 
         if self._lin is None:
-            self._lin = self._siso_channel()
-        A, B, C = self._lin
-        return float(loop_growth_rate(A, B, C, 0, self.gains(x), self.dt))
+            self._lin = robustness.linearise_at(self.plant, self.operating_point)
+        return self._lin
 
-    def _siso_channel(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``u_j -> q_j`` of the plant linearised at the operating point, without the states
-        this joint structurally neither drives nor sees (e.g. the other, decoupled RAX-1
-        joint's undamped modes, which no gain of this joint can move)."""
-        q = self.operating_point
-        xe = self.plant.equilibrium_state(q)
-        ue = self.plant.equilibrium_input(q)
-        A, B, C, _ = self.plant.linearise(xe, ue)
-        j = self.joint_index
-        keep = structural_channel(A, B[:, j], C[j, :])
-        return A[np.ix_(keep, keep)], B[keep][:, [j]], C[[j]][:, keep]
+    def growth_rate(self, x) -> float:
+        """Growth rate (1/s, < 0 stable) of the tuned joint's loop linearised at
+        :attr:`operating_point`, the other joints closed by their held gains: the largest
+        real part of its eigenvalues (:func:`exo_sim.robustness.growth_rate`, the loop whose
+        Ms :meth:`sensitivity_peaks` gives)."""
+        from exo_sim import robustness
+
+        return float(robustness.growth_rate(self.plant, self.gains_batch(x)[0],
+                                            linear=self._linear(), joint=self.joint))
 
     def is_stable(self, x) -> bool:
-        """Whether the linearised loop of candidate ``x`` is stable (the ``verify`` hook)."""
-        return self.growth_rate(x) < 0.0
+        """Whether the tuned joint's linearised loop of candidate ``x`` is stable
+        (:func:`exo_sim.robustness.closed_loop_stable`; the ``verify`` hook). Ms is finite
+        exactly where this holds."""
+        from exo_sim import robustness
+
+        return bool(robustness.closed_loop_stable(self.plant, self.gains_batch(x)[0],
+                                                  linear=self._linear(), joint=self.joint))
 
     def sensitivity_peaks(self, X) -> np.ndarray:
         """Ms of each candidate (:func:`exo_sim.robustness.sensitivity_peak`): the tuned
@@ -194,7 +182,7 @@ class TuningProblem:
 
         G = self.gains_batch(np.atleast_2d(np.asarray(X, dtype=float)))
         return np.asarray(robustness.sensitivity_peak(self.plant, self.joint, G,
-                                                      self.operating_point), dtype=float)
+                                                      linear=self._linear()), dtype=float)
 
     def objective(self, X) -> np.ndarray:
         """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible.

@@ -98,3 +98,97 @@ def test_bad_joint_names_the_field():
         sensitivity_peak(LLELeg(), "right_hip", np.array([HIP, KNEE]))
     with pytest.raises(ConfigError, match="gains"):
         sensitivity_peak(LLELeg(), 0, np.array([HIP]))
+
+
+# --- one definition: the tuned joint's loop with the leg's other joint closed -------------
+AGGRESSIVE_KNEE = PIDGains.from_filtered(60.0, 20.0, 30.0, 500.0).as_array()
+
+
+def _pc_pid(g):
+    s = control.tf("s")
+    kp, ki, kd, _, _, n = g
+    return kp + ki / s + kd * n * s / (s + n)
+
+
+def _pc_lle(q0):
+    """Independent model: python-control state space of the linearised leg (2 × 2)."""
+    plant = LLELeg()
+    x0, u0 = plant.equilibrium_state(q0), plant.equilibrium_input(q0)
+    A, B, C, D = plant.linearise(x0, u0)
+    return plant, control.ss(A, B, C, D)
+
+
+def test_lle_hip_ms_with_the_knee_closed_matches_python_control():
+    # frequency-domain closure (lower LFT) of the 2 × 2 plant, not robustness' state space
+    q0 = [0.5, 0.0]
+    plant, P = _pc_lle(q0)
+    hip = PIDGains.from_filtered(20.0, 5.0, 10.0, 200.0).as_array()
+    w = np.geomspace(1e-3, 1e5, 40000)
+    Pw = P(1j * w)  # (2, 2, n_w)
+    Ck = _pc_pid(AGGRESSIVE_KNEE)(1j * w)
+    P_hip = Pw[0, 0] - Pw[0, 1] * Ck * Pw[1, 0] / (1.0 + Ck * Pw[1, 1])
+    ref_closed = np.abs(1.0 / (1.0 + _pc_pid(hip)(1j * w) * P_hip)).max()
+    ref_open = np.abs(1.0 / (1.0 + _pc_pid(hip)(1j * w) * Pw[0, 0])).max()
+    ms = sensitivity_peak(plant, "left_hip", np.array([hip, AGGRESSIVE_KNEE]), q0)
+    assert ms == pytest.approx(ref_closed, rel=1e-4)
+    assert abs(ref_closed - ref_open) > 1e-2 * ref_open  # closing the knee does matter here
+    # the knee without a controller is open: None, a mask, and zero gains agree
+    for gains, kw in (([hip, None], {}), (np.array([hip, AGGRESSIVE_KNEE]),
+                                          {"controlled": ["left_hip"]}),
+                      (np.array([hip, [0, 0, 0, 1, 1, 50.0]]), {})):
+        assert sensitivity_peak(plant, "left_hip", gains, q0, **kw) == pytest.approx(
+            ref_open, rel=1e-4)
+
+
+def test_tuning_problem_uses_the_same_loop_for_ms_and_stability():
+    from exo_tuner.problems import make_problem
+
+    q0 = [0.5, 0.0]
+    plant, P = _pc_lle(q0)
+    prob = make_problem("lle", "left_hip", "iae", hold_gains=np.array([HIP, AGGRESSIVE_KNEE]))
+    rng = np.random.default_rng()
+    X = prob.bounds[:, 0] + rng.random((12, 4)) * (prob.bounds[:, 1] - prob.bounds[:, 0])
+    ms = prob.sensitivity_peaks(X)
+    for x, m in zip(X, ms, strict=True):
+        g = prob.gains(x)
+        K = control.append(control.ss(_pc_pid(g)), control.ss(_pc_pid(AGGRESSIVE_KNEE)))
+        poles = control.feedback(P, K).poles()
+        top = poles.real.max()
+        if abs(top) < 1e-6 * max(1.0, np.abs(poles).max()):
+            continue  # too close to the boundary to call with an independent eigen-solver
+        assert prob.is_stable(x) == (top < 0) == np.isfinite(m)
+        assert prob.growth_rate(x) == pytest.approx(top, rel=1e-6, abs=1e-9)
+        G = prob.gains_batch(x[None])[0]
+        assert m == sensitivity_peak(plant, "left_hip", G, q0)  # one implementation
+
+
+def test_a_joint_without_a_controller_is_open_not_unstable():
+    plant = RAX1Linear()
+    j2 = [6.0, 8.0, 9.0, 1.0, 1.0, 200.0]
+    free = [None, j2]  # j1 has no PID node: its undamped modes belong to no loop
+    assert closed_loop_stable(plant, free)
+    assert closed_loop_stable(plant, np.array([[0, 0, 0, 1, 1, 100.0], j2]))
+    assert closed_loop_stable(plant, np.array([[0, 9.0, 0, 1, 1, 100.0], j2]),
+                              controlled=["j2"])
+    ref = _control_ms(control.tf([6.376], [1, 0, 25.86]), _pc_pid(j2),
+                      np.geomspace(1e-3, 1e5, 40000))
+    assert sensitivity_peak(plant, "j2", free) == pytest.approx(ref, rel=1e-4)
+    # but joint j1's own loop, with no controller, is a free double integrator: not stable
+    assert not closed_loop_stable(plant, free, joint="j1")
+    assert np.isinf(sensitivity_peak(plant, "j1", free))
+    # an unstable j1 loop is not j2's loop: decoupled, j2's Ms stays finite
+    pi = [4.0, 2.0, 0.0, 1.0, 1.0, 100.0]
+    assert not closed_loop_stable(plant, [pi, j2])
+    assert sensitivity_peak(plant, "j2", [pi, j2]) == pytest.approx(ref, rel=1e-4)
+
+
+def test_sampled_loop_ignores_a_decoupled_open_joint():
+    from exo_sim.robustness import discrete_growth_rate, linearise_at
+
+    plant = RAX1Linear()
+    A, B, C = linearise_at(plant)
+    g2 = [7.229, 10.0, 0.5594, 0.9999, 0.7415, 200.0]
+    siso = LTIPlant.from_tf([6.376], [1.0, 0.0, 25.86])
+    ref = discrete_growth_rate(siso.A, siso.B, siso.C, 0, g2, 1e-3)
+    assert ref < -0.5
+    assert discrete_growth_rate(A, B, C, 1, g2, 1e-3) == pytest.approx(ref, rel=1e-9)
