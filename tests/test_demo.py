@@ -5,7 +5,7 @@
   reader, error aligned on the lockstep stamps, RMSE / ME / IAE computed with numpy), both
   bags hold every step of the session, the tuner pushed, the report and its plots exist, and
   no process the demo started is left afterwards.
-* SIGINT in the middle of the run: exit 130, and no process left.
+* SIGINT in the middle of the first session: exit 130, and no process left.
 
 "No process left" is checked by a marker variable in the demo's environment, which every
 node inherits: no process on the machine may carry it once the demo has exited.
@@ -204,20 +204,17 @@ def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
         assert proc.stdout is not None
         for line in proc.stdout:
             lines.append(line)
-            if "[2/4]" in line:
+            if "recorder listening" in line:
                 seen.set()
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
         assert seen.wait(240), "".join(lines)
-        # the tuning graph is starting: its nodes are alive
-        t_end = time.monotonic() + 30
-        while len(marked_processes(token)) < 4 and time.monotonic() < t_end:
-            time.sleep(0.2)
+        # the first session is running: recorder, plant, trajectory and the PID nodes
         alive = marked_processes(token)
-        assert len(alive) >= 4, (alive, "".join(lines))
-        time.sleep(2.0)
+        assert len(alive) >= 7, (alive, "".join(lines))
+        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=90)
     finally:
