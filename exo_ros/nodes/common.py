@@ -56,9 +56,18 @@ class ExoNode(Node):
 
     # -- parameters ---------------------------------------------------------------------
     def param(self, name: str, default: Any, description: str = "", read_only: bool = False):
-        """Declare ``name`` with ``default`` (type from the default) and return its value."""
-        desc = ParameterDescriptor(description=description, read_only=read_only)
-        return self.declare_parameter(name, default, desc).value
+        """Declare ``name`` with ``default`` (type from the default) and return its value.
+
+        A double (or double array) parameter also accepts integers, as users type them on
+        the command line (``-p rate_hz:=500``, ``-p range_deg:=[0,90]``); they are returned
+        as floats. Any other type raises ``ConfigError`` naming the parameter.
+        """
+        numeric = _is_float_default(default)
+        desc = ParameterDescriptor(
+            description=description, read_only=read_only, dynamic_typing=numeric
+        )
+        value = self.declare_parameter(name, default, desc).value
+        return _as_float_value(name, value, default) if numeric else value
 
     def param_choice(self, name: str, default: str, choices: Sequence[str], description=""):
         """Declare a string parameter and check it is one of ``choices``."""
@@ -145,6 +154,32 @@ class ExoNode(Node):
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 
+
+
+def _is_float_default(default: Any) -> bool:
+    """True for a float default or a non-empty list of floats."""
+    if isinstance(default, float):
+        return True
+    return (
+        isinstance(default, (list, tuple))
+        and len(default) > 0
+        and all(isinstance(v, float) for v in default)
+    )
+
+
+def _as_float_value(name: str, value: Any, default: Any) -> Any:
+    """Coerce an int (or int list) override of a double parameter to float."""
+
+    def one(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ConfigError(name, f"= {v!r} is not a number")
+        return float(v)
+
+    if isinstance(default, float):
+        return one(value)
+    if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
+        raise ConfigError(name, f"= {value!r} is not a list of numbers")
+    return [one(v) for v in value]
 
 def reject(reason: str) -> SetParametersResult:
     """Return a failed ``SetParametersResult`` with ``reason``."""
