@@ -208,3 +208,21 @@ def test_bad_plant_parameter_exits_with_the_reason():
     assert "initial_positions[2] (right_hip)" in res.stderr and "allowed range" in res.stderr
     res = run_node("plant_sim", {"robot": "rax2"}, env=isolated_env(), timeout=120.0)
     assert res.returncode == 2 and "robot" in res.stderr
+
+
+def test_integer_values_of_double_parameters_are_accepted():
+    # `-p range_deg:=[-60,90] -p rate_hz:=500` as typed on a command line: the integers reach
+    # the range check (the ROM refusal), instead of a parameter-type crash.
+    res = run_node(
+        "trajectory",
+        {"robot": "rax1", "mode": "exercise", "exercise": "rotation", "range_deg": [-60, 90],
+         "rate_hz": 500},
+        env=isolated_env(),
+        timeout=120.0,
+    )
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "range_deg" in res.stderr and "range of motion" in res.stderr
+    assert "Traceback" not in res.stderr
+    res = run_node("trajectory", {"robot": "rax1", "rate_hz": "fast"}, env=isolated_env(),
+                   timeout=120.0)
+    assert res.returncode == 2 and "rate_hz = 'fast' is not a number" in res.stderr
