@@ -166,9 +166,12 @@ def _zoh_reference_step(plant, x, u):
 @pytest.mark.parametrize(("plant", "scale"), [(LLELeg(), 0.1), (RAX1Nonlinear(), 0.02)],
                          ids=["lle_leg", "rax1"])
 def test_rk4_substeps_match_solve_ivp_open_loop(plant, scale):
-    # voltages small enough that the torque clip (a kink RK4 cannot resolve) stays inactive
+    # voltages small enough that the torque clip (a kink RK4 cannot resolve) stays inactive;
+    # random held levels, then the worst case for the current: a full ± swing every interval
     rng = np.random.default_rng()
-    inputs = np.repeat(rng.uniform(-1.0, 1.0, (10, 2)), 10, axis=0) * scale * plant.u_max
+    levels = np.repeat(rng.uniform(-1.0, 1.0, (10, 2)), 10, axis=0)
+    swings = np.tile([[1.0, -1.0], [-1.0, 1.0]], (25, 1))
+    inputs = np.vstack([levels, swings]) * scale * plant.u_max
     x = xr = plant.initial_state([0.2, 0.3])
     i_scale = 0.0
     for u in inputs:
