@@ -1,0 +1,404 @@
+"""Hand-written CDR encoders/decoders of the graph's hot-path messages (serialized publishing).
+
+``rclpy`` publishers accept serialized ``bytes`` (``Publisher.publish(b)`` calls
+``publish_raw``) and subscriptions created with ``raw=True`` hand the callback ``bytes``.
+Skipping rclpy's Python <-> C message conversion saves roughly 10–25 µs per publish and
+20–40 µs per received message (measured, see ``bench/bench_convert.py``).
+
+Wire format: the 4-byte encapsulation header ``00 01 00 00`` (CDR little endian), then
+XCDR1 with every primitive aligned to its size relative to the end of the header; strings
+are ``uint32 length (with NUL) + bytes + NUL``; a ``sequence<double>`` is its ``uint32``
+length followed by an alignment to 8 (also when empty). The output equals
+``rclpy.serialization.serialize_message`` byte for byte except the alignment padding, which
+rmw leaves uninitialised and which we write as zeros (``tests/test_fastcdr.py`` checks both,
+and that ``deserialize_message`` of our bytes gives back the message).
+
+Encoders are *templates*: everything but the stamp and the doubles is built once; a call
+only packs the numbers into a copy of the template.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+
+from exo_sim.errors import ConfigError
+
+__all__ = [
+    "CdrWriter",
+    "JointStateEncoder",
+    "CommandEncoder",
+    "ReferenceEncoder",
+    "ControllerStateEncoder",
+    "ClockEncoder",
+    "decode_joint_state",
+    "decode_command",
+    "decode_reference",
+    "decode_clock",
+]
+
+_ENCAP = b"\x00\x01\x00\x00"
+_NS = 1_000_000_000
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class CdrWriter:
+    """Minimal XCDR1 little-endian writer; records which bytes are alignment padding."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(_ENCAP)
+        self.pad = bytearray(4)  # 1 = padding byte
+        self.calc = 0  # payload size as rmw's size calculator counts it (see data())
+
+    @property
+    def pos(self) -> int:
+        """Offset in the payload (after the encapsulation header)."""
+        return len(self.buf) - 4
+
+    def align(self, n: int) -> None:
+        k = (-self.pos) % n
+        self.buf += b"\x00" * k
+        self.pad += b"\x01" * k
+        self.calc += (-self.calc) % n
+
+    def _raw(self, b: bytes) -> None:
+        self.buf += b
+        self.pad += b"\x00" * len(b)
+        self.calc += len(b)
+
+    def u32(self, v: int) -> int:
+        self.align(4)
+        off = len(self.buf)
+        self._raw(_U32.pack(v))
+        return off
+
+    def stamp(self, sec: int, nsec: int) -> int:
+        self.align(4)
+        off = len(self.buf)
+        self._raw(_STAMP.pack(sec, nsec))
+        return off
+
+    def string(self, s: str) -> None:
+        b = s.encode()
+        self.u32(len(b) + 1)
+        self._raw(b + b"\x00")
+
+    def strings(self, seq: Sequence[str]) -> None:
+        self.u32(len(seq))
+        for s in seq:
+            self.string(s)
+
+    def doubles(self, values: Sequence[float]) -> int:
+        """Write a ``sequence<double>``; return the byte offset of its first element.
+
+        Fast CDR aligns the elements to 8 only when there are some; rmw's size calculator
+        counts the alignment also for an empty sequence (so the buffer ends in padding).
+        """
+        self.u32(len(values))
+        if values:
+            self.align(8)
+        else:
+            self.calc += (-self.calc) % 8
+        off = len(self.buf)
+        self._raw(struct.pack(f"<{len(values)}d", *values))
+        return off
+
+    def data(self) -> bytes:
+        """The message; trailing padding up to the size rmw computes (its buffer length)."""
+        k = max(0, 4 + self.calc - len(self.buf))
+        self.buf += b"\x00" * k
+        self.pad += b"\x01" * k
+        self.calc = len(self.buf) - 4
+        return bytes(self.buf)
+
+
+def _header(w: CdrWriter, frame_id: str = "") -> int:
+    off = w.stamp(0, 0)
+    w.string(frame_id)
+    return off
+
+
+def _check_stamp(t_ns: int) -> int:
+    t_ns = int(t_ns)
+    if t_ns < 0:
+        raise ConfigError("stamp", f"= {t_ns} ns must be >= 0")
+    return t_ns
+
+
+class JointStateEncoder:
+    """Serialized ``sensor_msgs/JointState`` for fixed ``names`` (position, velocity, effort).
+
+    ``encode(t_ns, position, velocity, effort)``: each array has ``len(names)`` values;
+    ``has_velocity`` / ``has_effort`` False leave those fields empty.
+    """
+
+    def __init__(self, names: Sequence[str], has_velocity: bool = True, has_effort: bool = True):
+        self.names = tuple(names)
+        n = len(self.names)
+        self.n = n
+        self.has_velocity, self.has_effort = has_velocity, has_effort
+        w = CdrWriter()
+        so = _header(w)
+        w.strings(self.names)
+        po = w.doubles([0.0] * n)
+        vo = w.doubles([0.0] * (n if has_velocity else 0))
+        eo = w.doubles([0.0] * (n if has_effort else 0))
+        self.template = w.data()
+        self.padding = bytes(w.pad)
+        self._so = so
+        nv, ne = (n if has_velocity else 0), (n if has_effort else 0)
+        # stamp ... position | const | velocity | const | effort
+        t = self.template
+        fmt = f"<iI{po - so - 8}s{n}d"
+        consts = [t[so + 8 : po]]
+        end = po + 8 * n
+        if nv:
+            fmt += f"{vo - end}s{nv}d"
+            consts.append(t[end:vo])
+            end = vo + 8 * nv
+        if ne:
+            fmt += f"{eo - end}s{ne}d"
+            consts.append(t[end:eo])
+            end = eo + 8 * ne
+        self._pack = struct.Struct(fmt).pack
+        self._head, self._tail = t[:so], t[end:]
+        self._consts = consts
+
+    def encode(self, t_ns: int, position, velocity=None, effort=None) -> bytes:
+        t_ns = _check_stamp(t_ns)
+        c = self._consts
+        n = self.n
+        args = [t_ns // _NS, t_ns % _NS, c[0], *_floats("joint_states.position", position, n)]
+        if self.has_velocity:
+            args += [c[1], *_floats("joint_states.velocity", velocity, n)]
+        if self.has_effort:
+            args += [c[-1], *_floats("joint_states.effort", effort, n)]
+        return self._head + self._pack(*args) + self._tail
+
+
+def _floats(field: str, values, n: int) -> list[float]:
+    vals = values.tolist() if hasattr(values, "tolist") else list(values)
+    if len(vals) != n:
+        raise ConfigError(field, f"has {len(vals)} values, expected {n}")
+    return vals
+
+
+class CommandEncoder:
+    """Serialized command of one joint: ``JointState(name=[joint], effort=[u])``."""
+
+    def __init__(self, joint: str):
+        self.joint = joint
+        w = CdrWriter()
+        so = _header(w)
+        w.strings([joint])
+        w.doubles([])
+        w.doubles([])
+        eo = w.doubles([0.0])
+        self.template = w.data()
+        self.padding = bytes(w.pad)
+        t = self.template
+        self._pack = struct.Struct(f"<iI{eo - so - 8}sd").pack
+        self._head, self._mid, self._tail = t[:so], t[so + 8 : eo], t[eo + 8 :]
+
+    def encode(self, t_ns: int, u: float) -> bytes:
+        t_ns = _check_stamp(t_ns)
+        return self._head + self._pack(t_ns // _NS, t_ns % _NS, self._mid, float(u)) + self._tail
+
+
+class ControllerStateEncoder:
+    """Serialized ``/exo/<joint>/controller_state`` (``Float64MultiArray``, 9 values)."""
+
+    def __init__(self) -> None:
+        from exo_msgs_py.convert import CONTROLLER_STATE_FIELDS, CONTROLLER_STATE_LABEL
+
+        n = len(CONTROLLER_STATE_FIELDS)
+        self.n = n
+        w = CdrWriter()
+        w.u32(1)
+        w.string(CONTROLLER_STATE_LABEL)
+        w.u32(n)
+        w.u32(n)
+        w.u32(0)  # data_offset
+        do = w.doubles([0.0] * n)
+        self.template = w.data()
+        self.padding = bytes(w.pad)
+        self._head = self.template[:do]
+        self._pack = struct.Struct(f"<{n}d").pack
+
+    def encode(self, values) -> bytes:
+        return self._head + self._pack(*_floats("controller_state.data", values, self.n))
+
+
+class ClockEncoder:
+    """Serialized ``rosgraph_msgs/Clock``."""
+
+    def encode(self, t_ns: int) -> bytes:
+        t_ns = _check_stamp(t_ns)
+        return _ENCAP + _STAMP.pack(t_ns // _NS, t_ns % _NS)
+
+
+class ReferenceEncoder:
+    """Serialized one-point ``trajectory_msgs/JointTrajectory`` for fixed ``names``.
+
+    Positions and velocities (``has_velocity``); accelerations and effort empty,
+    ``time_from_start = 0``.
+    """
+
+    def __init__(self, names: Sequence[str], has_velocity: bool = True):
+        self.names = tuple(names)
+        n = len(self.names)
+        self.n = n
+        self.has_velocity = has_velocity
+        w = CdrWriter()
+        so = _header(w)
+        w.strings(self.names)
+        w.u32(1)  # one point
+        po = w.doubles([0.0] * n)
+        vo = w.doubles([0.0] * (n if has_velocity else 0))
+        w.doubles([])  # accelerations
+        w.doubles([])  # effort
+        w.stamp(0, 0)  # time_from_start (Duration: int32 sec, uint32 nanosec)
+        self.template = w.data()
+        self.padding = bytes(w.pad)
+        t = self.template
+        fmt = f"<iI{po - so - 8}s{n}d"
+        self._consts = [t[so + 8 : po]]
+        end = po + 8 * n
+        if has_velocity:
+            fmt += f"{vo - end}s{n}d"
+            self._consts.append(t[end:vo])
+            end = vo + 8 * n
+        self._pack = struct.Struct(fmt).pack
+        self._head, self._tail = t[:so], t[end:]
+
+    def encode(self, t_ns: int, position, velocity=None) -> bytes:
+        t_ns = _check_stamp(t_ns)
+        n = self.n
+        pos = _floats("reference.positions", position, n)
+        args = [t_ns // _NS, t_ns % _NS, self._consts[0], *pos]
+        if self.has_velocity:
+            args += [self._consts[1], *_floats("reference.velocities", velocity, n)]
+        return self._head + self._pack(*args) + self._tail
+
+
+# --- decoding --------------------------------------------------------------------------------
+class _Reader:
+    __slots__ = ("b", "p", "what")
+
+    def __init__(self, b: bytes, what: str):
+        if len(b) < 4 or b[1] != 1:
+            raise ConfigError(what, "is not little-endian CDR")
+        self.b, self.p, self.what = b, 4, what
+
+    def _align(self, n: int) -> None:
+        self.p += (-(self.p - 4)) % n
+
+    def u32(self) -> int:
+        self._align(4)
+        try:
+            (v,) = _U32.unpack_from(self.b, self.p)
+        except struct.error as exc:
+            raise ConfigError(self.what, "is truncated") from exc
+        self.p += 4
+        return v
+
+    def stamp_ns(self) -> int:
+        self._align(4)
+        try:
+            sec, nsec = _STAMP.unpack_from(self.b, self.p)
+        except struct.error as exc:
+            raise ConfigError(self.what, "is truncated") from exc
+        self.p += 8
+        return sec * _NS + nsec
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0 or self.p + n > len(self.b):
+            raise ConfigError(self.what, "holds a malformed string")
+        s = self.b[self.p : self.p + n - 1].decode()
+        self.p += n
+        return s
+
+    def strings(self) -> list[str]:
+        n = self.u32()
+        if n > len(self.b):
+            raise ConfigError(self.what, "holds a malformed string sequence")
+        return [self.string() for _ in range(n)]
+
+    def doubles(self) -> tuple[float, ...]:
+        n = self.u32()
+        if n:
+            self._align(8)
+        if self.p + 8 * n > len(self.b):
+            raise ConfigError(self.what, "is truncated")
+        v = struct.unpack_from(f"<{n}d", self.b, self.p)
+        self.p += 8 * n
+        return v
+
+
+def _finite(field: str, values: tuple[float, ...], n: int, allow_empty: bool = False):
+    if allow_empty and not values:
+        return values
+    if len(values) != n:
+        raise ConfigError(field, f"has {len(values)} values, expected {n}")
+    for v in values:
+        if not math.isfinite(v):
+            raise ConfigError(field, f"= {list(values)} must be finite (no NaN or inf)")
+    return values
+
+
+def decode_joint_state(b: bytes):
+    """``(t_ns, names, position, velocity, effort)`` of a serialized ``JointState``.
+
+    Tuples of floats; ``velocity`` / ``effort`` may be empty. Lengths and finiteness are
+    checked like :func:`exo_msgs_py.convert.joint_state_to_arrays` (``ConfigError``).
+    """
+    r = _Reader(b, "joint_states")
+    t = r.stamp_ns()
+    r.string()  # frame_id
+    names = r.strings()
+    n = len(names)
+    q = _finite("joint_states.position", r.doubles(), n)
+    dq = _finite("joint_states.velocity", r.doubles(), n, True)
+    tau = _finite("joint_states.effort", r.doubles(), n, True)
+    return t, names, q, dq, tau
+
+
+def decode_command(b: bytes, joint: str | None = None) -> tuple[int, float]:
+    """``(t_ns, u)`` of a serialized command, checked like ``convert.command_to_value``."""
+    r = _Reader(b, "command")
+    t = r.stamp_ns()
+    r.string()
+    names = r.strings()
+    if joint is not None and (len(names) != 1 or names[0] != joint):
+        raise ConfigError("command.name", f"= {names}, expected [{joint!r}]")
+    r.doubles()
+    r.doubles()
+    effort = r.doubles()
+    if len(effort) != 1:
+        raise ConfigError("command.effort", f"has {len(effort)} values, expected 1")
+    u = effort[0]
+    if not math.isfinite(u):
+        raise ConfigError("command.effort", f"= {u} must be finite (no NaN or inf)")
+    return t, u
+
+
+def decode_reference(b: bytes):
+    """``(t_ns, joint_names, positions, velocities)`` of a serialized one-point reference."""
+    r = _Reader(b, "reference")
+    t = r.stamp_ns()
+    r.string()
+    names = r.strings()
+    if r.u32() < 1:
+        raise ConfigError("reference.points", "is empty, expected one point")
+    n = len(names)
+    pos = _finite("reference.positions", r.doubles(), n)
+    vel = _finite("reference.velocities", r.doubles(), n, True)
+    return t, names, pos, vel
+
+
+def decode_clock(b: bytes) -> int:
+    """Time of a serialized ``rosgraph_msgs/Clock`` in nanoseconds."""
+    return _Reader(b, "clock").stamp_ns()
