@@ -116,9 +116,15 @@ def clock_to_ns(msg: Clock) -> int:
 
 # --- helpers -------------------------------------------------------------------------------
 def _darr(values) -> array:
-    out = array("d")
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).ravel().tobytes())
-    return out
+    """``values`` as an ``array('d')`` (what rclpy stores; assigning one skips its checks)."""
+    if type(values) is np.ndarray and values.dtype == np.float64:
+        return array("d", values.tobytes() if values.ndim == 1 else values.ravel().tobytes())
+    if type(values) in (list, tuple, array):
+        try:
+            return array("d", values)
+        except TypeError:
+            pass
+    return array("d", np.ascontiguousarray(values, dtype=np.float64).ravel().tobytes())
 
 
 def _read(field: str, seq, n: int, *, allow_empty: bool = False) -> np.ndarray | None:
@@ -126,8 +132,11 @@ def _read(field: str, seq, n: int, *, allow_empty: bool = False) -> np.ndarray |
         return None
     if len(seq) != n:
         raise ConfigError(field, f"has {len(seq)} values, expected {n}")
-    arr = np.array(seq, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if type(seq) is array and seq.typecode == "d":
+        arr = np.frombuffer(seq, dtype=np.float64).copy()
+    else:
+        arr = np.array(seq, dtype=float)
+    if not all(map(math.isfinite, seq if type(seq) is array else arr.tolist())):
         raise ConfigError(field, f"= {arr} must be finite (no NaN or inf)")
     return arr
 
@@ -168,7 +177,8 @@ def joint_state(
         Pre-built message to fill in place.
     """
     msg = JointState() if msg is None else msg
-    if list(msg.name) != list(names):
+    names = names if type(names) is list else list(names)
+    if msg.name != names:
         msg.name = list(names)
     ns_to_time(t_ns, msg.header.stamp)
     msg.position = _darr(position)
@@ -254,7 +264,8 @@ def reference(
     ``time_from_start = 0``, positions in rad and velocities in rad/s.
     """
     msg = JointTrajectory() if msg is None else msg
-    if list(msg.joint_names) != list(names):
+    names = names if type(names) is list else list(names)
+    if msg.joint_names != names:
         msg.joint_names = list(names)
     ns_to_time(t_ns, msg.header.stamp)
     if len(msg.points) != 1:

@@ -3,7 +3,7 @@
 ``rclpy`` publishers accept serialized ``bytes`` (``Publisher.publish(b)`` calls
 ``publish_raw``) and subscriptions created with ``raw=True`` hand the callback ``bytes``.
 Skipping rclpy's Python <-> C message conversion saves roughly 10–25 µs per publish and
-20–40 µs per received message (measured, see ``bench/bench_convert.py``).
+20–40 µs per received message (measured in one process, loaded 2-core machine).
 
 Wire format: the 4-byte encapsulation header ``00 01 00 00`` (CDR little endian), then
 XCDR1 with every primitive aligned to its size relative to the end of the header; strings

@@ -326,3 +326,26 @@ class PIDController:
         t = self._terms
         return PIDOutput(float(t[T_P]), float(t[T_I]), float(t[T_D]), float(t[T_V]), float(u),
                          bool(t[T_SAT] != 0.0), float(r) - float(y))
+
+    def step_u(self, r: float, y: float) -> float:
+        """Fast :meth:`step`: same kernel and state update, returns only ``u``.
+
+        ``r`` and ``y`` must be Python or numpy floats (not checked). The terms of the step
+        are then in :meth:`last_terms`.
+        """
+        return pid_step(self._g, self._cfg, self._s, r, y, self.dt, self._terms)
+
+    def step_values(self, r: float, y: float) -> tuple[float, float, float, float, float, float]:
+        """Fast :meth:`step` without the :class:`PIDOutput`: ``(u, p, i, d, saturated, error)``.
+
+        Same kernel, same numbers as :meth:`step` (``saturated`` as 0.0/1.0, ``error = r − y``);
+        ``r`` and ``y`` must be floats (not checked).
+        """
+        u = pid_step(self._g, self._cfg, self._s, r, y, self.dt, self._terms)
+        p, i, d, _, _, sat = self._terms.tolist()
+        return u, p, i, d, sat, r - y
+
+    def last_terms(self) -> list[float]:
+        """``[P, I, D, v (unsaturated), u, saturated (0/1)]`` of the last step."""
+        return self._terms.tolist()
+

@@ -282,48 +282,16 @@ def make_plant(robot: str):
 
 
 def plant_stepper(plant) -> Callable[[Any, Any, float], Any]:
-    """Return a fast ``plant.step``: the same RK4 kernel through a jitted trampoline.
+    """Return a fast ``plant.step`` (:meth:`exo_sim.plants.base.Plant.stepper`).
 
-    ``Plant.step`` checks its arguments in Python on every call (~0.4 ms, and early
-    versions dispatched ``rk4_step`` with ``literally(kind)`` at ~0.5 s per call). The
-    trampoline calls the very same kernels, ``exo_sim._kernels.saturate`` and
-    ``rk4_step``, with the same arguments and ``kind`` frozen as a compile-time constant.
-    It is used only if it reproduces ``plant.step`` bit for bit on a test state; otherwise
-    ``plant.step`` itself is returned.
+    ``Plant.step`` checks its arguments in Python on every call; the stepper calls the very
+    same kernels once through a jitted function (bit-identical, self-checked, falls back to
+    ``plant.step``). Plants without ``stepper`` get ``plant.step``.
     """
-    import numpy as np
-
+    make = getattr(plant, "stepper", None)
+    if make is None:
+        return plant.step
     try:
-        from numba import njit
-
-        from exo_sim import _kernels as K
-
-        kind = int(plant.kind)
-        params = np.ascontiguousarray(plant.params, dtype=float)
-        substeps = int(plant.substeps)
-        u_max = np.ascontiguousarray(plant.u_max, dtype=float)
-        n = int(plant.n_states)
-        rk4_step, saturate = K.rk4_step, K.saturate
+        return make()
     except (ImportError, AttributeError, TypeError):
         return plant.step
-
-    @njit
-    def _step(x, u, dt):  # pragma: no cover - jitted
-        us = np.empty_like(u)
-        saturate(u, u_max, us)
-        w = np.empty((5, n, 1))
-        rk4_step(kind, x, us, params, dt, substeps, w[0], w[1], w[2], w[3], w[4])
-
-    def step(x, u, dt):
-        xs = np.array(x, dtype=float).reshape(-1, 1)
-        _step(xs, np.asarray(u, dtype=float).reshape(-1, 1), float(dt))
-        return xs[:, 0]
-
-    rng = np.random.default_rng(0)
-    x0 = np.asarray(plant.initial_state(), dtype=float) + 1e-3 * rng.standard_normal(n)
-    u0 = 2.0 * rng.standard_normal(plant.n_joints)
-    try:
-        same = np.array_equal(step(x0, u0, 1e-3), plant.step(x0, u0, 1e-3))
-    except Exception:  # noqa: BLE001 - any kernel signature change: use plant.step
-        same = False
-    return step if same else plant.step

@@ -121,6 +121,19 @@ class Plant:
                    w[0], w[1], w[2], w[3], w[4])
         return xs[:, 0]
 
+    def stepper(self) -> Callable[[np.ndarray, np.ndarray, float], np.ndarray]:
+        """Return a fast :meth:`step`: validated once here, then one jitted call per step.
+
+        ``f(x, u, dt) -> x_next`` runs the very same kernels as :meth:`step`
+        (``_kernels.saturate`` then ``_kernels.rk4_step``, same arguments, ``kind`` frozen
+        as a compile-time constant), so the result is bit-identical; it only skips the
+        per-call argument checks (``x``: (n_states,) floats, ``u``: (n_joints,) floats,
+        ``dt`` in (0, 10] s are the caller's responsibility). The returned array is new.
+        The first call compiles (about a second); the stepper checks itself against
+        :meth:`step` on a test state and falls back to :meth:`step` if they differ.
+        """
+        return _make_stepper(self)
+
     def positions(self, x) -> np.ndarray:
         """(n_joints,) joint positions (rad; LTI plants: the output ``C x``)."""
         x = np.asarray(x)
@@ -193,3 +206,50 @@ def check_substeps(value) -> int:
     if int(v) != v:
         raise ConfigError("substeps", f"= {value} must be an integer in [1, 1000]")
     return int(v)
+
+
+def _make_stepper(plant: Plant):
+    from numba import njit
+
+    kind = int(plant.kind)
+    params = np.ascontiguousarray(plant.params, dtype=float)
+    substeps = int(plant.substeps)
+    u_max = np.ascontiguousarray(plant.u_max, dtype=float)
+    n, m = int(plant.n_states), int(plant.n_joints)
+    rk4_step, saturate = K.rk4_step, K.saturate
+
+    @njit
+    def _step(x, u, dt):  # pragma: no cover - jitted
+        xs = np.empty((n, 1))
+        for j in range(n):
+            xs[j, 0] = x[j]
+        uc = np.empty((m, 1))
+        for j in range(m):
+            uc[j, 0] = u[j]
+        us = np.empty((m, 1))
+        saturate(uc, u_max, us)
+        w = np.empty((5, n, 1))
+        rk4_step(kind, xs, us, params, dt, substeps, w[0], w[1], w[2], w[3], w[4])
+        out = np.empty(n)
+        for j in range(n):
+            out[j] = xs[j, 0]
+        return out
+
+    ndarray, f64 = np.ndarray, np.float64
+
+    def step(x, u, dt):
+        if type(x) is not ndarray or x.dtype != f64:
+            x = np.asarray(x, dtype=float)
+        if type(u) is not ndarray or u.dtype != f64:
+            u = np.asarray(u, dtype=float)
+        return _step(x.reshape(-1), u.reshape(-1), float(dt))
+
+    rng = np.random.default_rng(0)
+    x0 = np.asarray(plant.initial_state(), dtype=float) + 1e-3 * rng.standard_normal(n)
+    u0 = 2.0 * rng.standard_normal(m)
+    try:
+        same = all(np.array_equal(step(x0, u * u0, 1e-3), plant.step(x0, u * u0, 1e-3))
+                   for u in (1.0, 10.0))
+    except Exception:  # noqa: BLE001 - any kernel signature change: use plant.step
+        same = False
+    return step if same else plant.step
