@@ -65,6 +65,12 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
+#: Node names the recorder's subscriptions can carry: its helper node ``recorder_taps``, or
+#: ``recorder`` when ``-r __node:=recorder`` renames every node of its process (the launcher).
+RECORDER_TAPS = ("recorder_taps", topics.RECORDER_NODE)
+#: Seconds between seeing the recorder's readers and releasing the PID nodes.
+MATCH_SETTLE_S = 2.0
+
 #: Metrics of the before/after table: (exo-bag key, label).
 TABLE_METRICS: tuple[tuple[str, str], ...] = (
     ("rmse", "RMSE [rad]"),
@@ -390,10 +396,25 @@ def run_graph(commands: list[tuple[NodeSpec, list[str]]], worker: Callable[[Ctx]
         raise DemoError(f"{what}: did not finish within {timeout:g} s (see the log)")
     failed = {n: c for n, c in runner.exit_codes.items() if c not in (0, -2, -15, 130, 143)}
     if code != 0 or failed:
+        reasons = _node_errors(Path(log.name), failed)
         raise DemoError(f"{what}: node(s) failed: "
                         + ", ".join(f"{n} (exit {c})" for n, c in failed.items())
-                        + " (see the log)")
+                        + (": " + " | ".join(reasons) if reasons else " (see the log)"))
     return ctx
+
+
+def _node_errors(log_path: Path, nodes: dict[str, int], per_node: int = 1) -> list[str]:
+    """The last error lines the failed ``nodes`` wrote to the log (their own reasons)."""
+    try:
+        lines = log_path.read_text(errors="replace").splitlines()
+    except OSError:
+        return []
+    out = []
+    for name in nodes:
+        mine = [ln.split("]", 1)[1].strip() for ln in lines
+                if ln.startswith(f"[{name}]") and "error" in ln.lower()]
+        out += [f"{name}: {m}" for m in mine[-per_node:]]
+    return out
 
 
 def session_worker(name: str, gate: Path, session_s: float) -> Callable[[Ctx], None]:
@@ -401,14 +422,22 @@ def session_worker(name: str, gate: Path, session_s: float) -> Callable[[Ctx], N
 
     def work(ctx: Ctx) -> None:
         n = ctx.node.node
+
+        def tapped(topic: str) -> bool:
+            return (n.count_publishers(topic) >= 1 and any(
+                i.node_name in RECORDER_TAPS for i in n.get_subscriptions_info_by_topic(topic)))
+
         t_end = time.monotonic() + 120.0
-        while not (n.count_subscribers(topics.REFERENCE) >= 1
-                   and n.count_subscribers(topics.JOINT_STATES) >= 2
-                   and n.count_publishers(topics.REFERENCE) >= 1):
+        while not (tapped(topics.JOINT_STATES) and tapped(topics.REFERENCE)
+                   and tapped(topics.CLOCK)):
             if ctx.stop.wait(0.1):
                 return
             if time.monotonic() > t_end:
                 raise DemoError("the recorder and the trajectory did not appear within 120 s")
+        # The demo has seen the recorder's readers; give the plant's and the trajectory's
+        # writers the time to match them too (meanwhile the plant re-sends step 0).
+        if ctx.stop.wait(MATCH_SETTLE_S):
+            return
         gate.touch()
         say(f"      recorder listening: PID nodes released, session {name} running")
         t_start = time.monotonic()
@@ -791,6 +820,10 @@ def run(plan: Plan, env: dict[str, str]) -> int:
     except Exception as exc:  # noqa: BLE001 - a bag that cannot be read is a failure
         raise DemoError(f"cannot compute the metrics from the bags: {exc}") from exc
     before, after = sessions["before"][1], sessions["after"][1]
+    for name, (session, _m) in sessions.items():
+        if session.t0 > 0.0:
+            say(f"      warning: the {name} bag starts at t = {session.t0:g} s: the recorder "
+                "missed the first steps (the metrics cover the recorded part only)")
     rows = comparison_rows(before, after)
     (plan.run_dir / "metrics.json").write_text(json.dumps(
         {"before": _json_metrics(before), "after": _json_metrics(after),

@@ -226,3 +226,20 @@ def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
     assert code == 130, out
     assert "interrupted" in out, out
     assert wait_no_process(token) == [], out
+
+
+@pytest.mark.timeout(200)
+def test_demo_failure_reports_the_reason_and_leaves_no_process(tmp_path, ros_env):
+    """A node that refuses its configuration stops the demo: exit 1, its reason, no process."""
+    token = uuid.uuid4().hex
+    proc = subprocess.run(
+        [str(EXO_DEMO), "--quick", "--robot", "rax1", "--output-dir", str(tmp_path / "bags"),
+         "--domain-id", ros_env["ROS_DOMAIN_ID"],
+         "--set", "nodes.trajectory.parameters.range_deg=[0.0, 500.0]"],
+        env=demo_env(ros_env, token), capture_output=True, text=True, timeout=180)
+    log = f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert proc.returncode == 1, log
+    assert "session before: node(s) failed: trajectory (exit 2)" in proc.stderr, log
+    assert "range_deg" in proc.stderr and "[0, 180] deg" in proc.stderr, log
+    assert "[2/4]" not in proc.stdout, log
+    assert wait_no_process(token) == [], log
