@@ -51,10 +51,19 @@ DIAGNOSTICS_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+#: ``/exo/safety_state`` (plant_sim): the last state reaches late joiners.
+SAFETY_STATE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 #: Human-readable summary used by the README table.
 QOS_SUMMARY: dict[str, str] = {
     "data": f"reliable, keep_last {DATA_DEPTH}, volatile",
     "latest": "reliable, keep_last 1, volatile (real-time PID subscriptions)",
     "clock": "reliable, keep_last 100, volatile",
     "diagnostics": "reliable, keep_last 10, volatile",
+    "safety_state": "reliable, keep_last 1, transient_local",
 }

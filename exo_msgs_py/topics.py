@@ -14,6 +14,8 @@ CLOCK = "/clock"
 JOINT_STATES = "/joint_states"
 REFERENCE = "/exo/reference"
 DIAGNOSTICS = "/diagnostics"
+#: ``std_msgs/String`` RUNNING | ESTOP | RAMP_IN, latched (docs/safety.md).
+SAFETY_STATE = "/exo/safety_state"
 
 # --- services -----------------------------------------------------------------------------
 ESTOP = "/exo/estop"

@@ -12,6 +12,7 @@ stderr and in the log), 1 unexpected error.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -26,7 +27,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_sim.errors import ConfigError
+from exo_sim.safety import apply_discovery_default
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -50,6 +53,7 @@ class ExoNode(Node):
         self.done: Future = Future()
         self.exit_code = EXIT_OK
         self.dropped: dict[str, int] = {}
+        self.drops = DropCounters()  # dropped messages by topic and reason (docs/safety.md)
         self._diag_pub = None
         self._diag_timer = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -97,9 +101,10 @@ class ExoNode(Node):
     def guarded(self, topic: str, validate: Validator, handle: Callable[[Any], None]):
         """Return a subscription callback ``msg -> handle(validate(msg))``.
 
-        A ``ConfigError`` from ``validate`` (or a None result) drops the message: it is
-        counted in ``dropped[topic]`` and logged at most every 2 s. Nothing a peer sends can
-        crash the node.
+        A ``ConfigError`` (e.g. ``exo_msgs_py.validation.DroppedMessage``) or any other
+        exception from ``validate``, or a None result, drops the message: it is counted in
+        ``dropped[topic]`` and by reason in ``drops``, and the first drop of each reason is
+        logged. Nothing a peer sends can crash the node.
         """
         self.dropped.setdefault(topic, 0)
         logger = self.get_logger()
@@ -107,9 +112,14 @@ class ExoNode(Node):
         def cb(msg: Any) -> None:
             try:
                 value = validate(msg)
-            except ConfigError as exc:
+            except Exception as exc:  # ConfigError/DroppedMessage, or a converter choking
                 self.dropped[topic] += 1
-                logger.warning(f"dropped a message on {topic}: {exc}", throttle_duration_sec=2.0)
+                verdict = verdict_of(exc)
+                if self.drops.record(topic, verdict):  # log the first drop of each reason
+                    logger.warning(
+                        f"dropped a message on {topic} ({verdict.reason}): {verdict.detail}"
+                        " (further drops are counted in /diagnostics, not logged)"
+                    )
                 return
             if value is None:
                 self.dropped[topic] += 1
@@ -123,13 +133,12 @@ class ExoNode(Node):
         self, make_status: Callable[[], Iterable[DiagnosticStatus]], period_s: float = 1.0
     ) -> None:
         """Publish ``make_status()`` on ``/diagnostics`` every ``period_s`` of wall time."""
-        self._diag_pub = self.create_publisher(
-            convert.DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS
-        )
+        self._ensure_diag_pub()
 
         def tick() -> None:
             try:
                 statuses = list(make_status())
+                statuses.append(counters_status(self.get_name(), self.drops))
             except Exception as exc:  # a diagnostics bug must not stop control
                 statuses = [
                     convert.diagnostic_status(
@@ -139,6 +148,30 @@ class ExoNode(Node):
             self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
 
         self._diag_timer = self.create_timer(period_s, tick, clock=self._steady)
+
+    def _ensure_diag_pub(self) -> None:
+        if self._diag_pub is None:
+            self._diag_pub = self.create_publisher(
+                convert.DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS
+            )
+
+    def publish_faults(self, faults: Iterable[Any]) -> None:
+        """Log and publish new ``exo_sim.safety.Fault`` s once, at once (level ERROR).
+
+        Callers pass only *new* faults (``FaultLatch.take_new``), so a fault that persists
+        is logged and published once, not once per cycle.
+        """
+        faults = list(faults)
+        if not faults:
+            return
+        self._ensure_diag_pub()
+        for f in faults:
+            if int(f.level) >= 2:
+                self.get_logger().error(f"FAULT {f.message()}")
+            else:
+                self.get_logger().warning(f"{f.message()}")
+        statuses = [fault_status(self.get_name(), f) for f in faults]
+        self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
 
     def status(self, level: int, message: str, values: Mapping[str, object]) -> DiagnosticStatus:
         """Return a status named ``<node name>`` (helper for ``make_status``)."""
@@ -153,7 +186,6 @@ class ExoNode(Node):
 
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
-
 
 
 def _is_float_default(default: Any) -> bool:
@@ -180,6 +212,7 @@ def _as_float_value(name: str, value: Any, default: Any) -> Any:
     if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
         raise ConfigError(name, f"= {value!r} is not a list of numbers")
     return [one(v) for v in value]
+
 
 def reject(reason: str) -> SetParametersResult:
     """Return a failed ``SetParametersResult`` with ``reason``."""
@@ -238,6 +271,8 @@ def run_node(
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = [prog, *argv]
     opts = parse_cli(argv, prog, description)
+    # localhost-only discovery unless the user chose a range (docs/safety.md)
+    localhost_default = apply_discovery_default(os.environ)
     rclpy.init(args=argv)
     node = None
     code = EXIT_OK
@@ -248,6 +283,11 @@ def run_node(
             print(f"[{prog}] configuration error: {exc}", file=sys.stderr, flush=True)
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
+        if localhost_default:
+            node.get_logger().info(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE unset: discovery is localhost-only "
+                "(set SUBNET or ROS_STATIC_PEERS to run across machines, docs/safety.md)"
+            )
         executor = make_executor(opts.executor)
         executor.add_node(node)
         try:

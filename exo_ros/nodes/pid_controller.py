@@ -26,6 +26,27 @@ tt : float
     Back-calculation tracking time, s (0 = √(Ti·Td)).
 controller_state_every : int
     Publish ``controller_state`` every n-th step (default 1).
+safety.soft_margin : float
+    rad inside the ROM to which references are clamped (default 0).
+safety.tracking_threshold, safety.tracking_window, safety.tracking_release : float
+    ``|r - y|`` above the threshold (rad, default 0.5) for longer than the window (s of
+    clock time, default 1.0) is a ``tracking_error`` fault: the node requests ``/exo/estop``.
+    The exceedance ends only after ``release`` s below the threshold (default 0.25).
+safety.state_timeout : float
+    Real time: no state for this long (s) is reported as ``state_stale`` (WARN; 0 = 5
+    periods, >= 10 ms); the node only ever answers a state, so it stops commanding.
+safety.state_max_age : float
+    Real time: a state whose stamp is older than this on arrival (s, against the wall
+    clock) is dropped, not answered (default 0 = off: the plant's stamps are its nominal
+    schedule, which a late plant lags).
+safety.ramp_time : float
+    s over which the reference ramps in from the measured position after a reset (default 1).
+safety.max_growth_rate : float
+    A gain update whose linearised loop grows faster than this (1/s, default 10) is rejected.
+
+Safety (``docs/safety.md``): the reference is rate-limited to the joint's ``v_max`` and
+clamped to its ROM; the node follows ``/exo/safety_state`` (zero output and integrator held
+in ESTOP, ramp-in from the measured position after a reset).
 
 Parameter files: ``pid_<joint>: {ros__parameters: {...}}`` or ``/**: {ros__parameters: ...}``
 (``--ros-args --params-file FILE``), as ``exo-tune`` writes them.
@@ -35,6 +56,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from array import array
 from collections.abc import Sequence
 from typing import Any
@@ -43,18 +65,40 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.validation import (
+    DroppedMessage,
+    DropReason,
+    Verdict,
+    check_joint_state,
+    check_trajectory,
+    require,
+)
 from exo_ros.nodes.common import ExoNode, accept, make_plant, reject, run_node
 from exo_sim.errors import ConfigError
 from exo_sim.pid import ANTI_WINDUP, GAIN_NAMES, PIDConfig, PIDController, validate_gains
+from exo_sim.safety import (
+    DEFAULT_RAMP_TIME,
+    DEFAULT_TRACKING_RELEASE,
+    DEFAULT_TRACKING_THRESHOLD,
+    DEFAULT_TRACKING_WINDOW,
+    ControllerGuard,
+    JointSafetyLimits,
+    SafetyConfig,
+    SafetyState,
+    plant_loop_growth_rate,
+)
 
 #: Gains used when no parameter is given (a pure P = 0 controller would do nothing; these
 #: are only placeholders — real gains come from the params YAML).
 DEFAULT_GAINS = {"kp": 0.0, "ki": 0.0, "kd": 0.0, "b": 1.0, "c": 1.0, "n": 100.0}
 READ_ONLY = ("robot", "joint", "rate_hz", "mode")
+#: Default of ``safety.max_growth_rate`` (1/s): faster-growing gain updates are rejected.
+DEFAULT_MAX_GROWTH_RATE = 10.0
 
 
 def _node_name_from_args(args: Sequence[str] | None) -> str:
@@ -88,7 +132,9 @@ class PIDControllerNode(ExoNode):
         self.rate_hz = self.param_rate()
         self.dt = 1.0 / self.rate_hz
         self.mode = self.param_choice("mode", "lockstep", topics.MODES, "stepping mode")
-        lim = make_plant(self.robot).limits[joints.index(self.joint)]
+        self.model = make_plant(self.robot)
+        self.joint_index = joints.index(self.joint)
+        lim = self.model.limits[self.joint_index]
         self.gain_params = {g: topics.gain_param(self.joint, g) for g in GAIN_NAMES}
         gains = [self._num_param(self.gain_params[g], DEFAULT_GAINS[g]) for g in GAIN_NAMES]
         u_min = self._num_param("u_min", -float(lim.u_max), "output lower limit")
@@ -100,6 +146,7 @@ class PIDControllerNode(ExoNode):
             raise ConfigError("controller_state_every", f"= {self.state_every} must be >= 1")
         self.gains = validate_gains(gains, self.joint)
         self.config = PIDConfig(u_min, u_max, aw, tt)
+        self.make_guard(lim)
         self.ctrl = PIDController(self.gains, self.dt, self.config, self.joint)
         if not np.any(self.gains[:3]):
             self.get_logger().warning(
@@ -138,6 +185,12 @@ class PIDControllerNode(ExoNode):
             self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
             sub_qos,
         )
+        self.create_subscription(
+            String, topics.SAFETY_STATE, self.on_safety_state, qos.SAFETY_STATE_QOS
+        )
+        self.estop_client = self.create_client(Trigger, topics.ESTOP)
+        if self.mode == "realtime":
+            self.create_timer(0.005, self.check_staleness, clock=self._steady)
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.start_diagnostics(self.make_status)
@@ -165,6 +218,8 @@ class PIDControllerNode(ExoNode):
             if pname in by_name:
                 gains[i] = _as_float(pname, by_name[pname])
         gains = validate_gains(gains, self.joint)
+        if not np.array_equal(gains, self.gains):
+            self.check_stability(gains)
         cfg = self.config
         u_min = _as_float("u_min", by_name["u_min"]) if "u_min" in by_name else cfg.u_min
         u_max = _as_float("u_max", by_name["u_max"]) if "u_max" in by_name else cfg.u_max
@@ -192,6 +247,7 @@ class PIDControllerNode(ExoNode):
         if not np.array_equal(gains, self.gains):
             self.ctrl.set_gains(gains)
             self.gains = gains
+            self.growth_rate = self.loop_growth(gains)
         if cfg != self.config:
             self.ctrl.config = cfg
             self.ctrl._cfg[:] = cfg.as_array()
@@ -206,6 +262,15 @@ class PIDControllerNode(ExoNode):
     # -- message hooks (one per incoming topic; a safety/validation hook goes here) ---------
     def validate_state(self, msg: JointState) -> tuple[int, float] | None:
         """Return ``(stamp_ns, y)`` for this joint, or raise ``ConfigError`` to drop."""
+        require(topics.JOINT_STATES, check_joint_state(msg, self.known, self.own))
+        if self.mode == "realtime" and self.state_max_age > 0.0:  # stamps: wall schedule
+            age = (time.time_ns() - convert.time_to_ns(msg.header.stamp)) * 1e-9
+            if age > self.state_max_age:
+                self.stale_states += 1
+                raise DroppedMessage(
+                    topics.JOINT_STATES,
+                    Verdict(False, DropReason.STALE, f"state {age * 1e3:.1f} ms old"),
+                )
         names = msg.name
         if self._names is None or names != self._names:
             if self.joint not in names:
@@ -223,6 +288,7 @@ class PIDControllerNode(ExoNode):
 
     def validate_reference(self, msg: JointTrajectory) -> tuple[int, float] | None:
         """Return ``(stamp_ns, r)`` for this joint, or raise ``ConfigError`` to drop."""
+        require(topics.REFERENCE, check_trajectory(msg, self.known, self.own))
         names = msg.joint_names
         if self.joint not in names:
             raise ConfigError("reference.joint_names", f"= {list(names)} lacks {self.joint!r}")
@@ -249,6 +315,8 @@ class PIDControllerNode(ExoNode):
     def on_state(self, value: tuple[int, float]) -> None:
         """Answer a state: at once (real time) or when its reference is there (lockstep)."""
         stamp, y = value
+        self.guard.on_state(time.monotonic())
+        self.last_y = y
         if stamp == self.last_stamp:  # repeated state: re-send the same command, no step
             self.pub_cmd.publish(self.cmd_msg)
             return
@@ -262,10 +330,25 @@ class PIDControllerNode(ExoNode):
 
     def compute(self, stamp: int, y: float, r: float) -> None:
         """One PID step; publish the command (stamped like the state) and the state."""
+        t = stamp * 1e-9
         if not self.started:
             self.ctrl.reset(y)
+            self.guard.limiter.reset([y], t - self.dt)  # the reference starts from y
             self.started = True
+        if self.local_state is SafetyState.ESTOP:  # safe state: zero output, integrator held
+            self.hold(stamp, y, r)
+            return
+        if self.ramp_pending:  # after a reset: start again from the measured position
+            self.ramp_pending = False
+            self.ctrl.reset(y)
+            self.guard.start_ramp(t, y)
+        r, _, clamped = self.guard.limit_reference(t, r)
+        self.ref_clamped += clamped
         out = self.ctrl.step(r, y)
+        new = self.guard.check_tracking(t, r - y)
+        if new:
+            self.publish_faults(new)
+            self.request_estop("; ".join(f.message() for f in new))
         convert.command(self.joint, stamp, out.u, self.cmd_msg)
         self.pub_cmd.publish(self.cmd_msg)
         self.last_stamp = stamp
@@ -280,6 +363,120 @@ class PIDControllerNode(ExoNode):
         for s in [s for s in self.refs if s <= stamp]:
             del self.refs[s]
 
+    # -- safety (exo_sim.safety.ControllerGuard; docs/safety.md) --------------------------
+    def make_guard(self, lim) -> None:
+        """Reference limiter, tracking monitor and staleness watchdog of this joint."""
+        p = "safety."
+        soft = self.param_float(p + "soft_margin", 0.0, 0.0, 10.0, "rad inside the ROM")
+        thr = self.param_float(
+            p + "tracking_threshold", DEFAULT_TRACKING_THRESHOLD, 1e-6, 1e3, "rad"
+        )
+        win = self.param_float(p + "tracking_window", DEFAULT_TRACKING_WINDOW, 0.0, 1e4, "s")
+        rel = self.param_float(p + "tracking_release", DEFAULT_TRACKING_RELEASE, 0.0, 1e4, "s")
+        timeout = self.param_float(p + "state_timeout", 0.0, 0.0, 60.0, "s (0 = default)")
+        ramp = self.param_float(p + "ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
+        self.state_max_age = self.param_float(
+            p + "state_max_age", 0.0, 0.0, 60.0, "s: older states are dropped (0 = off)"
+        )
+        self.max_growth = self.param_float(
+            p + "max_growth_rate", DEFAULT_MAX_GROWTH_RATE, 0.0, 1e6, "1/s"
+        )
+        limits = JointSafetyLimits.from_joint_limits(
+            lim,
+            soft_margin=soft,
+            tracking_threshold=thr,
+            tracking_window=win,
+            tracking_release=rel,
+        )
+        kw = {"state_timeout": timeout} if timeout > 0.0 else {}
+        self.guard = ControllerGuard(
+            limits, SafetyConfig.for_rate(self.rate_hz, ramp_time=ramp, **kw)
+        )
+        self.known = frozenset(topics.joint_names(self.robot))
+        self.own = (self.joint,)
+        self.local_state = SafetyState.RUNNING
+        self.ramp_pending = False
+        self.ref_clamped = 0
+        self.stale_states = 0
+        self.estop_requests = 0
+        self.last_y: float | None = None
+        self.growth_rate = self.loop_growth(self.gains)
+        if self.growth_rate > self.max_growth:
+            self.get_logger().warning(
+                f"gains.{self.joint} = {self.gains.tolist()}: the linearised loop grows at "
+                f"{self.growth_rate:.3g} 1/s (> safety.max_growth_rate = {self.max_growth:g})"
+            )
+
+    def loop_growth(self, gains: np.ndarray) -> float:
+        """Growth rate (1/s) of the loop linearised at the last measured position."""
+        q0 = [min(max(0.0, lim.q_min), lim.q_max) for lim in self.model.limits]
+        if self.last_y is not None:
+            q0[self.joint_index] = self.last_y
+        try:
+            return plant_loop_growth_rate(self.model, self.joint_index, gains, self.dt, q0)
+        except Exception as exc:  # noqa: BLE001 - a model without linearisation: no check
+            self.get_logger().warning(f"stability check unavailable: {exc}", once=True)
+            return -math.inf
+
+    def check_stability(self, gains: np.ndarray) -> None:
+        """Raise ``ConfigError`` if ``gains`` make the linearised loop clearly unstable."""
+        rate = self.loop_growth(gains)
+        if rate > self.max_growth:
+            raise ConfigError(
+                f"gains.{self.joint}",
+                f"= {np.round(gains, 6).tolist()} would make the loop unstable: linearised "
+                f"growth rate {rate:.3g} 1/s is outside the allowed range "
+                f"(-inf, {self.max_growth:g}] (safety.max_growth_rate)",
+            )
+
+    def hold(self, stamp: int, y: float, r: float) -> None:
+        """ESTOP: answer with u = 0, the controller held at rest at ``y`` (no windup)."""
+        self.ctrl.reset(y)
+        convert.command(self.joint, stamp, 0.0, self.cmd_msg)
+        self.pub_cmd.publish(self.cmd_msg)
+        self.last_stamp = stamp
+        if self.steps % self.state_every == 0:
+            # the reference in use is the hold position: r = y, every term 0
+            self.state_msg.data = array("d", (stamp * 1e-9, y, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self.pub_state.publish(self.state_msg)
+        for s in [s for s in self.refs if s <= stamp]:
+            del self.refs[s]
+
+    def on_safety_state(self, msg: String) -> None:
+        """Follow the plant's ``/exo/safety_state``."""
+        try:
+            state = SafetyState(msg.data)
+        except ValueError:
+            self.drops.record(
+                topics.SAFETY_STATE, Verdict(False, DropReason.MALFORMED, repr(msg.data))
+            )
+            return
+        if state is SafetyState.ESTOP:
+            self.local_state = SafetyState.ESTOP
+        elif self.local_state is SafetyState.ESTOP:  # reset: ramp in from where we are
+            self.local_state = state
+            self.ramp_pending = True
+        else:
+            self.local_state = state
+
+    def request_estop(self, why: str) -> None:
+        """Go to the safe state at once and ask the plant for a graph-wide e-stop."""
+        self.local_state = SafetyState.ESTOP
+        self.estop_requests += 1
+        if self.estop_client.service_is_ready():
+            self.estop_client.call_async(Trigger.Request())
+        else:
+            self.get_logger().error(f"{topics.ESTOP} unavailable; holding zero output ({why})")
+
+    def check_staleness(self) -> None:
+        """Real time: report once when no joint state came for ``safety.state_timeout``."""
+        if self.guard.state_dog.last is None:
+            return
+        self.guard.state_fresh(time.monotonic())
+        new = self.guard.latch.take_new()
+        if new:
+            self.publish_faults(new)
+
     # -- diagnostics ----------------------------------------------------------------------
     def make_status(self):
         """Diagnostics: gains and limits in use, step counts."""
@@ -293,9 +490,22 @@ class PIDControllerNode(ExoNode):
             steps=self.steps,
             saturated_steps=self.saturated_steps,
             dropped_messages=sum(self.dropped.values()),
+            safety_state=str(self.local_state),
+            reference_clamped=self.ref_clamped,
+            reference_rate_limited=self.guard.limiter.n_rate_limited,
+            stale_states=self.stale_states,
+            estop_requests=self.estop_requests,
+            loop_growth_rate=f"{self.growth_rate:.4g}",
+            faults_latched=len(self.guard.latch),
         )
         msg = "running" if self.steps else "waiting for state and reference"
-        return [self.status(convert.LEVEL_OK, msg, values)]
+        level = convert.LEVEL_OK
+        if len(self.guard.latch):  # ERROR for a tracking fault, WARN for a stale state
+            level = int(self.guard.latch.level)
+            msg = "; ".join(f.message() for f in self.guard.latch.active)
+        elif self.local_state is SafetyState.ESTOP:
+            level, msg = convert.LEVEL_WARN, "ESTOP: output held at zero"
+        return [self.status(level, msg, values)]
 
 
 def _as_float(name: str, value: Any) -> float:

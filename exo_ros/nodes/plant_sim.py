@@ -33,6 +33,21 @@ spin_margin_us : float
 sched_priority : int
     Real time: run the node's threads at this ``SCHED_FIFO`` priority (1..99; needs
     CAP_SYS_NICE; 0 = normal scheduling, the default).
+safety.hard_margin : float
+    rad beyond the ROM before a ``hard_limit`` fault (default 0.05).
+safety.velocity_fault_factor : float
+    Measured ``|dq| > factor * v_max`` is a ``velocity_limit`` fault (default 2).
+safety.command_timeout : float
+    Real time: s after which a joint without a fresh command gets zero input
+    (0 = default: 5 control periods, at least 10 ms).
+safety.ramp_time : float
+    s of input ramp-in after ``/exo/reset`` (default 1).
+safety.estop_on_fault : bool
+    An ERROR fault puts the graph in ESTOP until ``/exo/reset`` (default true).
+
+Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety state is
+published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
+``docs/safety.md``.
 """
 
 from __future__ import annotations
@@ -47,10 +62,21 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.validation import check_command, require
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_sim.errors import ConfigError, check_range
+from exo_sim.safety import (
+    DEFAULT_HARD_MARGIN,
+    DEFAULT_RAMP_TIME,
+    DEFAULT_VELOCITY_FAULT_FACTOR,
+    JointSafetyLimits,
+    PlantSupervisor,
+    SafetyConfig,
+)
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
@@ -173,6 +199,8 @@ class PlantSimNode(ExoNode):
         self.sched_priority = int(self.param("sched_priority", 0, "SCHED_FIFO priority, 0 = off"))
         if not 0 <= self.sched_priority <= 99:
             raise ConfigError("sched_priority", f"= {self.sched_priority} is outside [0, 99]")
+        self.safety = self.make_supervisor()
+        self._safety_lock = threading.Lock()
 
         # state of the run
         self.k = 0
@@ -212,6 +240,11 @@ class PlantSimNode(ExoNode):
                 ),
                 qos.DATA_QOS,
             )
+        self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
+        self._published_state = ""
+        self.publish_safety_state()
+        self.create_service(Trigger, topics.ESTOP, self.on_estop)
+        self.create_service(Trigger, topics.RESET, self.on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_progress = time.monotonic()
         self._last_wait_log = 0.0
@@ -244,7 +277,64 @@ class PlantSimNode(ExoNode):
     # -- message hooks (one per incoming topic; a safety/validation hook goes here) --------
     def validate_command(self, joint: str, msg: JointState) -> tuple[int, float] | None:
         """Return ``(stamp_ns, u)`` of a command, or raise ``ConfigError`` to drop it."""
+        require(topics.command_topic(joint), check_command(msg, joint))
         return convert.command_to_value(msg, joint)
+
+    # -- safety (exo_sim.safety.PlantSupervisor; docs/safety.md) ---------------------------
+    def make_supervisor(self) -> PlantSupervisor:
+        """Safety supervisor from the ``safety.*`` parameters and the plant's limits."""
+        hard = self.param_float(
+            "safety.hard_margin", DEFAULT_HARD_MARGIN, 0.0, 10.0, "rad beyond the ROM: fault"
+        )
+        vff = self.param_float(
+            "safety.velocity_fault_factor",
+            DEFAULT_VELOCITY_FAULT_FACTOR,
+            1.0,
+            100.0,
+            "measured |dq| > factor * v_max: fault",
+        )
+        timeout = self.param_float(
+            "safety.command_timeout", 0.0, 0.0, 60.0, "s, real time (0 = 5 periods, >= 10 ms)"
+        )
+        ramp = self.param_float("safety.ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
+        estop_on_fault = bool(self.param("safety.estop_on_fault", True, "fault -> ESTOP"))
+        limits = [
+            JointSafetyLimits.from_joint_limits(lim, hard_margin=hard, velocity_fault_factor=vff)
+            for lim in self.plant.limits
+        ]
+        kw = {"command_timeout": timeout} if timeout > 0.0 else {}
+        cfg = SafetyConfig.for_rate(
+            self.rate_hz, ramp_time=ramp, estop_on_fault=estop_on_fault, **kw
+        )
+        return PlantSupervisor(limits, cfg, watchdogs=self.mode == "realtime")
+
+    def publish_safety_state(self) -> None:
+        """Publish ``/exo/safety_state`` when it changed."""
+        state = str(self.safety.state)
+        if state != self._published_state:
+            self._published_state = state
+            self.pub_safety.publish(String(data=state))
+            self.get_logger().info(f"safety state: {state}")
+
+    def on_estop(self, request: Trigger.Request, response: Trigger.Response):
+        """``/exo/estop``: zero input on every joint until ``/exo/reset``."""
+        with self._safety_lock:
+            ok, message = self.safety.estop("service /exo/estop", self.k * self.dt)
+            new = self.safety.latch.take_new()
+        self.publish_faults(new)
+        self.publish_safety_state()
+        response.success, response.message = ok, message
+        return response
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        """``/exo/reset``: clear the faults, ramp in from the current position."""
+        q = self.plant.positions(self.x)
+        with self._safety_lock:
+            ok, message = self.safety.reset(self.k * self.dt, q)
+        self.get_logger().info(message) if ok else self.get_logger().warning(message)
+        self.publish_safety_state()
+        response.success, response.message = ok, message
+        return response
 
     # -- stepping ------------------------------------------------------------------------
     def stamp_ns(self) -> int:
@@ -274,6 +364,7 @@ class PlantSimNode(ExoNode):
         i = self.index[joint]
         self.u_latest[i] = u
         self.u_stamp[i] = stamp
+        self.safety.on_command(joint, time.monotonic())
         if self.mode != "lockstep" or self.done.done():
             return
         if self.gate.offer(joint, stamp, u):
@@ -289,7 +380,20 @@ class PlantSimNode(ExoNode):
             self.publish_state()
 
     def advance(self, u_k: np.ndarray) -> None:
-        """Integrate one control step with input ``u_k`` (ZOH; the plant saturates it)."""
+        """Integrate one control step with input ``u_k`` (ZOH; the plant saturates it).
+
+        The safety supervisor first checks the state (hard limits, velocity), the command
+        watchdogs (real time) and the e-stop state, and may replace ``u_k`` (zero, ramp).
+        """
+        q = self.plant.positions(self.x)
+        dq = self.plant.velocities(self.x)
+        with self._safety_lock:
+            u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
+            new = self.safety.latch.take_new()
+        if new:
+            self.publish_faults(new)
+        if str(self.safety.state) != self._published_state:
+            self.publish_safety_state()
         if self.trace_file:
             self.trace_u.append(u_k.copy())
         self.x = self.plant_step(self.x, u_k, self.dt)
@@ -442,6 +546,12 @@ class PlantSimNode(ExoNode):
         if self.done.done():
             message = "finished"
         values["dropped_messages"] = sum(self.dropped.values())
+        with self._safety_lock:
+            values.update(self.safety.diagnostic_values(time.monotonic()))
+            latched = self.safety.latch.active
+        if latched:  # the node's status stays ERROR while faults are latched
+            level = convert.LEVEL_ERROR
+            message = f"{self.safety.state}: " + "; ".join(f.message() for f in latched)
         return [self.status(level, message, values)]
 
     def write_trace(self) -> None:

@@ -44,6 +44,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.validation import check_joint_state, require
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
 from exo_sim.errors import ConfigError
 from exo_sim.references import (
@@ -63,6 +64,7 @@ class TrajectoryNode(ExoNode):
         super().__init__(topics.TRAJECTORY_NODE)
         self.robot = self.param_choice("robot", "lle", topics.NODE_ROBOTS, "robot model")
         self.joints = topics.joint_names(self.robot)
+        self.known = frozenset(self.joints)
         self.rate_hz = self.param_rate()
         self.dt = 1.0 / self.rate_hz
         self.dt_ns = convert.dt_ns_of_rate(self.rate_hz)
@@ -121,6 +123,7 @@ class TrajectoryNode(ExoNode):
     # -- message hook ------------------------------------------------------------------------
     def validate_state(self, msg: JointState) -> tuple[int, np.ndarray] | None:
         """Return ``(stamp_ns, positions)`` in robot joint order, or raise to drop."""
+        require(topics.JOINT_STATES, check_joint_state(msg, self.known, self.joints))
         t_ns, q, _, _ = convert.joint_state_to_arrays(msg, self.joints)
         return t_ns, q
 

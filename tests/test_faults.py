@@ -1,0 +1,516 @@
+"""Fault injection with real processes over DDS (issue 7, docs/safety.md).
+
+Every test starts the real node executables (``plant_sim``, ``pid_controller``,
+``trajectory``) in their own processes, injects one fault, and asserts on what happened:
+the plant's applied inputs and positions (its ``trace_file``), ``/joint_states``,
+``/diagnostics``, the drop counters and the parameter services. Isolation: the session's
+``ROS_DOMAIN_ID`` and localhost-only discovery (``tests/conftest.py``).
+
+The RAX-1 linear model (eq. 9) runs the cheap tests. On it ``/joint_states`` effort *is* the
+applied input u, which lets a subscriber see the input. The LLE runs the e-stop test, because
+with zero input its legs hang, damped, inside their ROM. The undamped eq. 9 ``j2`` would
+swing through its lower bound.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from graph_helpers import REPO_ROOT, GraphClient, NodeGroup, isolated_env
+
+pytestmark = pytest.mark.timeout(420)
+
+CONFIG = REPO_ROOT / "exo_ros" / "config"
+RAX_GAINS = CONFIG / "rax1_abc_gains.yaml"
+LLE_GAINS = CONFIG / "lle_abbo_gains.yaml"
+RAX = ("j1", "j2")
+LLE = ("left_hip", "left_knee", "right_hip", "right_knee")
+GAIN_KEYS = ("kp", "ki", "kd", "b", "c", "n")
+
+
+# --- helpers -------------------------------------------------------------------------------
+def gains_of(path: Path, joints) -> np.ndarray:
+    """``(n_joints, 6)`` gains of a params file as written by exo-tune."""
+    g = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]["gains"]
+    return np.array([[float(g[j][k]) for k in GAIN_KEYS] for j in joints])
+
+
+def start_graph(
+    g: NodeGroup,
+    robot: str,
+    joints,
+    gains: Path,
+    *,
+    plant: dict,
+    pid: dict | None = None,
+    trajectory: dict | None = None,
+    pid_per_joint: dict | None = None,
+) -> None:
+    """Start plant_sim, one pid_controller per joint and (unless None) the trajectory node."""
+    common = {"robot": robot, "rate_hz": plant["rate_hz"], "mode": plant.get("mode", "lockstep")}
+    g.start("plant_sim", {**common, **plant})
+    for j in joints:
+        params = {**common, "joint": j, **(pid or {}), **((pid_per_joint or {}).get(j, {}))}
+        g.start("pid_controller", params, name=f"pid_{j}", params_files=[gains])
+    if trajectory is not None:
+        tparams = {"robot": robot, "rate_hz": plant["rate_hz"], **trajectory}
+        g.start("trajectory", tparams)
+
+
+def statuses(client: GraphClient) -> list:
+    """Every DiagnosticStatus received so far, in order."""
+    return [s for arr in client.messages("/diagnostics") for s in arr.status]
+
+
+def kv(status) -> dict[str, str]:
+    return {v.key: v.value for v in status.values}
+
+
+def level(status) -> int:
+    lv = status.level
+    return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
+
+
+def fault_statuses(client: GraphClient, joint: str | None = None, reason: str | None = None):
+    """ERROR statuses that carry a fault (``joint``/``reason`` key/values)."""
+    out = []
+    for s in statuses(client):
+        d = kv(s)
+        if level(s) == 2 and "reason" in d and "joint" in d:
+            if (joint is None or d["joint"] == joint) and (reason is None or d["reason"] == reason):
+                out.append(s)
+    return out
+
+
+def last_status(client: GraphClient, name: str):
+    found = [s for s in statuses(client) if s.name == name]
+    return found[-1] if found else None
+
+
+def call_trigger(client: GraphClient, service: str, timeout: float = 15.0):
+    """Call a ``std_srvs/Trigger`` service; return the response."""
+    from std_srvs.srv import Trigger
+
+    cli = client.node.create_client(Trigger, service)
+    assert cli.wait_for_service(timeout_sec=timeout), f"{service} not available"
+    fut = cli.call_async(Trigger.Request())
+    end = time.monotonic() + timeout
+    while not fut.done():
+        assert time.monotonic() < end, f"no answer from {service}"
+        time.sleep(0.005)
+    client.node.destroy_client(cli)
+    return fut.result()
+
+
+def load_trace(path: Path) -> dict:
+    with np.load(path) as d:
+        return {k: d[k] for k in d.files}
+
+
+@pytest.fixture()
+def graph(tmp_path):
+    env = isolated_env()
+    with NodeGroup(env=env, log_dir=tmp_path / "logs") as g:
+        yield g
+
+
+@pytest.fixture()
+def client():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from exo_msgs_py import qos, topics
+
+    c = GraphClient("fault_injector")
+    c.collect("/diagnostics", DiagnosticArray)
+    c.collect("/joint_states", JointState)
+    c.collect(topics.SAFETY_STATE, String, qos=qos.SAFETY_STATE_QOS)
+    for j in RAX + LLE:
+        c.collect(f"/exo/{j}/controller_state", Float64MultiArray)
+    yield c
+    c.close()
+
+
+# --- 1. a PID node killed mid-run, real time -------------------------------------------------
+def test_pid_killed_in_real_time_plant_zero_input_within_50ms(graph, client):
+    from sensor_msgs.msg import JointState
+
+    from exo_msgs_py import qos
+
+    rate, timeout = 250.0, 0.035  # default timeout 5 periods = 20 ms; a loaded CI needs more
+    seen: list[tuple[float, float, float]] = []  # (monotonic receipt time, u_j1, u_j2)
+
+    def on_state(m: JointState) -> None:  # rax1_linear: effort = the input u applied
+        if len(m.effort) == 2:
+            seen.append((time.monotonic(), m.effort[0], m.effort[1]))
+
+    client.node.create_subscription(JointState, "/joint_states", on_state, qos.DATA_QOS)
+    start_graph(
+        graph,
+        "rax1_linear",
+        RAX,
+        RAX_GAINS,
+        plant={"rate_hz": rate, "mode": "realtime", "safety.command_timeout": timeout},
+        pid={"mode": "realtime"},
+        trajectory={"mode": "exercise", "exercise": "abduction", "form": "sine"},
+    )
+    # running: j2 driven with a non-zero input for 1 s (250 states) with no fault. On a
+    # loaded machine a DDS stall can trip the watchdog before the kill: then reset, retry.
+    for attempt in range(8):
+        n_faults, n_seen = len(fault_statuses(client)), len(seen)
+        client.wait_for(
+            lambda n=n_seen, nf=n_faults: (
+                sum(1 for s in list(seen)[n:] if s[2] != 0.0) > rate
+                or len(fault_statuses(client)) > nf
+            ),
+            180,
+            "j2 driven with a non-zero input for 1 s",
+        )
+        if len(fault_statuses(client)) == n_faults:
+            break
+        print(f"attempt {attempt}: a fault before the kill (loaded machine?), reset")
+        client.wait_for(lambda: call_trigger(client, "/exo/reset").success, 60, "a reset")
+    else:
+        pytest.fail("the real-time graph never ran 1 s without a fault")
+    graph.check_alive()
+    n_before = len(fault_statuses(client, "j2", "command_timeout"))
+    t_kill = time.monotonic()
+    os.kill(graph["pid_j2"].pid, signal.SIGKILL)
+    client.wait_for(
+        lambda: any(s[0] > t_kill + 0.3 for s in list(seen)), 30, "0.3 s of states after the kill"
+    )
+    after = [s for s in list(seen) if s[0] > t_kill]
+    t_zero = next(t for t, _u1, u2 in after if u2 == 0.0)
+    latency_ms = (t_zero - t_kill) * 1e3  # as seen by a subscriber: includes DDS delivery
+    print(f"zero input seen {latency_ms:.1f} ms after SIGKILL of pid_j2")
+    assert latency_ms <= 50.0, f"input reached zero {latency_ms:.1f} ms after the kill"
+    # and stays exactly zero on both joints (ESTOP latched: the plant holds zero input)
+    later = [s for s in after if s[0] > t_zero]
+    assert later and all(u1 == 0.0 and u2 == 0.0 for _t, u1, u2 in later)
+    # /diagnostics names the joint and the reason, once
+    client.wait_for(
+        lambda: len(fault_statuses(client, "j2", "command_timeout")) > n_before,
+        10,
+        "a command_timeout fault for j2 on /diagnostics",
+    )
+    faults = fault_statuses(client, "j2", "command_timeout")[n_before:]
+    assert len(faults) == 1 and faults[0].name == "plant_sim: j2"
+    assert float(kv(faults[0])["value"]) > float(kv(faults[0])["limit"]) == pytest.approx(timeout)
+
+
+# --- 2. a flood of malformed messages ------------------------------------------------------
+def _flood_messages():
+    """(topic, message, reason) triples: NaN, wrong length and unknown names on every input."""
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    def js(names, pos=(), eff=()):
+        return JointState(name=list(names), position=list(pos), effort=list(eff))
+
+    def ref(names, pos):
+        return JointTrajectory(
+            joint_names=list(names), points=[JointTrajectoryPoint(positions=list(pos))]
+        )
+
+    nan = math.nan
+    return [
+        ("/joint_states", js(RAX, [nan, 0.0]), "non_finite"),
+        ("/joint_states", js(RAX, [0.0]), "wrong_length"),
+        ("/joint_states", js(("j1", "elbow"), [0.0, 0.0]), "unknown_joint"),
+        ("/exo/reference", ref(RAX, [0.1, math.inf]), "non_finite"),
+        ("/exo/reference", ref(RAX, [0.1, 0.2, 0.3]), "wrong_length"),
+        ("/exo/reference", ref(("j2", "wrist"), [0.1, 0.2]), "unknown_joint"),
+        ("/exo/j2/command", js(["j2"], eff=[nan]), "non_finite"),
+        ("/exo/j2/command", js(["j2"], eff=[1.0, 2.0]), "wrong_length"),
+        ("/exo/j2/command", js(["j1"], eff=[1.0]), "unknown_joint"),
+    ]
+
+
+def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, client, tmp_path):
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from exo_msgs_py import qos
+    from exo_sim.closed_loop import simulate
+    from exo_sim.plants import make_plant
+    from exo_sim.references import ExerciseReference, ShoulderExercise
+
+    rate, seconds, n_each = 250.0, 8.0, 40
+    trace = tmp_path / "plant.npz"
+    start_graph(
+        graph,
+        "rax1_linear",
+        RAX,
+        RAX_GAINS,
+        plant={"rate_hz": rate, "duration": seconds, "trace_file": str(trace)},
+        trajectory={"mode": "exercise", "exercise": "abduction", "form": "sine"},
+    )
+    pubs = {
+        t: client.node.create_publisher(
+            JointState if t != "/exo/reference" else JointTrajectory, t, qos.DATA_QOS
+        )
+        for t in ("/joint_states", "/exo/reference", "/exo/j2/command")
+    }
+    # every receiver matched (plant: command; 2 PIDs + trajectory: states; 2 PIDs: references)
+    need = {"/joint_states": 3, "/exo/reference": 2, "/exo/j2/command": 1}
+    client.wait_for(
+        lambda: all(
+            pubs[t].get_subscription_count() >= need[t] + (t == "/joint_states") for t in need
+        ),
+        180,
+        "every receiver of the flood",
+    )
+    client.wait_for(lambda: len(client.messages("/joint_states")) > 50, 180, "the loop running")
+    flood = _flood_messages()
+    for _ in range(n_each):  # paced: a deep-but-finite queue must not overflow
+        for topic, msg, _reason in flood:
+            pubs[topic].publish(msg)
+        time.sleep(0.01)
+        graph.check_alive()
+    assert graph.wait_exit("plant_sim", 300) == 0
+
+    # the loop kept tracking: it equals the offline closed loop of the same gains/reference
+    d = load_trace(trace)
+    plant = make_plant("rax1_linear")
+    n = d["q"].shape[0]
+    ex = ExerciseReference(
+        ShoulderExercise(exercise="abduction", form="sine"), tuple(d["y"][0].tolist()), RAX
+    )
+    r = np.asarray(ex.sample(np.arange(n) / rate)[0], dtype=float)
+    off = simulate(plant, gains_of(RAX_GAINS, RAX), r, 1.0 / rate)
+    np.testing.assert_allclose(d["q"], off.q[0], atol=1e-9)
+    assert d["q"][:, 1].max() > 1.2  # and j2 did run the 0..90 deg exercise
+
+    # ... and every bad message was dropped and counted, per node, topic and reason
+    expect = {
+        "plant_sim": ["/exo/j2/command"],
+        "pid_j1": ["/joint_states", "/exo/reference"],
+        "pid_j2": ["/joint_states", "/exo/reference"],
+        "trajectory": ["/joint_states"],
+    }
+
+    def counted() -> bool:
+        for node, topics in expect.items():
+            st = last_status(client, f"{node}: input")
+            if st is None:
+                return False
+            values = kv(st)
+            for topic in topics:
+                for t, _m, reason in flood:
+                    if t == topic and values.get(f"dropped.{topic}.{reason}") != str(n_each):
+                        return False
+        return True
+
+    for name in ("pid_j1", "pid_j2", "trajectory"):  # nothing crashed
+        assert graph[name].poll() is None, graph[name].tail()
+    client.wait_for(counted, 20, "drop counters equal to the messages sent")
+    st = last_status(client, "pid_j2: input")
+    assert level(st) == 1 and kv(st)["dropped_total"] == str(6 * n_each)
+    assert "not finite" in kv(st)["last_drop./joint_states.non_finite"]
+
+
+# --- 3. a reference beyond the range of motion ---------------------------------------------
+def test_reference_beyond_rom_is_clamped_never_followed(graph, client, tmp_path):
+    """A rogue reference publisher asks both joints for 1-2 rad below their ROM."""
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from exo_msgs_py import qos
+    from exo_sim.plants import make_plant
+
+    rate, seconds, margin = 250.0, 6.0, 0.1
+    trace = tmp_path / "plant.npz"
+    lim = {lm.name: lm for lm in make_plant("rax1_linear").limits}
+    asked = {"j1": lim["j1"].q_min - 2.0, "j2": lim["j2"].q_min - 1.0}
+    pub = client.node.create_publisher(JointTrajectory, "/exo/reference", qos.DATA_QOS)
+
+    def rogue(msg: JointState) -> None:  # answer every state with the same out-of-ROM point
+        out = JointTrajectory(
+            joint_names=list(RAX),
+            points=[
+                JointTrajectoryPoint(positions=[asked["j1"], asked["j2"]], velocities=[0.0, 0.0])
+            ],
+        )
+        out.header.stamp = msg.header.stamp
+        pub.publish(out)
+
+    client.node.create_subscription(JointState, "/joint_states", rogue, qos.DATA_QOS)
+    start_graph(
+        graph,
+        "rax1_linear",
+        RAX,
+        RAX_GAINS,
+        plant={"rate_hz": rate, "duration": seconds, "trace_file": str(trace)},
+        pid={"safety.soft_margin": margin},
+        trajectory=None,
+    )
+    assert graph.wait_exit("plant_sim", 300) == 0
+    d = load_trace(trace)
+    q = d["q"]
+    refs_at_bound: dict[str, bool] = {}
+    for i, j in enumerate(RAX):
+        states = client.messages(f"/exo/{j}/controller_state")
+        refs = np.array([m.data[1] for m in states])
+        assert len(refs) > 0.9 * q.shape[0]
+        lo, hi = lim[j].q_min + margin, lim[j].q_max - margin
+        refs_at_bound[j] = bool(np.any(refs == (lo if asked[j] < lo else hi)))
+        assert np.all(refs >= lo - 1e-12) and np.all(refs <= hi + 1e-12), (
+            j,
+            refs.min(),
+            refs.max(),
+        )
+        # the position never leaves the range of motion
+        assert lim[j].q_min - 1e-9 <= q[:, i].min() and q[:, i].max() <= lim[j].q_max + 1e-9
+    # the clamped value is what was followed: the reference in use sat at the soft bound,
+    # and both joints settled there
+    assert refs_at_bound["j1"] and refs_at_bound["j2"]
+    assert q[-1] == pytest.approx([lim[j].q_min + margin for j in RAX], abs=0.02)
+    client.wait_for(
+        lambda: (
+            last_status(client, "pid_j2") is not None
+            and int(kv(last_status(client, "pid_j2"))["reference_clamped"]) > 0
+        ),
+        15,
+        "pid_j2 diagnostics counting clamped references",
+    )
+    assert fault_statuses(client) == []  # clamping is not a fault
+
+
+# --- 4. unstable gains pushed through the parameter service -----------------------------------
+def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client, tmp_path):
+    from exo_sim.plants import make_plant
+    from exo_sim.safety import plant_loop_growth_rate
+
+    rate, seconds = 250.0, 30.0
+    trace = tmp_path / "plant.npz"
+    plant = make_plant("rax1_linear")
+    lim = plant.limits[0]
+    # j1 runs the rotation exercise; its tracking monitor is set tighter than the default
+    start_graph(
+        graph,
+        "rax1_linear",
+        RAX,
+        RAX_GAINS,
+        plant={"rate_hz": rate, "duration": seconds, "trace_file": str(trace)},
+        pid_per_joint={"j1": {"safety.tracking_threshold": 0.1, "safety.tracking_window": 0.2}},
+        trajectory={
+            "mode": "exercise",
+            "exercise": "rotation",
+            "form": "sine",
+            "range_deg": [0.0, 60.0],
+        },
+    )
+    client.wait_for(
+        lambda: len(client.messages("/exo/j1/controller_state")) > 2 * rate,
+        180,
+        "2 s of j1 control",
+    )
+    before = client.get_parameters("pid_j1", [f"gains.j1.{k}" for k in GAIN_KEYS], 30)
+
+    # (a) violently unstable (pure I on the double integrator): rejected by validation
+    wild = {"gains.j1.kp": 0.0, "gains.j1.ki": 1e4, "gains.j1.kd": 0.0}
+    res = client.set_parameters_atomically("pid_j1", wild, 30)
+    assert not res.successful and "unstable" in res.reason and "gains.j1" in res.reason
+    assert client.get_parameters("pid_j1", list(before), 30) == before
+    res = client.set_parameters("pid_j1", {"gains.j1.kp": -1.0}, 30)  # out of bounds
+    assert not res[0].successful and "gains.j1.kp" in res[0].reason
+
+    # (b) mildly unstable (PI on the double integrator): within what validation lets
+    # through, so the tracking-error monitor has to catch it, before the ROM is left
+    pi = [10.0, 9.9485, 0.0, 0.9521, 0.9198, 100.0]
+    growth = plant_loop_growth_rate(plant, 0, pi, 1.0 / rate)
+    assert 0.1 < growth < 10.0  # unstable, below safety.max_growth_rate
+    t_set = time.time()
+    res = client.set_parameters_atomically("pid_j1", {"gains.j1.kd": 0.0}, 30)
+    assert res.successful, res.reason
+    client.wait_for(lambda: fault_statuses(client, "j1"), 120, "a j1 fault")
+    print(f"fault {time.time() - t_set:.1f} s after the gain change (growth {growth:.2f} 1/s)")
+    first = fault_statuses(client, "j1")[0]
+    assert kv(first)["reason"] == "tracking_error" and first.name == "pid_j1: j1", kv(first)
+    client.wait_for(
+        lambda: any(m.data == "ESTOP" for m in client.messages("/exo/safety_state")),
+        20,
+        "the graph in ESTOP",
+    )
+    assert graph.wait_exit("plant_sim", 300) == 0
+    d = load_trace(trace)
+    u, q1 = d["u"], d["q"][:, 0]
+    k_stop = int(np.flatnonzero(np.any(u != 0.0, axis=1))[-1]) + 1  # start of the final zeros
+    assert k_stop < u.shape[0] - rate, "the graph was not stopped"
+    assert np.all(u[k_stop:] == 0.0)  # zero input from the e-stop on, latched
+    # before the monitor stopped it the joint never left its range of motion (after it, the
+    # frictionless eq. 9 double integrator coasts: zero input does not brake it)
+    assert lim.q_min <= q1[: k_stop + 1].min() and q1[: k_stop + 1].max() <= lim.q_max
+
+
+# --- 5. e-stop, then reset ---------------------------------------------------------------------
+def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph, client, tmp_path):
+    from exo_sim.plants import make_plant
+
+    rate, seconds, ramp = 1000.0, 6.0, 0.5
+    dt = 1.0 / rate
+    trace = tmp_path / "plant.npz"
+    start_graph(
+        graph,
+        "lle",
+        LLE,
+        LLE_GAINS,
+        plant={
+            "rate_hz": rate,
+            "duration": seconds,
+            "trace_file": str(trace),
+            "safety.ramp_time": ramp,
+        },
+        pid={"safety.ramp_time": ramp},
+        trajectory={"mode": "gait"},
+    )
+
+    def n_states() -> int:
+        return len(client.messages("/joint_states"))
+
+    client.wait_for(lambda: n_states() > 1.2 * rate, 240, "1.2 s of gait")
+    res = call_trigger(client, "/exo/estop")
+    assert res.success, res.message
+    n_estop = n_states()
+    client.wait_for(lambda: n_states() > n_estop + 0.8 * rate, 120, "0.8 s in ESTOP")
+    again = call_trigger(client, "/exo/estop")
+    assert again.success and "already" in again.message
+    res = call_trigger(client, "/exo/reset")
+    assert res.success, res.message
+    assert not call_trigger(client, "/exo/reset").success  # nothing to reset any more
+    assert graph.wait_exit("plant_sim", 300) == 0
+
+    d = load_trace(trace)
+    u, q = d["u"], d["q"]
+    zero = np.all(u == 0.0, axis=1)
+    run = np.flatnonzero(zero[1:] != zero[:-1]) + 1  # run boundaries
+    k_e = int(next(k for k in run if zero[k] and k > 100))  # ESTOP: first zero step
+    k_r = int(next(k for k in run if k > k_e and not zero[k]))  # first step after the reset
+    assert k_r - k_e >= 0.5 * rate  # zero input, exactly, on every joint while in ESTOP
+    assert np.all(u[k_e:k_r] == 0.0)
+    # no jump: the input ramps from zero, increments no larger than in normal running
+    du_run = np.abs(np.diff(u[100:k_e], axis=0)).max()
+    du_ramp = np.abs(np.diff(u[k_r - 1 : k_r + int(2 * ramp * rate)], axis=0)).max()
+    assert du_ramp <= max(2.0 * du_run, 1e-3), (du_ramp, du_run)
+    # positions continuous: no step beyond the joints' velocity limit
+    v_max = np.array([lm.v_max for lm in make_plant("lle").limits])
+    assert np.all(np.abs(np.diff(q, axis=0)) <= v_max * dt)
+    # each PID restarted its reference from the measured position at the reset
+    for j in LLE:
+        cs = np.array([m.data for m in client.messages(f"/exo/{j}/controller_state")])
+        t_r = d["t_ns"][k_r - 1] * 1e-9 if "t_ns" in d else (k_r - 1) * dt
+        after = cs[cs[:, 0] >= t_r - 0.5 * dt]
+        assert after.shape[0] > 10
+        r0, y0 = after[0, 1], after[0, 2]
+        assert abs(r0 - y0) <= 0.02, (j, r0, y0)  # the first reference after reset ~ position
+        assert np.abs(np.diff(after[: int(ramp * rate), 1])).max() <= v_max[0] * dt + 1e-12
+    states = [m.data for m in client.messages("/exo/safety_state")]
+    assert states[-3:] == ["ESTOP", "RAMP_IN", "RUNNING"] or states[-2:] == ["RAMP_IN", "RUNNING"]
