@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -170,18 +170,20 @@ class TunerNode(ExoNode):
         return out
 
     def make_setter(self, timeout: float):
-        """A :data:`exo_ros.tuning_service.Setter` over ``/<node>/set_parameters``."""
+        """A :data:`exo_ros.tuning_service.Setter` over ``/<node>/set_parameters_atomically``.
+
+        Atomic: the PID node validates and applies the six gains as one set (with
+        ``set_parameters`` each gain is checked on its own, against the other gains still
+        in use, and a check of the whole loop can reject a mixed intermediate set).
+        """
 
         def setter(node: str, params: dict[str, float]) -> tuple[bool, str]:
-            req = SetParameters.Request()
+            req = SetParametersAtomically.Request()
             req.parameters = [Parameter(k, value=float(v)).to_parameter_msg()
                               for k, v in params.items()]
-            results = self.call(node, "set_parameters", SetParameters, req, timeout).results
-            bad = [f"{p.name}: {r.reason}" for p, r in zip(req.parameters, results, strict=False)
-                   if not r.successful]
-            if len(results) != len(req.parameters):
-                bad.append(f"{len(results)} results for {len(req.parameters)} parameters")
-            return (not bad), "; ".join(bad)
+            result = self.call(node, "set_parameters_atomically", SetParametersAtomically,
+                               req, timeout).result
+            return bool(result.successful), ("" if result.successful else result.reason)
 
         return setter
 
