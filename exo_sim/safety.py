@@ -97,6 +97,7 @@ DEFAULT_TRACKING_THRESHOLD = 0.5  # rad
 DEFAULT_TRACKING_WINDOW = 1.0  # s
 DEFAULT_TRACKING_RELEASE = 0.25  # s |e| must stay below the threshold to end an exceedance
 DEFAULT_RAMP_TIME = 1.0  # s
+DEFAULT_COMMAND_TIMEOUT_FLOOR = 0.04  # s: DDS stalls of a loaded machine; < 50 ms kill budget
 
 
 @dataclass(frozen=True)
@@ -350,17 +351,18 @@ class JointSafetyLimits:
 
 
 def default_command_timeout(rate_hz: float) -> float:
-    """Default command-watchdog timeout: 5 control periods, at least 10 ms.
+    """Default command-watchdog timeout: 5 control periods, at least 40 ms.
 
-    The 10 ms floor keeps DDS latency spikes on a loaded machine from tripping the watchdog
-    at 1 kHz, and stays well inside the 50 ms in which a dead controller must be caught.
+    The 40 ms floor keeps DDS latency spikes of a loaded machine (measured: real-time PID
+    answers 10-20 ms late on this 2-core machine under load) from cutting the input, and
+    still zeroes the input of a dead controller within the 50 ms budget.
     """
     check_range("rate_hz", rate_hz, 1e-3, 1e5)
-    return max(5.0 / rate_hz, 0.010)
+    return max(5.0 / rate_hz, DEFAULT_COMMAND_TIMEOUT_FLOOR)
 
 
 def default_state_timeout(rate_hz: float) -> float:
-    """Default state-staleness timeout of a PID node: 5 control periods, at least 10 ms."""
+    """Default state-staleness timeout of a PID node: as :func:`default_command_timeout`."""
     return default_command_timeout(rate_hz)
 
 
@@ -382,6 +384,11 @@ class SafetyConfig:
         s; a joint's stale command is a *fault* only once the joint has been commanded for
         this long (start-up: the first commands of a node come irregularly). Before that a
         stale command still gives zero input, without a fault.
+    command_estop_after : float
+        s; a stale command zeroes that joint's input at once and is reported (ERROR, once);
+        if no command comes for ``command_timeout + command_estop_after`` the whole graph
+        goes to ESTOP (latched). A brief stall of a loaded machine thus costs a brief
+        zero-input dropout of one joint, a dead controller stops the graph.
     """
 
     command_timeout: float = 0.010
@@ -389,8 +396,10 @@ class SafetyConfig:
     ramp_time: float = DEFAULT_RAMP_TIME
     estop_on_fault: bool = True
     command_arm_delay: float = 0.5
+    command_estop_after: float = 0.25
 
     def __post_init__(self) -> None:
+        check_range("safety.command_estop_after", self.command_estop_after, 0.0, 3600.0)
         check_range("safety.command_arm_delay", self.command_arm_delay, 0.0, 3600.0)
         check_range("safety.command_timeout", self.command_timeout, 1e-5, 60.0)
         check_range("safety.state_timeout", self.state_timeout, 1e-5, 60.0)
@@ -926,6 +935,11 @@ class _Counters:
     faults: int = 0
 
 
+def machine_running(machine: EstopStateMachine) -> bool:
+    """True unless ``machine`` is already in ESTOP."""
+    return machine.state is not SafetyState.ESTOP
+
+
 class PlantSupervisor:
     """Everything the plant node needs: limits, watchdogs, e-stop, fault latch.
 
@@ -1006,18 +1020,20 @@ class PlantSupervisor:
                     out[i] = 0.0
                     if now - dog.first < self.config.command_arm_delay:
                         continue  # not armed yet: zero input, no fault
-                    self._raise(
-                        [
-                            Fault(
-                                name,
-                                FaultReason.COMMAND_TIMEOUT,
-                                t=float(now),
-                                value=dog.age(now),
-                                limit=dog.timeout,
-                                detail="no command; input held at zero",
-                            )
-                        ]
+                    age = now - dog.last
+                    fault = Fault(
+                        name,
+                        FaultReason.COMMAND_TIMEOUT,
+                        t=float(now),
+                        value=age,
+                        limit=dog.timeout,
+                        detail="no command; input held at zero",
                     )
+                    if self.latch.raise_fault(fault):  # reported once, latched until reset
+                        self.counters.faults += 1
+                    if age > dog.timeout + self.config.command_estop_after:
+                        if self.config.estop_on_fault and machine_running(self.machine):
+                            self.machine.estop(f"fault: {fault.message()}")
         machine = self.machine
         if machine.state is not SafetyState.RUNNING:
             machine.update(t)

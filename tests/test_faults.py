@@ -143,9 +143,9 @@ def client():
 def test_pid_killed_in_real_time_plant_zero_input_within_50ms(graph, client):
     from sensor_msgs.msg import JointState
 
-    from exo_msgs_py import qos
+    from exo_msgs_py import qos, topics
 
-    rate, timeout = 250.0, 0.035  # default timeout 5 periods = 20 ms; a loaded CI needs more
+    rate, timeout = 250.0, 0.04  # the default command timeout: max(5 periods, 40 ms)
     seen: list[tuple[float, float, float]] = []  # (monotonic receipt time, u_j1, u_j2)
 
     def on_state(m: JointState) -> None:  # rax1_linear: effort = the input u applied
@@ -158,7 +158,7 @@ def test_pid_killed_in_real_time_plant_zero_input_within_50ms(graph, client):
         "rax1_linear",
         RAX,
         RAX_GAINS,
-        plant={"rate_hz": rate, "mode": "realtime", "safety.command_timeout": timeout},
+        plant={"rate_hz": rate, "mode": "realtime"},
         pid={"mode": "realtime"},
         trajectory={"mode": "exercise", "exercise": "abduction", "form": "sine"},
     )
@@ -185,16 +185,20 @@ def test_pid_killed_in_real_time_plant_zero_input_within_50ms(graph, client):
     t_kill = time.monotonic()
     os.kill(graph["pid_j2"].pid, signal.SIGKILL)
     client.wait_for(
-        lambda: any(s[0] > t_kill + 0.3 for s in list(seen)), 30, "0.3 s of states after the kill"
+        lambda: any(s[0] > t_kill + 0.6 for s in list(seen)), 30, "0.6 s of states after the kill"
     )
     after = [s for s in list(seen) if s[0] > t_kill]
     t_zero = next(t for t, _u1, u2 in after if u2 == 0.0)
     latency_ms = (t_zero - t_kill) * 1e3  # as seen by a subscriber: includes DDS delivery
     print(f"zero input seen {latency_ms:.1f} ms after SIGKILL of pid_j2")
     assert latency_ms <= 50.0, f"input reached zero {latency_ms:.1f} ms after the kill"
-    # and stays exactly zero on both joints (ESTOP latched: the plant holds zero input)
+    # j2 stays at exactly zero; once the command stays missing for command_estop_after
+    # (0.25 s) the graph goes to ESTOP (latched) and j1 is at zero input too
     later = [s for s in after if s[0] > t_zero]
-    assert later and all(u1 == 0.0 and u2 == 0.0 for _t, u1, u2 in later)
+    assert later and all(u2 == 0.0 for _t, _u1, u2 in later)
+    stopped = [s for s in after if s[0] > t_kill + 0.45]
+    assert stopped and all(u1 == 0.0 and u2 == 0.0 for _t, u1, u2 in stopped)
+    assert any(m.data == "ESTOP" for m in client.messages(topics.SAFETY_STATE))
     # /diagnostics names the joint and the reason, once
     client.wait_for(
         lambda: len(fault_statuses(client, "j2", "command_timeout")) > n_before,

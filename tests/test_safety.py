@@ -96,11 +96,11 @@ def test_hard_margin_is_a_tolerance_beyond_the_rom():
 
 def test_default_command_timeout_is_a_few_periods_with_floor():
     assert default_command_timeout(100.0) == pytest.approx(0.05)  # 5 periods
-    assert default_command_timeout(500.0) == pytest.approx(0.010)  # 5 periods
-    assert default_command_timeout(1000.0) == pytest.approx(0.010)  # floor: 10 periods
-    assert default_command_timeout(1000.0) < 0.05  # well inside the 50 ms requirement
-    cfg = SafetyConfig.for_rate(200.0)
-    assert cfg.command_timeout == pytest.approx(0.025)
+    assert default_command_timeout(500.0) == pytest.approx(0.04)  # floor
+    assert default_command_timeout(1000.0) == pytest.approx(0.04)  # floor
+    assert default_command_timeout(1000.0) < 0.05  # inside the 50 ms requirement
+    cfg = SafetyConfig.for_rate(50.0)
+    assert cfg.command_timeout == pytest.approx(0.1)
 
 
 # --- reference limiter ---------------------------------------------------------------------
@@ -341,14 +341,22 @@ def test_plant_supervisor_command_timeout_zeroes_input_and_latches():
         if first_zero is None and u[1] == 0.0:
             first_zero = t
     assert first_zero is not None and first_zero - t_dead <= 0.0111
-    assert sup.state is SafetyState.ESTOP  # ERROR fault -> whole graph safe
-    np.testing.assert_allclose(u, [0.0, 0.0])
+    np.testing.assert_allclose(u, [1.0, 0.0])  # only the dead joint, at once
+    assert sup.state is SafetyState.RUNNING
+    for k in range(60, 400):  # still no command: after command_estop_after the graph stops
+        t = k * 0.001
+        sup.on_command("j1", t)
+        u = sup.filter_input(t, q, dq, [1.0, 2.0])
+        if sup.state is SafetyState.ESTOP:
+            break
+    assert sup.state is SafetyState.ESTOP and t - t_dead == pytest.approx(0.26, abs=0.0015)
+    np.testing.assert_allclose(u, [0.0, 0.0])  # ERROR latched -> whole graph safe
     new = sup.latch.take_new()
     assert [f.key for f in new] == [("j2", "command_timeout")]
     assert sup.latch.take_new() == []  # reported once
-    kv = dict(sup.diagnostic_values(0.06))
+    kv = dict(sup.diagnostic_values(0.3))
     assert kv["safety_state"] == "ESTOP" and kv["faults_latched"] == "1"
-    assert float(kv["j2.command_age_s"]) == pytest.approx(0.041, abs=1e-9)
+    assert float(kv["j2.command_age_s"]) == pytest.approx(0.281, abs=1e-9)
 
 
 def test_plant_supervisor_estop_reset_ramp_in_without_jump():
@@ -540,4 +548,4 @@ def test_command_watchdog_arms_after_a_delay_but_always_zeroes_a_stale_input():
         sup.filter_input(t, q, dq, [1.0, 2.0])
     (f,) = sup.latch.take_new()
     assert f.key == ("j2", "command_timeout") and 0.6 < f.t <= 0.6111
-    assert sup.state is SafetyState.ESTOP
+    assert sup.state is SafetyState.RUNNING  # ESTOP only after command_estop_after more

@@ -39,7 +39,8 @@ safety.velocity_fault_factor : float
     Measured ``|dq| > factor * v_max`` is a ``velocity_limit`` fault (default 2).
 safety.command_timeout : float
     Real time: s after which a joint without a fresh command gets zero input
-    (0 = default: 5 control periods, at least 10 ms).
+    (0 = default: 5 control periods, at least 40 ms). A joint without a command for a
+    further 0.25 s puts the graph in ESTOP.
 safety.ramp_time : float
     s of input ramp-in after ``/exo/reset`` (default 1).
 safety.estop_on_fault : bool
@@ -294,7 +295,7 @@ class PlantSimNode(ExoNode):
             "measured |dq| > factor * v_max: fault",
         )
         timeout = self.param_float(
-            "safety.command_timeout", 0.0, 0.0, 60.0, "s, real time (0 = 5 periods, >= 10 ms)"
+            "safety.command_timeout", 0.0, 0.0, 60.0, "s, real time (0 = 5 periods, >= 40 ms)"
         )
         ramp = self.param_float("safety.ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
         estop_on_fault = bool(self.param("safety.estop_on_fault", True, "fault -> ESTOP"))
