@@ -1222,6 +1222,20 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``exo-launch`` command line (see :func:`_main`).
+
+    Output cut off by a closed pipe (``exo-launch lle_gait --dry-run | head``) ends the
+    command quietly, as for any Unix filter, instead of with a traceback.
+    """
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     """Run the ``exo-launch`` command line.
 
     Parameters
