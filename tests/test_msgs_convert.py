@@ -133,3 +133,46 @@ def test_diagnostics():
     assert arr.status[0].level == convert.LEVEL_WARN
     assert convert.diagnostic_values(arr.status[0]) == {"step": "3"}
     assert convert.time_to_ns(arr.header.stamp) == 10
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        [0.5, -1.0, 2.0, 3.25],
+        (0.5, -1.0, 2.0, 3.25),
+        np.array([0.5, -1.0, 2.0, 3.25]),
+        np.array([[0.5, -1.0], [2.0, 3.25]]),
+        np.array([0.5, -1.0, 2.0, 3.25])[::1],
+        np.array([0.5, -1.0, 2.0, 3.25], dtype=np.float32),
+        [1, 2, 3, 4],
+        [np.float64(0.5), -1.0, 2.0, 3.25],
+    ],
+)
+def test_fill_accepts_every_array_like(values):
+    names = ("a", "b", "c", "d")
+    expect = np.asarray(values, dtype=float).ravel()
+    msg = convert.joint_state(names, 5, values, values, values)
+    for field in (msg.position, msg.velocity, msg.effort):
+        assert np.array_equal(np.asarray(field), expect)
+    t, q, dq, tau = convert.joint_state_to_arrays(msg, names)
+    assert t == 5 and np.array_equal(q, expect) and np.array_equal(tau, expect)
+    ref = convert.reference(list(names), 5, values, values)
+    _, pos, vel = convert.reference_to_arrays(ref, names)
+    assert np.array_equal(pos, expect) and np.array_equal(vel, expect)
+    # a reused message keeps the names and refills the values
+    msg2 = convert.joint_state(names, 6, expect * 2, None, None, msg)
+    assert msg2 is msg and list(msg.name) == list(names) and len(msg.velocity) == 0
+    assert np.array_equal(np.asarray(msg.position), expect * 2)
+
+
+def test_read_returns_copies_and_rejects_non_finite():
+    msg = convert.joint_state(("a", "b"), 1, [1.0, 2.0], [3.0, 4.0])
+    _, q, _, _ = convert.joint_state_to_arrays(msg)
+    q[0] = 9.0
+    assert msg.position[0] == 1.0
+    msg.position[1] = math.nan
+    with pytest.raises(ConfigError, match="joint_states.position"):
+        convert.joint_state_to_arrays(msg)
+    ref = convert.reference(("a", "b"), 1, [1.0, math.inf])
+    with pytest.raises(ConfigError, match="reference.positions"):
+        convert.reference_to_arrays(ref)
