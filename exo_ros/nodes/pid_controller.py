@@ -247,7 +247,7 @@ class PIDControllerNode(ExoNode):
         if not np.array_equal(gains, self.gains):
             self.ctrl.set_gains(gains)
             self.gains = gains
-            self.growth_rate = self.loop_growth(gains)
+            self.growth_rate = None  # recomputed (lazily) for the new gains
         if cfg != self.config:
             self.ctrl.config = cfg
             self.ctrl._cfg[:] = cfg.as_array()
@@ -400,12 +400,7 @@ class PIDControllerNode(ExoNode):
         self.stale_states = 0
         self.estop_requests = 0
         self.last_y: float | None = None
-        self.growth_rate = self.loop_growth(self.gains)
-        if self.growth_rate > self.max_growth:
-            self.get_logger().warning(
-                f"gains.{self.joint} = {self.gains.tolist()}: the linearised loop grows at "
-                f"{self.growth_rate:.3g} 1/s (> safety.max_growth_rate = {self.max_growth:g})"
-            )
+        self.growth_rate: float | None = None  # computed at the first diagnostics tick
 
     def loop_growth(self, gains: np.ndarray) -> float:
         """Growth rate (1/s) of the loop linearised at the last measured position."""
@@ -417,6 +412,18 @@ class PIDControllerNode(ExoNode):
         except Exception as exc:  # noqa: BLE001 - a model without linearisation: no check
             self.get_logger().warning(f"stability check unavailable: {exc}", once=True)
             return -math.inf
+
+    def current_growth_rate(self) -> float:
+        """Growth rate of the gains in use (cached; warns once if above the limit)."""
+        if self.growth_rate is None:
+            self.growth_rate = self.loop_growth(self.gains)
+            if self.growth_rate > self.max_growth:
+                self.get_logger().warning(
+                    f"gains.{self.joint} = {self.gains.tolist()}: the linearised loop grows "
+                    f"at {self.growth_rate:.3g} 1/s (> safety.max_growth_rate = "
+                    f"{self.max_growth:g})"
+                )
+        return self.growth_rate
 
     def check_stability(self, gains: np.ndarray) -> None:
         """Raise ``ConfigError`` if ``gains`` make the linearised loop clearly unstable."""
@@ -495,7 +502,7 @@ class PIDControllerNode(ExoNode):
             reference_rate_limited=self.guard.limiter.n_rate_limited,
             stale_states=self.stale_states,
             estop_requests=self.estop_requests,
-            loop_growth_rate=f"{self.growth_rate:.4g}",
+            loop_growth_rate=f"{self.current_growth_rate():.4g}",
             faults_latched=len(self.guard.latch),
         )
         msg = "running" if self.steps else "waiting for state and reference"
