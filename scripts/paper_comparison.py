@@ -308,6 +308,29 @@ def run_table8(t5: dict, t7: dict) -> dict:
 # --------------------------------------------------------------------------- figures
 
 
+def _plot_step_column(axes, prob, cands: dict, published_prefix: str, title: str,
+                      u_label: str) -> None:
+    """Plot the step responses (top) and inputs (bottom) of ``cands`` on one figure column.
+
+    Candidates whose label starts with ``published_prefix`` (the papers' gains) are dotted.
+    """
+    ji = prob.joint_index
+    for i, (lab, x) in enumerate(cands.items()):
+        res = prob.simulate(np.asarray(x, dtype=float))
+        if i == 0:
+            axes[0].plot(res.t, res.r[:, ji], "k--", lw=1, label="reference")
+        ls = ":" if lab.startswith(published_prefix) else "-"
+        axes[0].plot(res.t, res.q[0, :, ji], ls, color=f"C{i}", label=lab)
+        axes[1].plot(res.t, res.u[0, :, ji], ls, color=f"C{i}", lw=0.8)
+    axes[0].set_title(title)
+    axes[0].set_ylabel("position (rad)")
+    axes[1].set_ylabel(u_label)
+    axes[1].set_xlabel("time (s)")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+
+
 def make_figures(data: dict, figdir: Path) -> list[str]:
     """PNG figures from the computed data (responses are re-simulated from the gains)."""
     import matplotlib
@@ -328,21 +351,9 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
                      for a in RAX1_ALGOS}
             cands["paper ABC/IAE gains"] = rax[j]["paper_gains_on_ours"]["abc/iae"]["x"]
             cands["paper ZN gains"] = rax[j]["paper_gains_on_ours"]["zn/-"]["x"]
-            ji = prob.joint_index
-            for i, (lab, x) in enumerate(cands.items()):
-                res = prob.simulate(np.asarray(x, dtype=float))
-                if i == 0:
-                    axes[0, col].plot(res.t, res.r[:, ji], "k--", lw=1, label="reference")
-                ls = ":" if lab.startswith("paper") else "-"
-                axes[0, col].plot(res.t, res.q[0, :, ji], ls, color=f"C{i}", label=lab)
-                axes[1, col].plot(res.t, res.u[0, :, ji], ls, color=f"C{i}", lw=0.8)
-            axes[0, col].set_title(f"RAX-1 {j}, 1 rad step, eq. 9 linear model")
-            axes[0, col].set_ylabel("position (rad)")
-            axes[1, col].set_ylabel("controller output u (|u| ≤ 10)")
-            axes[1, col].set_xlabel("time (s)")
-            for a in axes[:, col]:
-                a.grid(True, alpha=0.3)
-            axes[0, col].legend(fontsize=8)
+            _plot_step_column(axes[:, col], prob, cands, "paper",
+                              f"RAX-1 {j}, 1 rad step, eq. 9 linear model",
+                              "controller output u (|u| ≤ 10)")
         fig.tight_layout()
         path = figdir / "pc_rax1_steps.png"
         fig.savefig(path, dpi=100)
@@ -354,23 +365,11 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
         fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
         for col, joint in enumerate(LLE_JOINTS):
             prob = make_problem("lle", f"left_{joint}", "rmse")
-            ji = prob.joint_index
             cands = {LABELS[a]: v["x"] for a, v in t5[joint].items()}
             cands["Table 8 (published, mH)"] = list(P.LLE_TABLE8[joint])
-            for i, (lab, x) in enumerate(cands.items()):
-                res = prob.simulate(np.asarray(x, dtype=float))
-                if i == 0:
-                    axes[0, col].plot(res.t, res.r[:, ji], "k--", lw=1, label="reference")
-                ls = ":" if lab.startswith("Table") else "-"
-                axes[0, col].plot(res.t, res.q[0, :, ji], ls, color=f"C{i}", label=lab)
-                axes[1, col].plot(res.t, res.u[0, :, ji], ls, color=f"C{i}", lw=0.8)
-            axes[0, col].set_title(f"LLE left {joint}, 0.5 rad step, L = 1.372 mH")
-            axes[0, col].set_ylabel("position (rad)")
-            axes[1, col].set_ylabel("motor voltage U (V)")
-            axes[1, col].set_xlabel("time (s)")
-            for a in axes[:, col]:
-                a.grid(True, alpha=0.3)
-            axes[0, col].legend(fontsize=8)
+            _plot_step_column(axes[:, col], prob, cands, "Table",
+                              f"LLE left {joint}, 0.5 rad step, L = 1.372 mH",
+                              "motor voltage U (V)")
         fig.tight_layout()
         path = figdir / "pc_lle_table5_steps.png"
         fig.savefig(path, dpi=100)
