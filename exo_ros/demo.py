@@ -70,6 +70,8 @@ EXIT_INTERRUPTED = 130
 RECORDER_TAPS = ("recorder_taps", topics.RECORDER_NODE)
 #: Seconds between seeing the recorder's readers and releasing the PID nodes.
 MATCH_SETTLE_S = 2.0
+#: Wall time the recorder gets after the plant's last step before the session graph stops.
+RECORDER_DRAIN_S = 1.0
 
 #: Metrics of the before/after table: (exo-bag key, label).
 TABLE_METRICS: tuple[tuple[str, str], ...] = (
@@ -210,7 +212,10 @@ def session_commands(plan: Plan, bag_dir: Path, gate: Path,
     out.append((rec, node_command(rec)))
     for spec in cfg.nodes:
         if spec.executable == "plant_sim":
+            # not "required": the session worker stops the graph once the plant has finished
+            # AND the recorder has had RECORDER_DRAIN_S to take the last steps
             s = _with(spec, duration=float(plan.session_s), wait_log_period=30.0)
+            s = dataclasses.replace(s, required=False)
             out.append((s, node_command(s)))
         elif spec.executable == "trajectory":
             out.append((spec, node_command(spec)))
@@ -442,7 +447,17 @@ def session_worker(name: str, gate: Path, session_s: float) -> Callable[[Ctx], N
         say(f"      recorder listening: PID nodes released, session {name} running")
         t_start = time.monotonic()
         last = -1.0
-        while not ctx.stop.wait(2.0):
+        next_report = t_start + 2.0
+        while not ctx.stop.wait(0.1):
+            if topics.PLANT_NODE in ctx.runner.exit_codes:
+                # the session is over: let the recorder take what is still in flight
+                # before the graph (the recorder) is stopped, so no step is lost
+                ctx.stop.wait(RECORDER_DRAIN_S)
+                ctx.runner.request_shutdown(f"session {name} complete")
+                break
+            if time.monotonic() < next_report:
+                continue
+            next_report += 2.0
             d = ctx.node.diagnostics(topics.PLANT_NODE)
             if "sim_time" in d:
                 t_sim = float(d["sim_time"])
