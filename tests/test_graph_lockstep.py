@@ -208,13 +208,18 @@ def test_missing_node_makes_the_plant_wait_then_start(tmp_path):
         )
         client = GraphClient("test_client_late")
         try:
-            client.wait_for(
-                lambda: "pid_right_knee (not running" in plant.output(), 120.0, "a waiting log"
-            )
+            # The three running PID nodes answer once they have started (seconds on a cold
+            # numba cache); from then on every waiting log names the missing node alone.
+            def only_knee_named() -> bool:
+                last = plant.output().split("waiting")[-1]
+                return "pid_right_knee (not running" in last and not any(
+                    f"pid_{j}" in last for j in ("left_hip", "left_knee", "right_hip")
+                )
+
+            client.wait_for(only_knee_named, 120.0, "a waiting log naming only pid_right_knee")
         finally:
             client.close()
         assert plant.poll() is None, "the plant must wait, not exit"
-        assert "pid_left_hip" not in plant.output().split("waiting")[-1]
         g.start(
             "pid_controller",
             {**base, "joint": "right_knee"},
