@@ -587,26 +587,16 @@ class LimitMonitor:
             qi = float(q[i])
             if not math.isfinite(qi):
                 faults.append(Fault(name, FaultReason.NON_FINITE, t=t, value=qi, detail="position"))
-            elif qi < self.q_min[i]:
+            elif qi < self.q_min[i] or qi > self.q_max[i]:
+                below = qi < self.q_min[i]
                 faults.append(
                     Fault(
                         name,
                         FaultReason.HARD_LIMIT,
                         t=t,
                         value=qi,
-                        limit=float(self.q_min[i]),
-                        detail="below the hard limit",
-                    )
-                )
-            elif qi > self.q_max[i]:
-                faults.append(
-                    Fault(
-                        name,
-                        FaultReason.HARD_LIMIT,
-                        t=t,
-                        value=qi,
-                        limit=float(self.q_max[i]),
-                        detail="above the hard limit",
+                        limit=float(self.q_min[i] if below else self.q_max[i]),
+                        detail=f"{'below' if below else 'above'} the hard limit",
                     )
                 )
         if dq is not None:
