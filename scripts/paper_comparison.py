@@ -308,6 +308,16 @@ def run_table8(t5: dict, t7: dict) -> dict:
 # --------------------------------------------------------------------------- figures
 
 
+def _save(fig, path: Path) -> str:
+    """Lay out, write (100 dpi) and close ``fig``; return the file name."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path.name
+
+
 def _plot_step_column(axes, prob, cands: dict, published_prefix: str, title: str,
                       u_label: str) -> None:
     """Plot the step responses (top) and inputs (bottom) of ``cands`` on one figure column.
@@ -354,11 +364,7 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
             _plot_step_column(axes[:, col], prob, cands, "paper",
                               f"RAX-1 {j}, 1 rad step, eq. 9 linear model",
                               "controller output u (|u| ≤ 10)")
-        fig.tight_layout()
-        path = figdir / "pc_rax1_steps.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        made.append(path.name)
+        made.append(_save(fig, figdir / "pc_rax1_steps.png"))
     t5 = data.get("lle_table5", {})
     t8 = data.get("lle_table8", {})
     if t5:
@@ -370,11 +376,7 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
             _plot_step_column(axes[:, col], prob, cands, "Table",
                               f"LLE left {joint}, 0.5 rad step, L = 1.372 mH",
                               "motor voltage U (V)")
-        fig.tight_layout()
-        path = figdir / "pc_lle_table5_steps.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        made.append(path.name)
+        made.append(_save(fig, figdir / "pc_lle_table5_steps.png"))
     t7 = data.get("lle_table7", {})
     for joint, v in t7.items():
         curves = {LABELS[a]: np.array([[np.nan if c is None else c for c in r["history"]]
@@ -396,11 +398,7 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
             ax.set_ylabel("gait AE of the best gains (rad)")
             ax.set_title(f"LLE left {joint}: AE over the runs (Table 7)")
             ax.grid(True, alpha=0.3)
-        fig.tight_layout()
-        path = figdir / "pc_lle_table7_ae.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        made.append(path.name)
+        made.append(_save(fig, figdir / "pc_lle_table7_ae.png"))
     if t8:
         fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
         for row, ind in enumerate(("mH", "H")):
@@ -437,11 +435,7 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
                 ax.legend(fontsize=7)
         for ax in axes[1]:
             ax.set_xlabel("time (s)")
-        fig.tight_layout()
-        path = figdir / "pc_lle_gait.png"
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        made.append(path.name)
+        made.append(_save(fig, figdir / "pc_lle_gait.png"))
     return made
 
 
