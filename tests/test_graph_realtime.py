@@ -69,11 +69,11 @@ def test_realtime_lle_graph_holds_the_rate_and_reports_jitter(tmp_path):
 
     # the PID nodes answer the states as they arrive: a command usually answers one of the
     # last few states (0 = the previous one; a loaded machine adds a few steps of lag)
+    # (the plant starts its clock only once every PID node has answered state 0, so even
+    # a cold numba cache costs no step: every joint has a command from the first step)
     lag = tr["command_lag"]
-    first = int(np.argmax(lag >= 0))  # -1 until every joint has sent a command
-    assert lag[first] >= 0 and first < 0.2 * len(lag), f"first command at step {first}"
-    lag = lag[first:]
-    assert lag.min() >= 0
+    assert lag.min() >= 0, f"a joint had sent no command at step {int(np.argmin(lag))}"
+    assert lag[0] == 0, f"first step answered {lag[0]} steps late"
     answered = float(np.mean(lag == 0))
     assert np.median(lag) <= 10, f"median command lag {np.median(lag)} steps"
     assert np.percentile(lag, 90) <= 50

@@ -298,6 +298,13 @@ def run_node(
             code = node.exit_code
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
+        except Exception as exc:  # noqa: BLE001 - see _stopped_by_signal
+            if not _stopped_by_signal():
+                raise
+            # rclpy 9.1's EventsExecutor can raise from a callback dispatched while the
+            # signal handler is shutting the context down; that is still a clean stop
+            node.get_logger().info(f"stopped during shutdown ({type(exc).__name__}: {exc})")
+            code = EXIT_OK
         finally:
             try:
                 executor.shutdown(timeout_sec=1.0)
@@ -312,6 +319,20 @@ def run_node(
         if rclpy.ok():
             rclpy.try_shutdown()
     return code
+
+
+def _stopped_by_signal(wait_s: float = 0.5) -> bool:
+    """True when the rclpy context is (or within ``wait_s`` becomes) shut down.
+
+    SIGINT/SIGTERM make rclpy's signal handler shut the context down; an exception the
+    executor raises in that window belongs to the stop, not to the node.
+    """
+    deadline = time.monotonic() + wait_s
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 def make_plant(robot: str):

@@ -342,7 +342,7 @@ class PlantSimNode(ExoNode):
         """Stamp of the current step ``k``."""
         return self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns)
 
-    def publish_state(self) -> None:
+    def publish_state(self, trace: bool = True) -> None:
         """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep)."""
         t_ns = self.stamp_ns()
         q = self.plant.positions(self.x)
@@ -353,7 +353,7 @@ class PlantSimNode(ExoNode):
             self.pub_clock.publish(convert.clock(t_ns, self.clock_msg))
         convert.joint_state(self.joints, t_ns, y, dq, tau, self.state_msg)
         self.pub_state.publish(self.state_msg)
-        if self.trace_file:
+        if trace and self.trace_file:
             self.trace_t.append(t_ns)
             self.trace_q.append(np.array(q, dtype=float))
             self.trace_dq.append(np.array(dq, dtype=float))
@@ -461,14 +461,15 @@ class PlantSimNode(ExoNode):
                 )
             time.sleep(0.05)
         time.sleep(0.5)  # let the last matched endpoints settle
+        self._t0_ns = time.time_ns()
+        ctl_idx = np.array([self.index[j] for j in self.controlled], dtype=int)
+        self.warm_up(ctl_idx)
         dt_ns = self.dt_ns
         margin_ns = int(self.spin_margin * 1e9)
-        self._t0_ns = time.time_ns()
         start = time.monotonic_ns()
         wall = np.zeros(self.n_steps or 600 * int(self.rate_hz), dtype=np.int64)
         self._wall = wall
         n_cap = len(wall)
-        ctl_idx = np.array([self.index[j] for j in self.controlled], dtype=int)
         log.info("real time: started")
         i = 0  # step index; self.k == i after the step
         while not self._rt_stop.is_set():
@@ -500,6 +501,34 @@ class PlantSimNode(ExoNode):
             log.info(self.realtime_summary())
             self.write_trace()
             self.finish(EXIT_OK)
+
+    def warm_up(self, ctl_idx: np.ndarray) -> None:
+        """Offer state 0 until every PID node has answered it once, before the clock starts.
+
+        A PID node's first answer may take long (numba compiling its kernel on a cold
+        cache, its first reference); on the wall clock that would show as hundreds of
+        stale steps. A PID node answers a repeated state with the same command and no
+        step, so state 0 can be offered as often as needed. It is not traced here: the
+        stepping loop publishes and traces it again as step 0.
+        """
+        log = self.get_logger()
+        stamp0 = self.stamp_ns()
+        while not self._rt_stop.is_set():
+            answered = self.u_stamp[ctl_idx] == stamp0
+            if answered.all():
+                return
+            self.publish_state(trace=False)
+            now = time.monotonic()
+            if now - self._last_wait_log >= self.wait_log_period:
+                self._last_wait_log = now
+                log.warning(
+                    "real time: waiting for the first command of "
+                    + ", ".join(
+                        topics.pid_node_name(self.controlled[m])
+                        for m in np.flatnonzero(~answered)
+                    )
+                )
+            time.sleep(0.05)
 
     def realtime_stats(self) -> dict[str, float]:
         """Achieved rate and period error statistics of the real-time run so far."""
