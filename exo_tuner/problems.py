@@ -226,7 +226,8 @@ class TuningProblem:
         ``cost`` (the objective), ``ise``, ``iae``, ``itse``, ``itae``, ``rmse``, ``me``,
         ``ae``, ``overshoot`` (%), ``rise_time``, ``settling_time`` (s), ``u_peak``,
         ``unstable``; for steps ``disturbance_overshoot`` (%: peak deviation after a step
-        load of 10 % of the input limit at the plant input, applied once the step has had
+        load of 10 % of the input limit at the plant input, in the direction of the step
+        (so that a step and its mirror give the same figure), applied once the step has had
         ``t_final`` to settle, over the step size); ``ms`` when ``ms`` is True (needs
         :mod:`exo_sim.robustness`).
         """
@@ -242,10 +243,11 @@ class TuningProblem:
             n = self.r.shape[0]
             r2 = np.vstack([self.r, np.repeat(self.r[-1:], n, axis=0)])
             d = np.zeros_like(r2)
-            d[n:, j] = 0.1 * self.plant.limits[j].u_max
+            step = self.r[-1, j] - self.plant.positions(self.x0)[j]
+            d[n:, j] = np.sign(step) * 0.1 * self.plant.limits[j].u_max
             c2 = simulate_costs(self.plant, self.gains_batch(x), r2, self.dt, self.x0,
                                 disturbance=d)
-            size = abs(self.r[-1, j] - self.plant.positions(self.x0)[j])
+            size = abs(step)
             out["disturbance_overshoot"] = float(100.0 * c2.disturbance_peak[0, j] / size)
         if ms:
             out["ms"] = float(self.sensitivity_peaks(np.atleast_2d(x))[0])
@@ -282,7 +284,8 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         (or ``hip``/``knee`` for the left leg) for the LLE.
     objective : {'ise', 'iae', 'itse', 'itae', 'rmse'}
     reference : {'step', 'exercise', 'gait'}
-        ``step``: a step of ``step`` rad from rest (LLE 0.5 rad, RAX-1 1 rad) over ``t_final``
+        ``step``: a step of ``step`` rad from rest (LLE hip +0.5 rad, knee −0.5 rad into
+        flexion; RAX-1 1 rad) over ``t_final``
         (LLE 3 s, RAX-1 2 s). ``exercise`` (RAX-1): one repetition of ``000_…`` §5.3's
         0°…90° 0.25 Hz session (``exercise`` default rotation on j1, abduction on j2).
         ``gait`` (LLE): eqs. 41–44 on both joints of the leg, one 2 s stride by default.
@@ -365,7 +368,10 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
     n = int(round(t_final / dt))
     t = np.arange(n) * dt
     if reference == "step":
-        size = DEFAULTS[robot]["step"] if step is None else step
+        if step is None:  # the LLE knee steps into flexion, inside its ROM (docs/models.md)
+            knee = robot == "lle" and joint.endswith("knee")
+            step = -DEFAULTS[robot]["step"] if knee else DEFAULTS[robot]["step"]
+        size = step
         size = float(check_range("step", size, -10.0, 10.0))
         if size == 0:
             raise ConfigError("step", "= 0.0 must be non-zero")

@@ -139,3 +139,26 @@ def test_bad_problem_input(args, kwargs, field):
     with pytest.raises(ConfigError) as ei:
         make_problem(*args, **kwargs)
     assert ei.value.field == field
+
+
+def test_lle_knee_steps_into_flexion_with_the_metrics_of_the_opposite_step():
+    """The default knee step is −0.5 rad (inside the knee ROM, −2.0…0.1 rad, docs/models.md).
+
+    The leg is odd-symmetric in (q, i, U) about rest, so the step of the opposite sign
+    gives the mirror response: the same costs and the same step metrics.
+    """
+    down = make_problem("lle", "left_knee", "iae", t_final=1.5)
+    up = make_problem("lle", "left_knee", "iae", t_final=1.5, step=0.5)
+    assert down.settings["step"] == -0.5 and up.settings["step"] == 0.5
+    knee = down.plant.limits[down.joint_index]
+    assert knee.q_min <= down.r[-1, down.joint_index] <= knee.q_max
+    assert not knee.q_min <= up.r[-1, up.joint_index] <= knee.q_max
+    X = np.array([LLE_TABLE8["knee"], [20.0, 5.0, 1.0, 80.0]])
+    np.testing.assert_allclose(down.objective(X), up.objective(X), rtol=1e-9)
+    y_down = down.simulate(X[0]).q[0][:, down.joint_index]
+    y_up = up.simulate(X[0]).q[0][:, up.joint_index]
+    np.testing.assert_allclose(y_down, -y_up, atol=1e-12)
+    m_down, m_up = down.metrics(X[0], ms=False), up.metrics(X[0], ms=False)
+    for key in ("overshoot", "rise_time", "settling_time", "iae", "disturbance_overshoot"):
+        assert m_down[key] == pytest.approx(m_up[key], rel=1e-6, abs=1e-12), key
+    assert make_problem("lle", "left_hip", t_final=1.5).settings["step"] == 0.5
