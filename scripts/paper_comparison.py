@@ -63,8 +63,8 @@ _T0 = time.perf_counter()
 
 
 def log(msg: str) -> None:
-    """Progress line with the elapsed wall time."""
-    print(f"[{time.perf_counter() - _T0:7.1f} s] {msg}", flush=True)
+    """Progress line with the elapsed wall time, on stderr (stdout stays clean)."""
+    print(f"[{time.perf_counter() - _T0:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
 
 # --------------------------------------------------------------------------- formatting
@@ -969,6 +969,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                        lle_table5=P.LLE_TABLE5, lle_table7=P.LLE_TABLE7,
                        lle_conv80=P.LLE_CONV80, lle_table8=P.LLE_TABLE8,
                        lle_table9=P.LLE_TABLE9, notes=list(P.NOTES)))
+        data["source"] = _source_state()
+        data["lle_step"] = {j: make_problem("lle", f"left_{j}", "rmse").settings.get("step")
+                            for j in LLE_JOINTS}
+        if data["source"].get("dirty"):
+            log("note: uncommitted changes in " + ", ".join(data["source"]["dirty"])
+                + " (recorded in the JSON)")
         log("warming up the kernels (numba compile or cache load)")
         make_problem("lle", "left_hip", "rmse").objective(np.array([P.LLE_TABLE8["hip"]]))
         steps: list[tuple[str, Callable[[], dict]]] = [
@@ -996,6 +1002,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     mpath.write_text(render(data, figs))
     log(f"wrote {mpath} and {len(figs)} figures in {out / 'figures'}")
     return 0
+
+
+def _source_state() -> dict:
+    """Commit of the code that produced the numbers, and the uncommitted files under the
+    packages and scripts the numbers depend on (empty when the tree is clean)."""
+    import subprocess
+
+    def git(*a: str) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True,
+                                  timeout=10).stdout
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    status = git("status", "--porcelain", "--", "exo_sim", "exo_tuner", "scripts")
+    return dict(commit=git("rev-parse", "HEAD").strip() or None,
+                dirty=sorted({ln[3:] for ln in status.splitlines() if ln[3:]}))
 
 
 def _count_nfev(data: dict) -> dict[str, int]:
