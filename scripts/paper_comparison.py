@@ -21,6 +21,7 @@ Everything is computed with the project's APIs (``exo_tuner.tune``, ``make_probl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import shlex
@@ -40,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _paper_tables as P  # noqa: E402
 
 import exo_tuner  # noqa: E402
+from exo_sim.plants.rax1 import RAX1Linear  # noqa: E402
 from exo_tuner.compare import TABLE8_COLUMNS, compare, normalised_averages  # noqa: E402
 from exo_tuner.problems import RAX1_N, lle_gains, make_problem  # noqa: E402
 from exo_tuner.stats import anova_p  # noqa: E402
@@ -53,6 +55,8 @@ LLE_JOINTS = ("hip", "knee")
 #: RAX-1 metrics window (s): longer than the 2 s tuning window so that slow responses (the
 #: paper's ZN settles in 4.5 s) can settle; the cost column is the 2 s tuning cost.
 RAX1_EVAL_T = 5.0
+#: "No saturation" reading of the RAX-1 input (the largest limit RAX1Linear takes).
+RAX1_U_UNSAT = 1e6
 #: LLE gait window (s): one stride at f = π rad/s (eqs. 41–44).
 GAIT_T = 2.0
 LABELS = {"pso": "PSO", "abc": "ABC", "zn": "ZN", "ga": "GA", "abbo": "ABBO[printed]",
@@ -94,7 +98,8 @@ def diff(ours: Any, paper: Any) -> str:
         return ""
     if p == 0:
         return f"{o - p:+.3g}"
-    return f"{100.0 * (o - p) / abs(p):+.0f} %"
+    rel = 100.0 * (o - p) / abs(p)
+    return "0 %" if abs(rel) < 0.5 else f"{rel:+.0f} %"
 
 
 def cell(ours: Any, paper: Any, digits: int = 4) -> str:
@@ -186,12 +191,29 @@ def run_rax1(cfg: argparse.Namespace) -> dict:
                                       if not k.startswith("zn")}, TABLE8_COLUMNS)
         for k, v in paper_on_ours.items():
             v["normalised_average"] = norm_p.get(k, float("nan"))
+        # the paper gives no saturation limits (MODELS.md §2 reads |u| <= 10): its gains on
+        # eq. 9 without saturation (|u| <= 1e6), the other end of that reading
+        unsat = {o: dataclasses.replace(make_problem("rax1", j, o, t_final=RAX1_EVAL_T),
+                                        plant=RAX1Linear(u_max=RAX1_U_UNSAT))
+                 for o in OBJECTIVES}
+        unsat_tune = {o: dataclasses.replace(tune_p[o], plant=RAX1Linear(u_max=RAX1_U_UNSAT))
+                      for o in OBJECTIVES}
+        paper_unsat: dict[str, dict] = {}
+        for (ctrl, obj), g in P.RAX1_GAINS[j].items():
+            o = "iae" if obj == "-" else obj
+            m = _metrics(unsat[o].metrics(np.asarray(g, dtype=float)))
+            m.pop("disturbance_overshoot", None)   # the load is 10 % of the input limit
+            m["cost"] = (float("nan") if ctrl == "zn"
+                         else float(unsat_tune[o].objective(np.atleast_2d(g))[0]))
+            paper_unsat[f"{ctrl}/{obj}"] = dict(x=list(g), metrics=m)
+        log(f"RAX-1 {j}: the paper's gains evaluated without saturation")
         # eq. 23 applied to the paper's own Table 8 numbers (consistency check of the reading)
         prow = {f"{c}/{o}": dict(zip(TABLE8_COLUMNS, vals[:6], strict=True))
                 for (c, o), vals in P.RAX1_TABLE8[j].items() if c != "zn"}
         norm_check = normalised_averages(prow, TABLE8_COLUMNS)
         zn_d["t_final"] = cfg.zn_t_final
         out[j] = dict(zn=zn_d, ours=ours, paper_gains_on_ours=paper_on_ours,
+                      paper_gains_unsaturated=paper_unsat, u_unsat=RAX1_U_UNSAT,
                       paper_norm_recomputed=norm_check, wall_time=time.perf_counter() - t0)
     return out
 
@@ -265,6 +287,9 @@ def run_table7(cfg: argparse.Namespace) -> dict:
                 ae=s.metrics.get("ae"), rmse=s.metrics.get("rmse"), me=s.metrics.get("me"),
                 runs=[dict(seed=r.seed, x=r.x.tolist(), cost=r.cost, nfev=r.nfev,
                            wall_time=r.wall_time, conv80=r.convergence_iteration,
+                           improved=bool(np.isfinite(r.history).any()
+                                         and r.history[np.isfinite(r.history)][0]
+                                         > r.history[-1]),
                            ae=r.metrics.get("ae"), rmse=r.metrics.get("rmse"),
                            history=r.history) for r in s.runs])
         ae = {a: [r["ae"] for r in v["runs"]] for a, v in algos.items()}
@@ -561,6 +586,25 @@ def render(data: dict, figures: Sequence[str]) -> str:
                         else f"{LABELS[ctrl]}-PID / {obj.upper()}")
                 rows.append([name] + [cell(a, b) for a, b in zip(ov, pv, strict=True)])
             w(table(head, rows) + "\n")
+            un = rax[j].get("paper_gains_unsaturated")
+            if un:
+                w(f"The paper's gains on eq. 9 with our saturation |u| ≤ 10 and without it "
+                  f"(|u| ≤ {fmt(rax[j].get('u_unsat'), 2)}), {j}: the paper gives no limits "
+                  "(MODELS.md §2), so these two bracket the reading. In parentheses: the "
+                  "difference from the paper.\n")
+                rows = []
+                for (ctrl, obj), pv in P.RAX1_TABLE8[j].items():
+                    k = f"{ctrl}/{obj}"
+                    ms = rax[j]["paper_gains_on_ours"][k]["metrics"]
+                    mu = un[k]["metrics"]
+                    name = ("ZN-PID" if ctrl == "zn" else f"{LABELS[ctrl]}-PID / {obj.upper()}")
+                    row = [name]
+                    for c, i in (("overshoot", 1), ("rise_time", 2), ("settling_time", 3)):
+                        row += [cell(ms.get(c), pv[i]), cell(mu.get(c), pv[i]), fmt(pv[i])]
+                    rows.append(row)
+                w(table(["controller", "O.S (%) sat. 10", "no sat.", "paper",
+                         "R.T (s) sat. 10", "no sat.", "paper",
+                         "S.T (s) sat. 10", "no sat.", "paper"], rows) + "\n")
             nc = rax[j]["paper_norm_recomputed"]
             w(f"Check of our eq. 23 reading on the paper's own Table 8 numbers ({j}): "
               + ", ".join(f"{k.upper()} {fmt(v, 3)} (printed {fmt(P.RAX1_TABLE8[j][tuple(k.split('/'))][6], 3)})"  # noqa: E501
