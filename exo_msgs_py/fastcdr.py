@@ -15,6 +15,14 @@ and that ``deserialize_message`` of our bytes gives back the message).
 
 Encoders are *templates*: everything but the stamp and the doubles is built once; a call
 only packs the numbers into a copy of the template.
+
+Receiving: ``Encoder.match(b)`` is the fast path for the graph's own messages. It returns
+the numbers only when ``b`` has exactly the encoder's layout (same names, same array
+lengths, zero padding) and every value is finite, i.e. when the message certainly passes
+``exo_msgs_py.validation``; otherwise None. Anything else (another publisher's padding,
+other names, NaN, a malformed buffer) goes through ``parse_*``, which builds a light view
+with the fields of the ROS message (``header.stamp.sec``, ``name``, ``position``, ...), so
+that the very same ``validation.check_*`` and ``convert.*_to_*`` functions judge it.
 """
 
 from __future__ import annotations
@@ -36,12 +44,17 @@ __all__ = [
     "decode_command",
     "decode_reference",
     "decode_clock",
+    "parse_joint_state",
+    "parse_trajectory",
+    "JointStateView",
+    "JointTrajectoryView",
 ]
 
 _ENCAP = b"\x00\x01\x00\x00"
 _NS = 1_000_000_000
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_isfinite = math.isfinite
 
 
 class CdrWriter:
@@ -162,9 +175,38 @@ class JointStateEncoder:
             fmt += f"{eo - end}s{ne}d"
             consts.append(t[end:eo])
             end = eo + 8 * ne
-        self._pack = struct.Struct(fmt).pack
+        layout = struct.Struct(fmt)
+        self._pack, self._unpack = layout.pack, layout.unpack_from
         self._head, self._tail = t[:so], t[end:]
         self._consts = consts
+        # where the constant chunks and the arrays sit in the unpacked tuple
+        self._const_at, spans, i = [2], [(3, 3 + n)], 3 + n
+        for size in (nv, ne):
+            if size:
+                self._const_at.append(i)
+                spans.append((i + 1, i + 1 + size))
+                i += 1 + size
+            else:
+                spans.append((0, 0))
+        self._spans = tuple(spans)
+
+    def match(self, b: bytes) -> tuple[int, tuple, tuple, tuple] | None:
+        """``(t_ns, position, velocity, effort)`` if ``b`` has exactly this layout and only
+        finite values (then it passes ``validation.check_joint_state``), else None."""
+        if len(b) != len(self.template) or not b.startswith(self._head):
+            return None
+        v = self._unpack(b, len(self._head))
+        for i, c in zip(self._const_at, self._consts, strict=True):
+            if v[i] != c:
+                return None
+        if b[len(b) - len(self._tail) :] != self._tail:
+            return None
+        (a0, b0), (a1, b1), (a2, b2) = self._spans
+        q, dq, tau = v[a0:b0], v[a1:b1], v[a2:b2]
+        # a sum of finite values that overflows only sends a valid message to the slow path
+        if not _isfinite(sum(q) + sum(dq) + sum(tau)):
+            return None
+        return v[0] * _NS + v[1], q, dq, tau
 
     def encode(self, t_ns: int, position, velocity=None, effort=None) -> bytes:
         t_ns = _check_stamp(t_ns)
@@ -199,8 +241,19 @@ class CommandEncoder:
         self.template = w.data()
         self.padding = bytes(w.pad)
         t = self.template
-        self._pack = struct.Struct(f"<iI{eo - so - 8}sd").pack
+        layout = struct.Struct(f"<iI{eo - so - 8}sd")
+        self._pack, self._unpack = layout.pack, layout.unpack_from
         self._head, self._mid, self._tail = t[:so], t[so + 8 : eo], t[eo + 8 :]
+
+    def match(self, b: bytes) -> tuple[int, float] | None:
+        """``(t_ns, u)`` if ``b`` is exactly this joint's command with a finite ``u`` (then it
+        passes ``validation.check_command``), else None."""
+        if len(b) != len(self.template) or not b.startswith(self._head):
+            return None
+        sec, nsec, mid, u = self._unpack(b, len(self._head))
+        if mid != self._mid or not _isfinite(u) or not b.endswith(self._tail):
+            return None
+        return sec * _NS + nsec, u
 
     def encode(self, t_ns: int, u: float) -> bytes:
         t_ns = _check_stamp(t_ns)
@@ -270,8 +323,29 @@ class ReferenceEncoder:
             fmt += f"{vo - end}s{n}d"
             self._consts.append(t[end:vo])
             end = vo + 8 * n
-        self._pack = struct.Struct(fmt).pack
+        layout = struct.Struct(fmt)
+        self._pack, self._unpack = layout.pack, layout.unpack_from
         self._head, self._tail = t[:so], t[end:]
+
+    def match(self, b: bytes) -> tuple[int, tuple, tuple] | None:
+        """``(t_ns, positions, velocities)`` if ``b`` has exactly this layout (one point, no
+        accelerations or effort, ``time_from_start`` 0) and only finite values (then it
+        passes ``validation.check_trajectory``), else None."""
+        if len(b) != len(self.template) or not b.startswith(self._head):
+            return None
+        v = self._unpack(b, len(self._head))
+        n = self.n
+        if v[2] != self._consts[0] or not b.endswith(self._tail):
+            return None
+        pos = v[3 : 3 + n]
+        vel = ()
+        if self.has_velocity:
+            if v[3 + n] != self._consts[1]:
+                return None
+            vel = v[4 + n : 4 + 2 * n]
+        if not _isfinite(sum(pos) + sum(vel)):
+            return None
+        return v[0] * _NS + v[1], pos, vel
 
     def encode(self, t_ns: int, position, velocity=None) -> bytes:
         t_ns = _check_stamp(t_ns)
@@ -304,28 +378,39 @@ class _Reader:
         self.p += 4
         return v
 
-    def stamp_ns(self) -> int:
+    def stamp(self) -> tuple[int, int]:
         self._align(4)
         try:
             sec, nsec = _STAMP.unpack_from(self.b, self.p)
         except struct.error as exc:
             raise ConfigError(self.what, "is truncated") from exc
         self.p += 8
+        return sec, nsec
+
+    def stamp_ns(self) -> int:
+        sec, nsec = self.stamp()
         return sec * _NS + nsec
 
     def string(self) -> str:
         n = self.u32()
         if n == 0 or self.p + n > len(self.b):
             raise ConfigError(self.what, "holds a malformed string")
-        s = self.b[self.p : self.p + n - 1].decode()
+        try:
+            s = bytes(self.b[self.p : self.p + n - 1]).decode()
+        except UnicodeDecodeError as exc:
+            raise ConfigError(self.what, "holds a string that is not UTF-8") from exc
         self.p += n
         return s
 
     def strings(self) -> list[str]:
+        return [self.string() for _ in range(self.count())]
+
+    def count(self) -> int:
+        """A sequence length, checked against the bytes left (each element >= 1 byte)."""
         n = self.u32()
-        if n > len(self.b):
-            raise ConfigError(self.what, "holds a malformed string sequence")
-        return [self.string() for _ in range(n)]
+        if n > len(self.b) - self.p:
+            raise ConfigError(self.what, f"holds a sequence of {n} elements in {len(self.b)} bytes")
+        return n
 
     def doubles(self) -> tuple[float, ...]:
         n = self.u32()
@@ -349,54 +434,132 @@ def _finite(field: str, values: tuple[float, ...], n: int, allow_empty: bool = F
     return values
 
 
+class Stamp:
+    """``builtin_interfaces/Time`` (or ``Duration``) of a parsed message."""
+
+    __slots__ = ("sec", "nanosec")
+
+    def __init__(self, sec: int, nanosec: int) -> None:
+        self.sec, self.nanosec = sec, nanosec
+
+
+class Header:
+    """``std_msgs/Header`` of a parsed message."""
+
+    __slots__ = ("stamp", "frame_id")
+
+    def __init__(self, stamp: Stamp, frame_id: str) -> None:
+        self.stamp, self.frame_id = stamp, frame_id
+
+
+class JointStateView:
+    """A parsed ``sensor_msgs/JointState``: the message's fields, arrays as tuples."""
+
+    __slots__ = ("header", "name", "position", "velocity", "effort")
+
+    def __init__(self, header: Header, name: list[str], position, velocity, effort) -> None:
+        self.header, self.name = header, name
+        self.position, self.velocity, self.effort = position, velocity, effort
+
+
+class JointTrajectoryPointView:
+    """A parsed ``trajectory_msgs/JointTrajectoryPoint``."""
+
+    __slots__ = ("positions", "velocities", "accelerations", "effort", "time_from_start")
+
+    def __init__(self, positions, velocities, accelerations, effort, time_from_start) -> None:
+        self.positions, self.velocities = positions, velocities
+        self.accelerations, self.effort = accelerations, effort
+        self.time_from_start = time_from_start
+
+
+class JointTrajectoryView:
+    """A parsed ``trajectory_msgs/JointTrajectory``."""
+
+    __slots__ = ("header", "joint_names", "points")
+
+    def __init__(self, header: Header, joint_names: list[str], points: list) -> None:
+        self.header, self.joint_names, self.points = header, joint_names, points
+
+
+def _parse_header(r: _Reader) -> Header:
+    return Header(Stamp(*r.stamp()), r.string())
+
+
+def parse_joint_state(b: bytes) -> JointStateView:
+    """Parse a serialized ``JointState`` (any names and lengths, values not checked).
+
+    Raises
+    ------
+    ConfigError
+        If ``b`` is not little-endian CDR of a ``JointState`` (truncated, bad strings).
+    """
+    r = _Reader(b, "joint_states")
+    header = _parse_header(r)
+    names = r.strings()
+    return JointStateView(header, names, r.doubles(), r.doubles(), r.doubles())
+
+
+def parse_trajectory(b: bytes) -> JointTrajectoryView:
+    """Parse a serialized ``JointTrajectory`` (every point; values not checked).
+
+    Raises
+    ------
+    ConfigError
+        If ``b`` is not little-endian CDR of a ``JointTrajectory``.
+    """
+    r = _Reader(b, "reference")
+    header = _parse_header(r)
+    names = r.strings()
+    points = []
+    for _ in range(r.count()):
+        arrays = (r.doubles(), r.doubles(), r.doubles(), r.doubles())
+        points.append(JointTrajectoryPointView(*arrays, Stamp(*r.stamp())))
+    return JointTrajectoryView(header, names, points)
+
+
+def _ns(stamp: Stamp) -> int:
+    return stamp.sec * _NS + stamp.nanosec
+
+
 def decode_joint_state(b: bytes):
     """``(t_ns, names, position, velocity, effort)`` of a serialized ``JointState``.
 
     Tuples of floats; ``velocity`` / ``effort`` may be empty. Lengths and finiteness are
     checked like :func:`exo_msgs_py.convert.joint_state_to_arrays` (``ConfigError``).
     """
-    r = _Reader(b, "joint_states")
-    t = r.stamp_ns()
-    r.string()  # frame_id
-    names = r.strings()
-    n = len(names)
-    q = _finite("joint_states.position", r.doubles(), n)
-    dq = _finite("joint_states.velocity", r.doubles(), n, True)
-    tau = _finite("joint_states.effort", r.doubles(), n, True)
-    return t, names, q, dq, tau
+    m = parse_joint_state(b)
+    n = len(m.name)
+    q = _finite("joint_states.position", m.position, n)
+    dq = _finite("joint_states.velocity", m.velocity, n, True)
+    tau = _finite("joint_states.effort", m.effort, n, True)
+    return _ns(m.header.stamp), m.name, q, dq, tau
 
 
 def decode_command(b: bytes, joint: str | None = None) -> tuple[int, float]:
     """``(t_ns, u)`` of a serialized command, checked like ``convert.command_to_value``."""
-    r = _Reader(b, "command")
-    t = r.stamp_ns()
-    r.string()
-    names = r.strings()
+    m = parse_joint_state(b)
+    names = m.name
     if joint is not None and (len(names) != 1 or names[0] != joint):
         raise ConfigError("command.name", f"= {names}, expected [{joint!r}]")
-    r.doubles()
-    r.doubles()
-    effort = r.doubles()
+    effort = m.effort
     if len(effort) != 1:
         raise ConfigError("command.effort", f"has {len(effort)} values, expected 1")
     u = effort[0]
     if not math.isfinite(u):
         raise ConfigError("command.effort", f"= {u} must be finite (no NaN or inf)")
-    return t, u
+    return _ns(m.header.stamp), u
 
 
 def decode_reference(b: bytes):
     """``(t_ns, joint_names, positions, velocities)`` of a serialized one-point reference."""
-    r = _Reader(b, "reference")
-    t = r.stamp_ns()
-    r.string()
-    names = r.strings()
-    if r.u32() < 1:
+    m = parse_trajectory(b)
+    if not m.points:
         raise ConfigError("reference.points", "is empty, expected one point")
-    n = len(names)
-    pos = _finite("reference.positions", r.doubles(), n)
-    vel = _finite("reference.velocities", r.doubles(), n, True)
-    return t, names, pos, vel
+    n = len(m.joint_names)
+    pos = _finite("reference.positions", m.points[0].positions, n)
+    vel = _finite("reference.velocities", m.points[0].velocities, n, True)
+    return _ns(m.header.stamp), m.joint_names, pos, vel
 
 
 def decode_clock(b: bytes) -> int:

@@ -97,3 +97,133 @@ def test_malformed():
     b = fastcdr.JointStateEncoder(JOINTS).encode(0, [math.inf] + [0.0] * 3, [0.0] * 4, [0.0] * 4)
     with pytest.raises(ConfigError):
         fastcdr.decode_joint_state(b)
+
+
+# --- receiving: the template fast path and the parsed views ---------------------------------
+def _bad_joint_states():
+    """JointStates that validation drops, each for another reason."""
+    nan = math.nan
+    return [
+        JointState(name=list(JOINTS), position=[nan, 0.0, 0.0, 0.0]),
+        JointState(name=list(JOINTS), position=[0.0] * 3),
+        JointState(name=list(JOINTS), position=[0.0] * 4, velocity=[0.0, math.inf, 0.0, 0.0]),
+        JointState(name=["left_hip", "elbow"], position=[0.0, 0.0]),
+        JointState(name=["left_hip", "left_hip"], position=[0.0, 0.0]),
+        JointState(name=[], position=[]),
+        JointState(name=list(JOINTS), position=[0.0] * 4, effort=[1.0] * 2),
+    ]
+
+
+def test_joint_state_match_is_the_fast_path_of_valid_messages():
+    enc = fastcdr.JointStateEncoder(JOINTS)
+    q, dq, tau = [0.1, -0.2, 0.3, -0.4], [1.0, 2.0, 3.0, 4.0], [-5.0, 6.0, -7.0, 8.0]
+    for t_ns in STAMPS:
+        assert enc.match(enc.encode(t_ns, q, dq, tau)) == (t_ns, tuple(q), tuple(dq), tuple(tau))
+    # anything but exactly this layout with finite values is left to the slow path
+    for bad in _bad_joint_states():
+        assert enc.match(serialize_message(bad)) is None
+    assert enc.match(enc.encode(0, [math.nan, 0, 0, 0], dq, tau)) is None
+    assert enc.match(enc.encode(0, q, dq, [0, 0, math.inf, 0])) is None
+    other = fastcdr.JointStateEncoder(("left_hip", "left_knee", "right_hip", "right_kne_"))
+    assert enc.match(other.encode(0, q, dq, tau)) is None
+    assert enc.match(fastcdr.JointStateEncoder(JOINTS, True, False).encode(0, q, dq)) is None
+    big = [1e308, 1e308, 0.0, 0.0]  # finite, its sum is not: slow path, never a false drop
+    assert enc.match(enc.encode(0, big, dq, tau)) is None
+    assert fastcdr.decode_joint_state(enc.encode(0, big, dq, tau))[2] == tuple(big)
+
+
+def test_command_and_reference_match():
+    enc = fastcdr.CommandEncoder("left_knee")
+    assert enc.match(enc.encode(12_345, -1.5)) == (12_345, -1.5)
+    assert enc.match(serialize_message(convert.command("left_knee", 7, 2.0))) in (None, (7, 2.0))
+    assert enc.match(fastcdr.CommandEncoder("left_hip").encode(0, 1.0)) is None
+    assert enc.match(enc.encode(0, math.nan)) is None
+    assert enc.match(enc.encode(0, math.inf)) is None
+    two = JointState(name=["left_knee"], effort=[1.0, 2.0])
+    assert enc.match(serialize_message(two)) is None
+    ref = fastcdr.ReferenceEncoder(JOINTS)
+    pos, vel = [0.1, 0.2, 0.3, 0.4], [0.0, -1.0, 0.5, 0.25]
+    assert ref.match(ref.encode(5, pos, vel)) == (5, tuple(pos), tuple(vel))
+    assert ref.match(ref.encode(5, [0.1, math.nan, 0.3, 0.4], vel)) is None
+    assert ref.match(ref.encode(5, pos, [0.0, 0.0, math.inf, 0.0])) is None
+    assert ref.match(fastcdr.ReferenceEncoder(JOINTS, False).encode(5, pos)) is None
+    two_points = convert.reference(JOINTS, 5, pos, vel)
+    two_points.points.append(two_points.points[0])
+    assert ref.match(serialize_message(two_points)) is None
+
+
+def _messages_for_views():
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    good = convert.joint_state(JOINTS, 1_500_000_000, [0.1] * 4, [0.2] * 4, [0.3] * 4)
+    framed = JointState(name=["j1", "j2"], position=[1.0, 2.0])
+    framed.header.frame_id = "base_link"
+    states = [good, framed, *_bad_joint_states()]
+    p = JointTrajectoryPoint
+    refs = [
+        convert.reference(JOINTS, 3, [0.1] * 4, [0.0] * 4),
+        convert.reference(("j1", "j2"), 3, [0.1, 0.2]),
+        JointTrajectory(joint_names=["j1", "j2"], points=[p(positions=[0.1, math.inf])]),
+        JointTrajectory(joint_names=["j1", "j2"], points=[p(positions=[0.1, 0.2, 0.3])]),
+        JointTrajectory(joint_names=["j2", "wrist"], points=[p(positions=[0.1, 0.2])]),
+        JointTrajectory(joint_names=["j1"], points=[]),
+        JointTrajectory(
+            joint_names=["j1"],
+            points=[p(positions=[0.1]), p(positions=[0.2], accelerations=[math.nan])],
+        ),
+    ]
+    return states, refs
+
+
+def test_parsed_views_get_the_verdicts_and_values_of_the_messages():
+    """The slow path judges a parsed view exactly as the ROS message (same functions)."""
+    from exo_msgs_py.validation import check_joint_state, check_trajectory
+
+    states, refs = _messages_for_views()
+    known = frozenset(JOINTS) | {"j1", "j2"}
+    for msg in states:
+        view = fastcdr.parse_joint_state(serialize_message(msg))
+        assert check_joint_state(view, known) == check_joint_state(msg, known)
+        assert view.header.frame_id == msg.header.frame_id
+        if check_joint_state(msg, known):
+            ours, theirs = convert.joint_state_to_arrays(view), convert.joint_state_to_arrays(msg)
+            assert ours[0] == theirs[0]
+            for a, b in zip(ours[1:], theirs[1:], strict=True):
+                assert (a is None and b is None) or list(a) == list(b)
+    for msg in refs:
+        view = fastcdr.parse_trajectory(serialize_message(msg))
+        assert check_trajectory(view, known) == check_trajectory(msg, known)
+        if check_trajectory(msg, known):
+            ours, theirs = convert.reference_to_arrays(view), convert.reference_to_arrays(msg)
+            assert ours[0] == theirs[0] and list(ours[1]) == list(theirs[1])
+
+
+def test_garbage_never_raises_anything_but_config_error():
+    """Every prefix and many corruptions of valid messages: None / ConfigError, no crash."""
+    import random
+
+    rnd = random.Random(4)
+    enc, cmd, ref = (
+        fastcdr.JointStateEncoder(JOINTS),
+        fastcdr.CommandEncoder("left_hip"),
+        fastcdr.ReferenceEncoder(JOINTS),
+    )
+    samples = [
+        (enc, fastcdr.parse_joint_state, enc.encode(1, [0.0] * 4, [0.0] * 4, [0.0] * 4)),
+        (cmd, fastcdr.parse_joint_state, cmd.encode(1, 2.0)),
+        (ref, fastcdr.parse_trajectory, ref.encode(1, [0.0] * 4, [0.0] * 4)),
+    ]
+    for codec, parse, b in samples:
+        corrupted = [b[:k] for k in range(len(b))]
+        for _ in range(300):
+            c = bytearray(b)
+            for _ in range(rnd.randint(1, 4)):
+                c[rnd.randrange(len(c))] = rnd.randrange(256)
+            corrupted.append(bytes(c))
+        for c in corrupted:
+            m = codec.match(c)
+            assert m is None or c[:4] == b[:4]
+            try:
+                parse(c)
+            except ConfigError:
+                pass
