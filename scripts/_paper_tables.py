@@ -130,11 +130,18 @@ NOTES: tuple[str, ...] = (
     "000_ Table 8: the set over which eq. 23 normalises (per objective block or the whole "
     "table, which columns) is not stated.",
     "000_ Table 8: ZN-PID has no cost and no normalised average ('-').",
+    "000_ Table 7: every ABC-PID row of joint 2 has Ki = 10 and Kp, Kd ≤ 10, while Table 5 "
+    "bounds joint 2 at 20 and the PSO-PID rows reach Ki = 20: as if ABC ran on joint 2 with "
+    "joint 1's bounds (our reading; the paper does not say).",
     "000_: the ZN gains come with no Ku/Tu and no plant to find them on; eq. 9 gives no Ku "
     "(both joints are undamped under P control).",
     "001_ Table 2: L = 1.3720 H (MODELS.md reads 1.372 mH by default, 1.372 H as a variant).",
-    "001_ Table 5: the step size and simulation length are not given; ours is a 0.5 rad step "
-    "over 3 s (the leg's other joint held at 0 by its Table 8 gains).",
+    "001_ Table 5: the step size, its sign and the simulation length are not given; ours is "
+    "a 0.5 rad step over 3 s, into flexion for the knee (−0.5 rad, inside its ROM), the "
+    "leg's other joint held at 0 by its Table 8 gains.",
+    "001_ §7 text: 'Overshoot for ABBO ... is 91% and 73% less than PSO and GA': from Table 5 "
+    "(hip) it is 91 % less than GA (49.04 %) and 74 % less than PSO (16.25 %); the names are "
+    "swapped.",
     "001_ Table 5: only one run per algorithm is reported (no seed, no spread).",
     "001_ Table 7: the objective and reference of the 10 runs are not stated; the text calls "
     "them 'average error of trajectory error' and the tuning objective is RMSE (Table 4).",

@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _paper_tables as P  # noqa: E402
 
 import exo_tuner  # noqa: E402
-from exo_sim.plants.rax1 import RAX1Linear  # noqa: E402
+from exo_sim.plants.rax1 import RAX1_U_MAX_LINEAR, RAX1Linear  # noqa: E402
 from exo_tuner.compare import TABLE8_COLUMNS, compare, normalised_averages  # noqa: E402
 from exo_tuner.problems import RAX1_N, lle_gains, make_problem  # noqa: E402
 from exo_tuner.stats import anova_p  # noqa: E402
@@ -373,7 +373,6 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from exo_tuner.plots import plot_convergence
 
     figdir.mkdir(parents=True, exist_ok=True)
     made = []
@@ -399,19 +398,33 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
             cands = {LABELS[a]: v["x"] for a, v in t5[joint].items()}
             cands["Table 8 (published, mH)"] = list(P.LLE_TABLE8[joint])
             _plot_step_column(axes[:, col], prob, cands, "Table",
-                              f"LLE left {joint}, 0.5 rad step, L = 1.372 mH",
+                              f"LLE left {joint}, {prob.settings['step']:+g} rad step, "
+                              "L = 1.372 mH",
                               "motor voltage U (V)")
         made.append(_save(fig, figdir / "pc_lle_table5_steps.png"))
     t7 = data.get("lle_table7", {})
     for joint, v in t7.items():
-        curves = {LABELS[a]: np.array([[np.nan if c is None else c for c in r["history"]]
-                                       for r in s["runs"]], dtype=float)
-                  for a, s in v["algorithms"].items()}
-        path = plot_convergence(curves, figdir / f"pc_lle_convergence_{joint}.png",
-                                title=f"LLE left {joint}, gait RMSE, best so far "
-                                      f"({len(next(iter(v['algorithms'].values()))['runs'])}"
-                                      " runs thin, mean bold)")
-        made.append(path.name)
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        n_runs = 0
+        for i, (a, s) in enumerate(v["algorithms"].items()):
+            h = np.array([[np.nan if c is None else c for c in r["history"]]
+                          for r in s["runs"]], dtype=float)
+            n_runs = h.shape[0]
+            it = np.arange(1, h.shape[1] + 1)
+            ax.plot(it, h.T, color=f"C{i}", lw=0.5, alpha=0.35)
+            ax.plot(it, np.nanmean(h, axis=0), color=f"C{i}", lw=2, label=LABELS[a])
+        for a, c in P.LLE_CONV80[joint].items():
+            if a in v["algorithms"]:
+                i = list(v["algorithms"]).index(a)
+                ax.axvline(c, color=f"C{i}", ls=":", lw=1)
+        ax.set_yscale("log")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("best-so-far gait RMSE (rad)")
+        ax.set_title(f"LLE left {joint}: convergence on the gait ({n_runs} runs thin, mean "
+                     "bold; dotted: the paper's 80 % iteration)", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+        made.append(_save(fig, figdir / f"pc_lle_convergence_{joint}.png"))
     if t7:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for ax, joint in zip(axes, LLE_JOINTS, strict=True):
@@ -419,6 +432,8 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
             vals = [[r["ae"] for r in t7[joint]["algorithms"][a]["runs"]
                      if r["ae"] is not None] for a in algos]
             ax.boxplot(vals)
+            for i, vv in enumerate(vals, start=1):
+                ax.plot(np.full(len(vv), float(i)), vv, "k.", ms=3, alpha=0.6)
             ax.set_xticks(range(1, len(algos) + 1), [LABELS[a] for a in algos], fontsize=8)
             ax.set_ylabel("gait AE of the best gains (rad)")
             ax.set_title(f"LLE left {joint}: AE over the runs (Table 7)")
@@ -467,6 +482,40 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
 # --------------------------------------------------------------------------- page
 
 
+def _steps_txt(data: Mapping) -> str:
+    """The LLE step of each joint, from the run (the knee steps into flexion, −0.5 rad)."""
+    st = data.get("lle_step") or {}
+    if not st:
+        return "a 0.5 rad step"
+    return "a step of " + " and ".join(f"{v:+g} rad (left {j})".replace("-", "−")
+                                       for j, v in st.items())
+
+
+def _improved(run: Mapping) -> bool:
+    """Whether a run's best cost fell after its first iteration (from the JSON history)."""
+    if "improved" in run:
+        return bool(run["improved"])
+    h = [c for c in run.get("history") or [] if c is not None]
+    return bool(h) and h[0] > h[-1]
+
+
+def _conv80(runs: Sequence[Mapping]) -> dict[str, Any]:
+    """80 % iterations of the runs that improved after their first iteration (``None`` for a
+    run that never did: ``convergence_iteration`` returns 1 there, which is no speed)."""
+    per = [r["conv80"] if _improved(r) else None for r in runs]
+    ok = [v for v in per if v is not None]
+    return dict(per=per, n=len(ok), of=len(per),
+                mean=float(np.mean(ok)) if ok else None,
+                median=float(np.median(ok)) if ok else None)
+
+
+def _conv_cell(c: Mapping) -> str:
+    if not c["n"]:
+        return f"no improvement in {c['of']} runs"
+    out = f"{fmt(c['mean'], 3)} ({fmt(c['median'], 3)})"
+    return out + (f", {c['n']} of {c['of']} runs improved" if c["n"] < c["of"] else "")
+
+
 def _g(d: Mapping | None, *keys: str) -> Any:
     for k in keys:
         if not isinstance(d, Mapping) or k not in d:
@@ -506,8 +555,21 @@ def render(data: dict, figures: Sequence[str]) -> str:
             ["LLE BBO-C, BBO-C-α, ABBO (Table 7)",
              f"{cfg['lle_population']} × {cfg['lle_iterations']}, {cfg['runs']} runs",
              "40 × 400, 10 runs"],
-            ["seed", f"{cfg['seed']} (run r of every algorithm: seed + r)", "not given"]]
+            ["seeds", f"RAX-1 and Table 5: one run per cell, seed {cfg['seed']}; Table 7: run "
+             f"r = 0…{cfg['runs'] - 1} of every algorithm uses seed {cfg['seed']} + r",
+             "not given"]]
     w(table(["what", "this run", "paper"], rows) + "\n")
+    src = data.get("source") or {}
+    regen = ("nice -n 19 .venv/bin/python scripts/paper_comparison.py" if cfg["command"]
+             == ".venv/bin/python scripts/paper_comparison.py" else "nice -n 19 " + cmd)
+    w(f"**Regenerate** (from the repository root, about {data['wall_time'] / 60:.0f} min on "
+      f"the 2-core machine this page was made on): `{regen}`. The defaults are the papers' "
+      "published budgets; `--render-only` rebuilds the page and figures from the JSON. "
+      "Seeds are fixed, so the same command on the same code gives the same numbers "
+      "(up to floating-point differences across machines)."
+      + (f" Code: commit `{src['commit'][:12]}`" if src.get("commit") else "")
+      + ((", with uncommitted changes in " + ", ".join(f"`{d}`" for d in src["dirty"]))
+         if src.get("dirty") else "") + ("." if src.get("commit") else "") + "\n")
     if not (pub_lle and cfg["runs"] == 10 and cfg["rax_iterations"] == 150
             and cfg["rax_population"] == 20):
         w("**Reduced budget.** The LLE budgets above are smaller than the paper's. "
@@ -625,7 +687,8 @@ def render(data: dict, figures: Sequence[str]) -> str:
           "objective RMSE (Table 4).\n")
     if t5:
         w("### Table 5: step responses (GA, PSO, ABBO)\n")
-        w("0.5 rad step of the left hip/knee from rest, 3 s, tuned once per algorithm "
+        w(f"{_steps_txt(data)[0].upper()}{_steps_txt(data)[1:]} from rest, 3 s, tuned once "
+          "per algorithm "
           f"(seed {cfg['seed']}). PSO with Table 4's constant inertia 1.2, c1 = c2 = 2 "
           "(our velocity clamp 0.2 of the range). Settling: last exit from the 2 % band; "
           "AE: mean |e| over the 3 s.\n")
@@ -661,13 +724,12 @@ def render(data: dict, figures: Sequence[str]) -> str:
             for algo, v in t7[joint]["algorithms"].items():
                 pv = P.LLE_TABLE7[joint].get(algo.split("[")[0]) if algo != "bbo" else None
                 ae = v["ae"] or {}
-                c8 = v["conv80"] or {}
                 rows.append([joint, LABELS[algo],
                              f"{fmt(ae.get('mean'))} ± {fmt(ae.get('sd'), 2)}"
                              + (f" ({diff(ae.get('mean'), pv)})" if pv else ""),
                              fmt(pv), f"{fmt(v['cost'].get('mean'))} ± "
                              f"{fmt(v['cost'].get('sd'), 2)}",
-                             f"{fmt(c8.get('mean'), 3)} ({fmt(c8.get('median'), 3)})"])
+                             _conv_cell(_conv80(v["runs"]))])
         w(table(head, rows) + "\n")
         rows = []
         for joint in LLE_JOINTS:
@@ -681,26 +743,29 @@ def render(data: dict, figures: Sequence[str]) -> str:
         if "pc_lle_table7_ae.png" in figures:
             w("![Table 7 AE](figures/pc_lle_table7_ae.png)\n")
         w("### 80 % convergence iterations\n")
-        w("Iteration at which the best-so-far RMSE has made 80 % of its final improvement "
-          "from the initial population (`exo_tuner.stats.convergence_iteration`), per run; "
-          "the paper gives one number per algorithm (its Fig. 13, one run).\n")
+        w("Iteration at which the best-so-far RMSE has made 80 % of its final improvement, "
+          "the improvement counted from the best cost after the first iteration "
+          "(`exo_tuner.stats.convergence_iteration`), per run; a run whose best cost never "
+          "fell after the first iteration has no 80 % point (–) and is left out of the mean "
+          "and median. The paper gives one number per algorithm (its Fig. 13, one run).\n")
         rows = []
         for joint in LLE_JOINTS:
             for algo in t7[joint]["algorithms"]:
-                c8 = t7[joint]["algorithms"][algo]["conv80"] or {}
+                c8 = _conv80(t7[joint]["algorithms"][algo]["runs"])
                 pv = P.LLE_CONV80[joint].get(algo.split("[")[0]) if algo != "bbo_c_alpha" \
                     else None
-                per = [r["conv80"] for r in t7[joint]["algorithms"][algo]["runs"]]
-                rows.append([joint, LABELS[algo], fmt(c8.get("mean"), 3),
-                             fmt(c8.get("median"), 3), ", ".join(fmt(v, 3) for v in per),
-                             fmt(pv)])
-        w(table(["joint", "algorithm", "ours mean", "median", "per run", "paper"], rows)
-          + "\n")
+                rows.append([joint, LABELS[algo], fmt(c8["mean"], 3), fmt(c8["median"], 3),
+                             f"{c8['n']} of {c8['of']}",
+                             ", ".join(fmt(v, 3) for v in c8["per"]),
+                             cell(c8["mean"], pv, 3) if pv else "–", fmt(pv)])
+        w(table(["joint", "algorithm", "ours mean", "median", "runs improved", "per run",
+                 "mean vs paper", "paper"], rows) + "\n")
         w("The paper's third number is for \"BBO\"; we list it beside Simon's BBO (our "
-          "`bbo`), and give BBO-C-α without a paper value. The paper's 80 % figures come "
-          "from a 400-iteration curve; with fewer iterations the same 80 % of the *final* "
-          "improvement falls at a proportionally earlier iteration, so compare the order of "
-          "the algorithms, not the counts, when the budget is reduced.\n")
+          "`bbo`), and give BBO-C-α without a paper value."
+          + (" The paper's 80 % figures come from a 400-iteration curve; with fewer "
+             "iterations the same 80 % of the *final* improvement falls at an earlier "
+             "iteration, so compare the order of the algorithms, not the counts."
+             if cfg["lle_iterations"] != 400 else "") + "\n")
         for joint in LLE_JOINTS:
             name = f"pc_lle_convergence_{joint}.png"
             if name in figures:
@@ -710,7 +775,8 @@ def render(data: dict, figures: Sequence[str]) -> str:
         w("The Table 8 gains on both inductance readings (MODELS.md §1) and both readings of "
           "the printed Kd: *literal* (eq. 12, Kd the high-frequency derivative gain) and "
           "*matlab* (the printed Kd taken as MATLAB's Kd', i.e. eq. 12's Kd = Kd'·N). Step: "
-          "0.5 rad, 3 s; gait: one stride; both joints of the leg carry the same reading. "
+          f"{_steps_txt(data)}, 3 s; gait: one stride; both joints of the leg carry the same "
+          "reading. "
           "S.T –: not settled within the window.\n")
         head = ["L / reading", "joint", "step O.S (%)", "step S.T (s)", "step AE (rad)",
                 "gait AE (rad)", "gait ME (rad)", "gait RMSE (rad)", "gait IAE"]
@@ -812,6 +878,41 @@ def _rax1_discussion(rax: dict) -> str:
     ms_all = [om(j, k, "ms") for j in ("j1", "j2") for k in _g(rax, j, "ours") or {}]
     ms_all = [m for m in ms_all if m is not None]
     ms_rng = f"{min(ms_all):.3g}–{max(ms_all):.3g}" if ms_all else "–"
+    def um(j, key, m):
+        return _g(rax, j, "paper_gains_unsaturated", key, "metrics", m)
+
+    kp_hi = sum(1 for x in x1 if x and x[0] >= 9.99)
+    n_agree = 0
+    for j in ("j1", "j2"):
+        for o in OBJECTIVES:
+            a, b = om(j, f"pso/{o}", "cost"), om(j, f"abc/{o}", "cost")
+            if a and b and abs(a - b) / min(a, b) < 0.005:
+                n_agree += 1
+    pub_d = [100 * abs(P.RAX1_TABLE8[j][("pso", o)][0] - P.RAX1_TABLE8[j][("abc", o)][0])
+             / min(P.RAX1_TABLE8[j][("pso", o)][0], P.RAX1_TABLE8[j][("abc", o)][0])
+             for j in ("j1", "j2") for o in OBJECTIVES]
+    n_norm = {j: sum(1 for k, v in (_g(rax, j, "paper_norm_recomputed") or {}).items()
+                     if abs(v - P.RAX1_TABLE8[j][tuple(k.split("/"))][6]) < 0.01)
+              for j in ("j1", "j2")}
+    # bang-bang lower bound on the 10-90 % rise of a 1 rad step on b/s² from rest
+    rt_min = {j: (math.sqrt(1.8) - math.sqrt(0.2)) / math.sqrt(b * RAX1_U_MAX_LINEAR)
+              for j, b in (("j1", 31.66), ("j2", 6.376))}
+    n_below = {j: sum(1 for v in P.RAX1_TABLE8[j].values() if v[2] < rt_min[j])
+               for j in rt_min}
+    n_between = 0
+    for k, v in P.RAX1_TABLE8["j1"].items():
+        a, b = pm("j1", "/".join(k), "rise_time"), um("j1", "/".join(k), "rise_time")
+        if a is not None and b is not None and min(a, b) <= v[2] <= max(a, b):
+            n_between += 1
+    rt_u = um("j1", "abc/iae", "rise_time")
+    r2 = [um("j2", "/".join(k), "rise_time") for k in P.RAX1_TABLE8["j2"] if k[0] != "zn"]
+    r2 = [r for r in r2 if r is not None]
+    n_slow2 = 0
+    for k, v in P.RAX1_TABLE8["j2"].items():
+        a, b = pm("j2", "/".join(k), "rise_time"), um("j2", "/".join(k), "rise_time")
+        if a is not None and b is not None and min(a, b) > v[2]:
+            n_slow2 += 1
+    rt_u2 = f"{min(r2):.2g}–{max(r2):.2g}" if r2 else "–"
     rt_p = pm("j1", "abc/iae", "rise_time")
     rt_pub = P.RAX1_TABLE8["j1"][("abc", "iae")][2]
     return "\n".join([
@@ -825,18 +926,34 @@ def _rax1_discussion(rax: dict) -> str:
         + (f"{min(ours_r):.2g}–{max(ours_r):.2g} s" if ours_r else "–") + "), as if its error "
         "occurred some 5–10 s after t = 0 (a delayed step, or a longer record); this is our "
         "reading, the paper does not say. Only rankings within a column are comparable.",
-        f"- **Different optima.** On j1 our tuners put Kp on its bound (10) and keep Kd small "
-        f"(Kd = {min(kd1):.2g}–{max(kd1):.2g}), with Ki at its lower bound 0.01 in {ki_low} of "
-        "8 rows: on the double integrator 31.66/s² no integral action is needed for a step. "
-        "The paper's gains have Ki ≈ 10 and Kd = 2.3–10. On our model those gains damp the "
-        "loop heavily (31.66 (Kd s + Kp) + s² has a slow closed-loop pole near Kp/Kd, "
-        "1.7 rad/s for the ABC/IAE gains): the paper's "
-        f"ABC/IAE gains rise in {fmt(rt_p, 3)} s on our model against the paper's "
-        f"{rt_pub} s. No reading of eq. 9 and eq. 11 that we know reproduces the paper's "
-        "rise times with its own gains; the paper's simulation must differ from what it "
-        "prints.",
-        "- **PSO and ABC agree** on our model (same cost to 3 digits in most rows) because "
-        "the optimum is on the bounds of Table 5; in the paper they differ.",
+        f"- **Different optima.** On j1 our tuners put Kp on its upper bound (10) in {kp_hi} "
+        f"of 8 rows and keep Kd small (Kd = {min(kd1):.2g}–{max(kd1):.2g}), with Ki at its "
+        f"lower bound 0.01 in {ki_low} of 8 rows: on the double integrator 31.66/s² no "
+        "integral action is needed for a step. The paper's gains have Ki ≈ 10 and "
+        "Kd = 2.3–10.",
+        "- **Saturation, which the paper does not give, decides how its gains behave on our "
+        f"model.** With a 1 rad step and |u| ≤ {RAX1_U_MAX_LINEAR:g}, eq. 9 cannot rise "
+        "(10 → 90 %) faster than 0.894/√(b·u_max) s even at full input throughout (b = 31.66 "
+        f"on j1, 6.376 on j2): {rt_min['j1']:.3f} s on j1, {rt_min['j2']:.3f} s on j2 "
+        "(slower still with j2's spring term). The paper's rise times are below that bound "
+        f"in {n_below['j1']} of 9 j1 rows and {n_below['j2']} of 9 j2 rows, so its "
+        "simulation cannot have used our limit with our step size. With our limit the "
+        "paper's large Kd is clipped and the slow closed-loop pole near Kp/Kd (1.7 rad/s "
+        "for ABC/IAE: 31.66 (Kd s + Kp) + s² = 0) shows: its j1 ABC/IAE gains rise in "
+        f"{fmt(rt_p, 3)} s on our model against the paper's {rt_pub} s."
+        + ((" Without saturation the setpoint-weighted derivative (c ≈ 1) mostly cancels "
+            f"that pole and the same gains rise in {fmt(rt_u, 3)} s. The paper's j1 rise "
+            f"time lies between the two readings in {n_between} of 9 rows: a limit "
+            "somewhere between ours and none would be consistent with it; we do not fit "
+            f"one. On j2 saturation changes little (rise {rt_u2} s without it for the "
+            "PSO/ABC rows): eq. 9's G2 with the printed j2 gains rises more slowly than "
+            f"Table 8 under both readings in {n_slow2} of 9 rows, and no reading of eq. 9 "
+            "and eq. 11 that we know reproduces the paper's j2 rise times with its own "
+            "gains.") if rt_u is not None else ""),
+        f"- **PSO and ABC end close together** on our model: same cost within 0.5 % in "
+        f"{n_agree} of 8 (objective, joint) cells, because the optimum lies on the bounds of "
+        "Table 5 (Kp = 10 on j1, Ki ≈ 20 on j2) and both reach it; in the paper they differ "
+        f"by {min(pub_d):.0f}–{max(pub_d):.0f} % in cost.",
         "- **ZN.** We find no Ku (above), so the ZN rows are the paper's gains on our "
         f"model: overshoot {fmt(pm('j1', 'zn/-', 'overshoot'), 3)} % (j1) and "
         f"{fmt(pm('j2', 'zn/-', 'overshoot'), 3)} % (j2) against the paper's "
@@ -850,12 +967,148 @@ def _rax1_discussion(rax: dict) -> str:
         f"loops have Ms = {ms_rng}, inside the 1.2–2.0 'robust' range or below it. Some of "
         "the paper's j2 gains (PSO ITSE, ITAE) are close to instability on our model "
         f"(Ms = {fmt(pm('j2', 'pso/itse', 'ms'), 3)} and {fmt(pm('j2', 'pso/itae', 'ms'), 3)}).",
-        "- **Normalised average.** Our eq. 23 reading reproduces the paper's printed values "
-        "for most j1 rows from the paper's own numbers, but not for j2 (see the check lines "
-        "above): the paper's normalisation set is not stated.",
+        "- **Normalised average.** Applied to the paper's own Table 8 numbers, our eq. 23 "
+        f"reading (each column over the eight PSO/ABC rows of a joint) gives the printed value "
+        f"within 0.01 in {n_norm['j1']} of 8 j1 rows and {n_norm['j2']} of 8 j2 rows (see "
+        "the check lines above): the paper's normalisation set is not stated, and ours is "
+        "one reading of it. Our own normalised averages are over our eight rows, so they "
+        "rank our controllers; they are not on the paper's scale.",
         "- **Randomness.** One seed per (algorithm, objective), as the paper shows one "
         "result per cell.\n",
     ])
+
+PAPER3 = ("bbo_c", "bbo_c_alpha", "abbo")
+
+
+def _rel_spread(vals: Sequence[float]) -> float:
+    """(max − min)/min of positive values."""
+    return (max(vals) - min(vals)) / min(vals)
+
+
+def _table5_bullet(t5: Mapping) -> str:
+    """Table 5 (one run per algorithm): how far apart the algorithms end."""
+    if not t5:
+        return ""
+    parts, close = [], True
+    for j, d in t5.items():
+        costs = [v["cost"] for v in d.values()]
+        os_ = [_g(v, "metrics", "overshoot") for v in d.values()]
+        os_ = [o for o in os_ if o is not None]
+        sp = _rel_spread(costs)
+        close &= sp < 0.01
+        parts.append(f"{j}: RMSE {fmt(min(costs), 4)}–{fmt(max(costs), 4)} "
+                     f"({100 * sp:.2g} % apart), overshoot {fmt(min(os_), 3)}–"
+                     f"{fmt(max(os_), 3)} %")
+    pub = {j: [P.LLE_TABLE5[j][a][1] for a in ("ga", "pso", "abbo")] for j in LLE_JOINTS}
+    pub_txt = "; ".join(f"{j} {fmt(min(v), 3)}–{fmt(max(v), 3)} %" for j, v in pub.items())
+    head = ("- **Table 5: the algorithms end within 1 % of each other.** " if close else
+            "- **Table 5: one run per algorithm.** ")
+    return (head + "; ".join(parts) + ". The rise is limited by the 12 V supply and the "
+            "optimum is flat, so the differences in overshoot and settling between our rows "
+            "come from where on that flat optimum each single run stopped (one seed, as the "
+            "paper's one row per algorithm), not from the quality of the algorithm. The "
+            f"paper's spread of overshoot ({pub_txt}) is not reproduced.")
+
+
+def _table7_bullet(t7: Mapping) -> str:
+    """Table 7: order of the three algorithms, spread, p-values, against the paper."""
+    if not t7:
+        return ""
+    out = []
+    for j, v in t7.items():
+        al = v["algorithms"]
+        if not all(a in al for a in PAPER3):
+            continue
+        ae = {a: [r["ae"] for r in al[a]["runs"] if r["ae"] is not None] for a in PAPER3}
+        mean = {a: float(np.mean(x)) for a, x in ae.items()}
+        order = sorted(PAPER3, key=lambda a: mean[a])
+        pub_order = sorted(PAPER3, key=lambda a: P.LLE_TABLE7[j][a])
+        p_pair = anova_p([ae["abbo"], ae["bbo_c_alpha"]])
+        p3 = v["anova_p_ae"].get("bbo_c,bbo_c_alpha,abbo")
+        cv = max(float(np.std(x, ddof=1)) / mean[a] if len(x) > 1 else 0.0
+                 for a, x in ae.items())
+        d_ab = (mean["abbo"] - mean["bbo_c_alpha"]) / mean["bbo_c_alpha"]
+        txt = (f"{j}: ours " + " < ".join(LABELS[a] for a in order)
+               + (" (the paper's order)" if order == pub_order else
+                  " (paper: " + " < ".join(LABELS[a] for a in pub_order) + ")")
+               + f"; ABBO[printed] vs BBO-C-α {100 * d_ab:+.2g} % "
+               f"(two-group p = {fmt(p_pair, 2)}); the largest run-to-run sd is "
+               f"{100 * cv:.2g} % of its mean; three-group p = {fmt(p3, 3)} "
+               f"(paper {P.LLE_TABLE7[j]['p']})")
+        out.append(txt)
+    if not out:
+        return ""
+    ratio = [P.LLE_TABLE7[j][a] / float(np.mean([r["ae"] for r in v["algorithms"][a]["runs"]
+                                                 if r["ae"] is not None]))
+             for j, v in t7.items() for a in PAPER3 if a in v["algorithms"]]
+    return ("- **Table 7: order, spread and p-values.** " + "; ".join(out) + ". Our mean AE "
+            f"is {min(ratio):.2g}–{max(ratio):.2g} times below the paper's (see the model "
+            "bullets above), "
+            "and the runs of one algorithm end close together, so a p-value far below the "
+            "paper's says that the algorithms end at different costs, not that one is much "
+            "better: compare the relative differences.")
+
+
+def _conv80_bullet(t7: Mapping) -> str:
+    """80 % iterations: stalled runs, the order of the means against the paper's."""
+    if not t7:
+        return ""
+    out = []
+    for j, v in t7.items():
+        c = {a: _conv80(s["runs"]) for a, s in v["algorithms"].items()}
+        stalled = [f"{LABELS[a]} {x['of'] - x['n']} of {x['of']}" for a, x in c.items()
+                   if x["n"] < x["of"]]
+        with_mean = {a: x["mean"] for a, x in c.items()
+                     if x["mean"] is not None and a in P.LLE_CONV80[j]}
+        order = sorted(with_mean, key=lambda a: with_mean[a])
+        pub = sorted((a for a in P.LLE_CONV80[j] if a in c),
+                     key=lambda a: P.LLE_CONV80[j][a])
+        t = f"{j}: " + (", ".join(stalled) + " runs never improved after the first iteration"
+                        if stalled else "every run improved after the first iteration")
+        if order:
+            t += ("; by mean 80 % iteration " + " < ".join(
+                f"{LABELS[a]} {fmt(with_mean[a], 3)}" for a in order)
+                + (" (the paper's order; paper: " if order == [a for a in pub
+                                                            if a in with_mean]
+                   else " (not the paper's order; paper: ")
+                + " < ".join(f"{LABELS[a]} {P.LLE_CONV80[j][a]}" for a in pub) + ")")
+        out.append(t)
+    return ("- **80 % iterations measure the shape of a curve, not speed.** " + "; ".join(out)
+            + ". A run that stalls from the start (BBO-C's moves are 0.1 of the distance to "
+            "the emigrant, and the printed mutation x + σ, σ ≤ 1, only adds on a 0–100 box) "
+            "has no 80 % point; a run that finds the corner of the box in its first few "
+            "iterations has an early one even when its final cost is worse. The paper's "
+            "counts come from one run each on its own model.")
+
+
+def _blend_txt(t5: Mapping, t7: Mapping) -> str:
+    """How far ABBO[printed] and ABBO[blend] end apart."""
+    parts = []
+    for j in LLE_JOINTS:
+        a, b = _g(t5, j, "abbo", "cost"), _g(t5, j, "abbo[blend]", "cost")
+        if a and b:
+            parts.append(f"Table 5 {j} {100 * (b - a) / a:+.2g} %")
+        a = _g(t7, j, "algorithms", "abbo", "cost", "mean")
+        b = _g(t7, j, "algorithms", "abbo[blend]", "cost", "mean")
+        if a and b:
+            parts.append(f"Table 7 {j} {100 * (b - a) / a:+.2g} % (mean)")
+    return ("Final RMSE of ABBO[blend] relative to ABBO[printed]: " + ", ".join(parts) + "."
+            if parts else "")
+
+
+def _randomness_bullet(data: Mapping) -> str:
+    cfg = data["settings"]
+    full = (cfg["runs"] == 10 and cfg["lle_iterations"] == 400
+            and cfg.get("table5_iterations", 400) == 400 and cfg["lle_population"] == 40)
+    if full:
+        return ("- **Randomness.** Table 7 and the 80 % iterations are over "
+                f"{cfg['runs']} runs per algorithm (seeds {cfg['seed']}…"
+                f"{cfg['seed'] + cfg['runs'] - 1}), at the paper's 40 × 400; the ± columns, "
+                "the per-run lists and the thin curves show the spread. Table 5 is one run per "
+                "algorithm, as in the paper, so its rows carry the randomness of one seed.\n")
+    return ("- **Randomness and budget.** Fewer runs or iterations than the paper (see "
+            "Settings); the spreads and p-values above are over those runs only. The "
+            "published budget is the script's default.\n")
 
 
 def _lle_discussion(data: dict) -> str:
@@ -868,11 +1121,6 @@ def _lle_discussion(data: dict) -> str:
     ae_mm = _g(t8, "published", "mH/matlab", "left", "hip", "gait", "ae")
     t7 = data.get("lle_table7", {})
     ae_abbo = _g(t7, "hip", "algorithms", "abbo", "ae", "mean")
-    costs5 = [v["cost"] for j in t5.values() for v in j.values() if v.get("cost")]
-    spread5 = {j: (min(v["cost"] for v in d.values()), max(v["cost"] for v in d.values()))
-               for j, d in t5.items()}
-    c8 = {j: {a: _g(v, "algorithms", a, "conv80", "mean") for a in v.get("algorithms", {})}
-          for j, v in t7.items()}
     iae_ae = [P.LLE_TABLE9[s][j][3] / P.LLE_TABLE9[s][j][1]
               for s in P.LLE_TABLE9 for j in LLE_JOINTS]
     kos = _g(t8, "published", "mH/literal", "left", "knee", "step", "overshoot")
@@ -906,43 +1154,20 @@ def _lle_discussion(data: dict) -> str:
         f"[{corner}]). Our tuned steps settle in {ts_rng} instead of the paper's 0.2–1.6 s, "
         f"and our gait AE (ABBO hip mean {fmt(ae_abbo, 3)} rad) is {ae_ratio} Table 7's "
         "0.0355 rad.",
-        "- **Table 5: the algorithms tie.** On the step every algorithm reaches the same "
-        "RMSE to three digits (" + ", ".join(f"{j} {fmt(a, 4)}–{fmt(b, 4)}" for j, (a, b)
-                                             in spread5.items())
-        + "): the rise is limited by the 12 V supply, and the optimum is flat, so the "
-        "differences in overshoot and settling between our rows come from where on that "
-        "flat optimum each run stopped, not from the quality of the algorithm. The paper's "
-        "large differences (49 % vs 4.3 % overshoot) are not reproduced."
-        if costs5 else "",
-        "- **Table 7: tiny spread, tiny p-values.** Runs of one algorithm end at nearly the "
-        "same corner of the box, so the standard deviations are tiny and the ANOVA p-values "
-        "far below the paper's 0.03–0.04, even with few runs. ABBO[printed] and BBO-C-α "
-        "reach nearly the same gait AE, ABBO[blend] close to it; BBO-C (arithmetic "
-        "migration with α = 0.1) is the worst, as in the paper. The paper's ordering "
-        "ABBO < BBO-C-α is not reproduced: on our model they tie.",
-        "- **80 % iterations measure the shape of a curve, not speed.** BBO-C's "
-        + ", ".join(f"{j} {fmt(v.get('bbo_c'), 3)}" for j, v in c8.items())
-        + " means its best cost did not improve after the first iteration at all "
-        "(`convergence_iteration` returns the first iteration when there is no "
-        "improvement): its small moves (0.1 of the distance to the emigrant, mutation "
-        "x + σ with σ ≤ 1 on a 0–100 box) never beat the elites, so it stalls at the worst "
-        "final cost; the paper's 39/57 are not comparable to that. "
-        "ABBO[printed] reaches 80 % of its improvement within the first few iterations "
-        "(the paper: 13 and 33), earlier than BBO (Simon) on both joints, in the paper's "
-        "order. With a reduced budget the 80 % point moves earlier for every algorithm.",
+        _table5_bullet(t5),
+        _table7_bullet(t7),
+        _conv80_bullet(t7),
         "- **Table 9 (hardware) is not a simulation.** Its IAE/AE ratio is "
         f"{min(iae_ae):.0f}–{max(iae_ae):.0f} s, i.e. a record of about that length (some six "
         "strides); ours is one 2 s stride, so our IAE is not comparable, and the prototype's "
         "friction, backlash and sensor noise are not in the model.",
         "- **Step size, window, reference period** (Table 5, Table 7, eqs. 41–44) are not "
-        "given; ours are 0.5 rad / 3 s and one 2 s stride. AE and RMSE scale with them.",
+        f"given; ours are {_steps_txt(data)} over 3 s and one 2 s stride. AE and RMSE scale "
+        "with them.",
         "- **Printed operators.** ABBO[printed] implements eq. 16 literally, "
         "ω(x_k − x_i + 5): a constant offset, not a blend (a random push that fades as "
-        "ω → 0); ABBO[blend] is the BLX-α the text describes. On our problems both end at "
-        "the same optimum.",
-        "- **Randomness and budget.** Fewer runs and iterations than the paper (see "
-        "Settings). We expect the full budget to bring the runs closer to the same corner, "
-        "not to change the ranking, but that was not run.\n",
+        "ω → 0); ABBO[blend] is the BLX-α the text describes. " + _blend_txt(t5, t7),
+        _randomness_bullet(data),
     ]
     return "\n".join(x for x in lines if x)
 
