@@ -45,6 +45,21 @@ def lle_joint_torque(i, kt, tau_max):
     return clip_sym(kt * i, tau_max)
 
 
+@njit(cache=True, error_model="numpy")
+def lle_efforts(x, p, n_legs, out):
+    """Joint torques of ``n_legs`` legs (:func:`lle_joint_torque` of each motor current).
+
+    ``x`` (6 n_legs,) holds the legs' states one after the other, ``p`` their parameter
+    vectors; ``out`` (2 n_legs,) receives ``[tau_hip, tau_knee]`` per leg.
+    """
+    for leg in range(n_legs):
+        po = leg * N_PARAMS
+        kt = p[po + P_KG] * p[po + P_KM]
+        tau_max = p[po + P_TAU_MAX]
+        out[2 * leg] = lle_joint_torque(x[leg * N_STATES + 4], kt, tau_max)
+        out[2 * leg + 1] = lle_joint_torque(x[leg * N_STATES + 5], kt, tau_max)
+
+
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy", inline="always")
 def lle_leg_deriv_at(x, u, p, out, xo, uo, po):
     """One leg's state derivative, the leg at row offsets ``xo`` (x, out), ``uo`` (u) and

@@ -12,6 +12,7 @@ stderr and in the log), 1 unexpected error.
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import time
@@ -127,6 +128,38 @@ class ExoNode(Node):
             handle(value)
 
         return cb
+
+    def raw_subscription(
+        self,
+        msg_type: type,
+        topic: str,
+        fast: Callable[[bytes], Any | None],
+        parse: Callable[[bytes], Any],
+        validate: Validator,
+        handle: Callable[[Any], None],
+        qos_profile: Any,
+    ):
+        """Subscribe to ``topic`` with serialized (CDR ``bytes``) messages.
+
+        ``fast(b)`` returns the value for ``handle`` when ``b`` is certainly valid (the
+        ``exo_msgs_py.fastcdr`` template ``match`` of the graph's own publishers), else None.
+        Every other message takes the :meth:`guarded` path ``handle(validate(parse(b)))``:
+        ``parse`` builds a view with the ROS message's fields, so ``validate`` (the same
+        hook as for message objects) drops, counts and logs it exactly as before.
+        """
+        slow = self.guarded(topic, lambda b: validate(parse(b)), handle)
+
+        def cb(b: bytes) -> None:
+            try:
+                value = fast(b)
+            except Exception:  # noqa: BLE001 - never trust a peer's bytes: slow path decides
+                value = None
+            if value is None:
+                slow(b)
+            else:
+                handle(value)
+
+        return self.create_subscription(msg_type, topic, cb, qos_profile, raw=True)
 
     # -- diagnostics ---------------------------------------------------------------------
     def start_diagnostics(
@@ -283,6 +316,7 @@ def run_node(
             print(f"[{prog}] configuration error: {exc}", file=sys.stderr, flush=True)
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
+        freeze_heap()
         if localhost_default:
             node.get_logger().info(
                 "ROS_AUTOMATIC_DISCOVERY_RANGE unset: discovery is localhost-only "
@@ -319,6 +353,18 @@ def run_node(
         if rclpy.ok():
             rclpy.try_shutdown()
     return code
+
+
+def freeze_heap() -> None:
+    """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    A node's heap after start-up (rclpy, numpy, numba, the message types: hundreds of
+    thousands of objects) never becomes garbage; without this, each full collection
+    traverses all of it (tens of ms: a stall of the control loop). Objects created later
+    are collected as usual.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def _stopped_by_signal(wait_s: float = 0.5) -> bool:

@@ -57,7 +57,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from array import array
 from collections.abc import Sequence
 from typing import Any
 
@@ -69,7 +68,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from exo_msgs_py import convert, qos, topics
+from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import (
     DroppedMessage,
     DropReason,
@@ -160,8 +159,12 @@ class PIDControllerNode(ExoNode):
         self.last_stamp: int | None = None
         self.steps = 0
         self.saturated_steps = 0
-        self.cmd_msg = JointState()
-        self.state_msg = convert.controller_state([0.0] * len(convert.CONTROLLER_STATE_FIELDS))
+        # hot path: serialized messages (exo_msgs_py.fastcdr), the graph's own layouts
+        self.cmd_enc = fastcdr.CommandEncoder(self.joint)
+        self.cmd_bytes = b""
+        self.state_enc = fastcdr.ControllerStateEncoder()
+        self.joint_states_codec = fastcdr.JointStateEncoder(joints)
+        self.reference_codec = fastcdr.ReferenceEncoder(joints)
         self._joint_idx: int | None = None
         self._names: list[str] | None = None
 
@@ -173,16 +176,22 @@ class PIDControllerNode(ExoNode):
         )
         # lockstep: lose nothing; real time: act on the newest sample, skip stale ones
         sub_qos = qos.DATA_QOS if self.mode == "lockstep" else qos.LATEST_QOS
-        self.create_subscription(
+        self.raw_subscription(
             JointTrajectory,
             topics.REFERENCE,
-            self.guarded(topics.REFERENCE, self.validate_reference, self.on_reference),
+            self.fast_reference,
+            fastcdr.parse_trajectory,
+            self.validate_reference,
+            self.on_reference,
             sub_qos,
         )
-        self.create_subscription(
+        self.raw_subscription(
             JointState,
             topics.JOINT_STATES,
-            self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
+            self.fast_state,
+            fastcdr.parse_joint_state,
+            self.validate_state,
+            self.on_state,
             sub_qos,
         )
         self.create_subscription(
@@ -260,6 +269,19 @@ class PIDControllerNode(ExoNode):
         )
 
     # -- message hooks (one per incoming topic; a safety/validation hook goes here) ---------
+    def fast_state(self, b: bytes) -> tuple[int, float] | None:
+        """``(stamp_ns, y)`` of a state in the plant's exact layout, all finite; else None
+        (the message then goes through :meth:`validate_state`)."""
+        m = self.joint_states_codec.match(b)
+        if m is None or (self.state_max_age > 0.0 and self.mode == "realtime"):
+            return None
+        return m[0], m[1][self.joint_index]
+
+    def fast_reference(self, b: bytes) -> tuple[int, float] | None:
+        """``(stamp_ns, r)`` of a reference in the trajectory's exact layout, else None."""
+        m = self.reference_codec.match(b)
+        return None if m is None else (m[0], m[1][self.joint_index])
+
     def validate_state(self, msg: JointState) -> tuple[int, float] | None:
         """Return ``(stamp_ns, y)`` for this joint, or raise ``ConfigError`` to drop."""
         require(topics.JOINT_STATES, check_joint_state(msg, self.known, self.own))
@@ -318,7 +340,7 @@ class PIDControllerNode(ExoNode):
         self.guard.on_state(time.monotonic())
         self.last_y = y
         if stamp == self.last_stamp:  # repeated state: re-send the same command, no step
-            self.pub_cmd.publish(self.cmd_msg)
+            self.pub_cmd.publish(self.cmd_bytes)
             return
         r = self.refs.get(stamp)
         if r is None and self.mode == "realtime":
@@ -344,22 +366,36 @@ class PIDControllerNode(ExoNode):
             self.guard.start_ramp(t, y)
         r, _, clamped = self.guard.limit_reference(t, r)
         self.ref_clamped += clamped
-        out = self.ctrl.step(r, y)
-        new = self.guard.check_tracking(t, r - y)
+        u, p, i, d, sat, err = self.ctrl.step_values(r, y)
+        self.send_command(stamp, u)  # first: the plant waits for it
+        self.steps += 1
+        self.saturated_steps += sat != 0.0
+        if self.steps % self.state_every == 0:
+            self.publish_controller_state((t, r, y, err, p, i, d, u, sat))
+        # the tracking monitor acts on the next steps (ESTOP), never on this command
+        new = self.guard.check_tracking(t, err)
         if new:
             self.publish_faults(new)
             self.request_estop("; ".join(f.message() for f in new))
-        convert.command(self.joint, stamp, out.u, self.cmd_msg)
-        self.pub_cmd.publish(self.cmd_msg)
+        self.forget_references(stamp)
+
+    def send_command(self, stamp: int, u: float) -> None:
+        """Publish the command ``u`` answering the state stamped ``stamp``."""
+        self.cmd_bytes = self.cmd_enc.encode(stamp, u)
+        self.pub_cmd.publish(self.cmd_bytes)
         self.last_stamp = stamp
-        self.steps += 1
-        self.saturated_steps += out.saturated
-        if self.steps % self.state_every == 0:
-            self.state_msg.data = array(
-                "d",
-                (stamp * 1e-9, r, y, out.error, out.p, out.i, out.d, out.u, float(out.saturated)),
-            )
-            self.pub_state.publish(self.state_msg)
+
+    def publish_controller_state(self, values: tuple[float, ...]) -> None:
+        """Publish ``controller_state`` (``CONTROLLER_STATE_FIELDS`` order) if anyone listens.
+
+        The subscriber count is read at every publication, so a recorder gets every sample
+        from the moment it is matched (a sample before that could not reach it anyway).
+        """
+        if self.pub_state.get_subscription_count():
+            self.pub_state.publish(self.state_enc.encode(values))
+
+    def forget_references(self, stamp: int) -> None:
+        """Drop the stored references up to ``stamp`` (answered)."""
         for s in [s for s in self.refs if s <= stamp]:
             del self.refs[s]
 
@@ -439,15 +475,11 @@ class PIDControllerNode(ExoNode):
     def hold(self, stamp: int, y: float, r: float) -> None:
         """ESTOP: answer with u = 0, the controller held at rest at ``y`` (no windup)."""
         self.ctrl.reset(y)
-        convert.command(self.joint, stamp, 0.0, self.cmd_msg)
-        self.pub_cmd.publish(self.cmd_msg)
-        self.last_stamp = stamp
+        self.send_command(stamp, 0.0)
         if self.steps % self.state_every == 0:
             # the reference in use is the hold position: r = y, every term 0
-            self.state_msg.data = array("d", (stamp * 1e-9, y, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-            self.pub_state.publish(self.state_msg)
-        for s in [s for s in self.refs if s <= stamp]:
-            del self.refs[s]
+            self.publish_controller_state((stamp * 1e-9, y, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        self.forget_references(stamp)
 
     def on_safety_state(self, msg: String) -> None:
         """Follow the plant's ``/exo/safety_state``."""

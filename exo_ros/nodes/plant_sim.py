@@ -66,7 +66,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from exo_msgs_py import convert, qos, topics
+from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_sim.errors import ConfigError, check_range
@@ -220,9 +220,11 @@ class PlantSimNode(ExoNode):
         self.missed = 0
         self._written = False
 
-        # ROS interfaces
-        self.state_msg = JointState()
-        self.clock_msg = ClockMsg()
+        # ROS interfaces; the hot path publishes serialized messages (exo_msgs_py.fastcdr)
+        self.state_enc = fastcdr.JointStateEncoder(self.joints)
+        self.clock_enc = fastcdr.ClockEncoder()
+        self.state_bytes = b""
+        self.clock_bytes = b""
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos.DATA_QOS)
         self.pub_clock = (
             self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
@@ -231,14 +233,14 @@ class PlantSimNode(ExoNode):
         )
         self.gate = LockstepGate(self.controlled)
         for j in self.controlled:
-            self.create_subscription(
+            codec = fastcdr.CommandEncoder(j)
+            self.raw_subscription(
                 JointState,
                 topics.command_topic(j),
-                self.guarded(
-                    topics.command_topic(j),
-                    lambda m, _j=j: self.validate_command(_j, m),
-                    lambda v, _j=j: self.on_command(_j, *v),
-                ),
+                codec.match,
+                fastcdr.parse_joint_state,
+                lambda m, _j=j: self.validate_command(_j, m),
+                lambda v, _j=j: self.on_command(_j, *v),
                 qos.DATA_QOS,
             )
         self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
@@ -350,9 +352,11 @@ class PlantSimNode(ExoNode):
         y = self.sensor.measure(q)
         tau = self.plant.efforts(self.x, self.u)
         if self.pub_clock is not None:
-            self.pub_clock.publish(convert.clock(t_ns, self.clock_msg))
-        convert.joint_state(self.joints, t_ns, y, dq, tau, self.state_msg)
-        self.pub_state.publish(self.state_msg)
+            self.clock_bytes = self.clock_enc.encode(t_ns)
+            if self.pub_clock.get_subscription_count():  # read every step: none is lost
+                self.pub_clock.publish(self.clock_bytes)
+        self.state_bytes = self.state_enc.encode(t_ns, y, dq, tau)
+        self.pub_state.publish(self.state_bytes)
         if trace and self.trace_file:
             self.trace_t.append(t_ns)
             self.trace_q.append(np.array(q, dtype=float))
@@ -408,10 +412,10 @@ class PlantSimNode(ExoNode):
         now = time.monotonic()
         if now - self._last_progress < 0.2:
             return
-        if self.gate.stamp is not None:
-            self.pub_state.publish(self.state_msg)
+        if self.gate.stamp is not None and self.state_bytes:
+            self.pub_state.publish(self.state_bytes)
             if self.pub_clock is not None:
-                self.pub_clock.publish(self.clock_msg)
+                self.pub_clock.publish(self.clock_bytes)
         if now - self._last_progress >= self.wait_log_period and (
             now - self._last_wait_log >= self.wait_log_period
         ):

@@ -43,7 +43,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from exo_msgs_py import convert, qos, topics
+from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_joint_state, require
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
 from exo_sim.errors import ConfigError
@@ -55,6 +55,43 @@ from exo_sim.references import (
 )
 
 TRAJECTORY_MODES = ("exercise", "gait")
+#: Steps sampled at once by :class:`ReferenceBlock`.
+BLOCK_STEPS = 1000
+
+
+class ReferenceBlock:
+    """``reference.sample`` on the control grid, evaluated ``BLOCK_STEPS`` steps at a time.
+
+    Step ``k`` is ``reference.sample(t)`` at ``t = float(k) * dt``, the grid of
+    :func:`exo_sim.references.reference_array` (whose times are ``arange(n) * dt``), so a
+    block holds exactly the offline reference; one vectorised call per block replaces a
+    scalar call (tens of µs of numpy overhead) per step.
+
+    Parameters
+    ----------
+    reference
+        Anything with ``sample(t) -> (pos, vel)`` vectorised over ``t`` (arrays (n, joints)).
+    dt : float
+        Control period, s.
+    """
+
+    def __init__(self, reference, dt: float, size: int = BLOCK_STEPS) -> None:
+        self.reference, self.dt, self.size = reference, float(dt), int(size)
+        self.k0 = -1
+        self.pos: list[list[float]] = []
+        self.vel: list[list[float]] = []
+
+    def at(self, k: int) -> tuple[list[float], list[float]]:
+        """Positions and velocities of step ``k`` (>= 0)."""
+        i = k - self.k0
+        if self.k0 < 0 or not 0 <= i < self.size:
+            self.k0 = k - k % self.size
+            t = np.arange(self.k0, self.k0 + self.size, dtype=float) * self.dt
+            pos, vel = self.reference.sample(t)
+            self.pos = np.asarray(pos, dtype=float).tolist()
+            self.vel = np.asarray(vel, dtype=float).tolist()
+            i = k - self.k0
+        return self.pos[i], self.vel[i]
 
 
 class TrajectoryNode(ExoNode):
@@ -103,12 +140,17 @@ class TrajectoryNode(ExoNode):
         self.last_state_k = -1
         self.published_upto = -1
         self.n_published = 0
-        self.msg = JointTrajectory()
+        self.encoder = fastcdr.ReferenceEncoder(self.joints)
+        self.block = ReferenceBlock(self.reference, self.dt) if self.reference else None
+        self.joint_states_codec = fastcdr.JointStateEncoder(self.joints)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.DATA_QOS)
-        self.create_subscription(
+        self.raw_subscription(
             JointState,
             topics.JOINT_STATES,
-            self.guarded(topics.JOINT_STATES, self.validate_state, self.on_state),
+            self.fast_state,
+            fastcdr.parse_joint_state,
+            self.validate_state,
+            self.on_state,
             qos.DATA_QOS,
         )
         self.start_diagnostics(self.make_status)
@@ -121,6 +163,11 @@ class TrajectoryNode(ExoNode):
         self.get_logger().info(f"{self.robot}: {what}, {self.rate_hz:g} Hz")
 
     # -- message hook ------------------------------------------------------------------------
+    def fast_state(self, b: bytes) -> tuple[int, tuple[float, ...]] | None:
+        """``(stamp_ns, positions)`` of a state in the plant's exact layout, else None."""
+        m = self.joint_states_codec.match(b)
+        return None if m is None else (m[0], m[1])
+
     def validate_state(self, msg: JointState) -> tuple[int, np.ndarray] | None:
         """Return ``(stamp_ns, positions)`` in robot joint order, or raise to drop."""
         require(topics.JOINT_STATES, check_joint_state(msg, self.known, self.joints))
@@ -132,16 +179,17 @@ class TrajectoryNode(ExoNode):
         t_ns, q = value
         if self.t0_ns is None:
             self.t0_ns = t_ns
-            self.q_start = q.copy()
+            self.q_start = np.array(q, dtype=float)
             if self.exercise is not None:
                 try:
                     self.reference = ExerciseReference(
-                        self.exercise, tuple(q.tolist()), self.joints
+                        self.exercise, tuple(self.q_start.tolist()), self.joints
                     )
                 except ConfigError as exc:
                     self.get_logger().error(f"cannot start the exercise: {exc}")
                     self.finish(EXIT_CONFIG)
                     return
+                self.block = ReferenceBlock(self.reference, self.dt)
         k = (t_ns - self.t0_ns + self.dt_ns // 2) // self.dt_ns
         if k < 0:
             return
@@ -152,9 +200,8 @@ class TrajectoryNode(ExoNode):
 
     def publish(self, k: int) -> None:
         """Publish the reference of step ``k`` (stamp t0 + k·dt_ns, value at t = k·dt)."""
-        pos, vel = self.reference.sample(float(k) * self.dt)
-        convert.reference(self.joints, self.t0_ns + k * self.dt_ns, pos, vel, self.msg)
-        self.pub.publish(self.msg)
+        pos, vel = self.block.at(k)
+        self.pub.publish(self.encoder.encode(self.t0_ns + k * self.dt_ns, pos, vel))
         self.published_upto = max(self.published_upto, k)
         self.n_published += 1
 

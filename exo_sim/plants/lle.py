@@ -59,6 +59,16 @@ def lle_params(inductance: str = "mH", **overrides: float) -> np.ndarray:
     return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
 
 
+def _efforts(plant: Plant, x, n_legs: int) -> np.ndarray:
+    """Joint torques of ``n_legs`` legs in state ``x`` (one jitted call)."""
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.shape != (plant.n_states,):
+        raise ConfigError(f"{plant.name}.x", f"has shape {x.shape}, expected ({plant.n_states},)")
+    out = np.empty(2 * n_legs)
+    KL.lle_efforts(x, plant.params, n_legs, out)
+    return out
+
+
 class LLELeg(Plant):
     """One LLE leg: joints ``(<side>_hip, <side>_knee)``.
 
@@ -107,10 +117,7 @@ class LLELeg(Plant):
 
     def efforts(self, x, u=None) -> np.ndarray:
         """(2,) joint torques ``clip(Kg·Km·i, ±tau_max)`` (N·m)."""
-        x = np.asarray(x, dtype=float)
-        kt = self.param("Kg") * self.param("Km")
-        tau_max = self.param("tau_max")
-        return np.array([KL.lle_joint_torque(float(x[k]), kt, tau_max) for k in self.i_index])
+        return _efforts(self, x, 1)
 
     def equilibrium_state(self, q) -> np.ndarray:
         """At rest at ``q`` with currents that hold gravity."""
@@ -170,8 +177,8 @@ class LLE(Plant):
         return x[:6], x[6:]
 
     def efforts(self, x, u=None) -> np.ndarray:
-        a, b = self._split(x)
-        return np.concatenate([self.legs[0].efforts(a), self.legs[1].efforts(b)])
+        """(4,) joint torques of both legs (N·m), see :meth:`LLELeg.efforts`."""
+        return _efforts(self, x, 2)
 
     def equilibrium_state(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
