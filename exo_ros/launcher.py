@@ -21,7 +21,7 @@ Graph config format (see ``exo_ros/config/*.yaml`` for the ready ones)::
     description: free text                       # optional
     global:                                      # optional: parameters given to every node
       robot: lle                                 #   lle | rax1 | rax1_linear
-      rate_hz: 1000.0                            #   (0, 100000]
+      rate_hz: 1000.0                            #   (0, 20000], as the nodes
       mode: lockstep                             #   lockstep | realtime
       use_sim_time: false                        #   bool
     params_file: lle_abbo_gains.yaml             # optional: --params-file for every node
@@ -95,6 +95,8 @@ NODE_EXECUTABLES: tuple[str, ...] = (
 )
 #: The executable ``--record`` adds.
 RECORDER_EXECUTABLE = "recorder"
+#: Highest ``rate_hz`` a node accepts (``exo_ros.nodes.common``), checked before any start.
+MAX_RATE_HZ = 20000.0
 #: Node names the launcher gives ``--record``'s recorder by default.
 RECORDER_NODE = "recorder"
 
@@ -346,9 +348,11 @@ def _check_known_parameters(
             )
     if "rate_hz" in params:
         rate = params["rate_hz"]
-        if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 < rate <= 1e5:
+        if (isinstance(rate, bool) or not isinstance(rate, int | float)
+                or not 0 < rate <= MAX_RATE_HZ):
             raise ConfigError(
-                f"{field_name}.rate_hz", f"= {rate!r} is outside the allowed range (0, 100000]"
+                f"{field_name}.rate_hz",
+                f"= {rate!r} is outside the allowed range (0, {MAX_RATE_HZ:g}]",
             )
     if "use_sim_time" in params and not isinstance(params["use_sim_time"], bool):
         raise ConfigError(

@@ -275,7 +275,9 @@ BAD_CONFIGS = [
     ("bad robot", lambda d: d["global"].update(robot="lle2"),
      "global.robot = 'lle2' is not one of lle, rax1, rax1_linear"),
     ("negative rate", lambda d: d["global"].update(rate_hz=-5.0),
-     r"global.rate_hz = -5.0 is outside the allowed range \(0, 100000\]"),
+     r"global.rate_hz = -5.0 is outside the allowed range \(0, 20000\]"),
+    ("rate above what the nodes accept", lambda d: d["global"].update(rate_hz=50000.0),
+     r"global.rate_hz = 50000.0 is outside the allowed range \(0, 20000\]"),
     ("bool rate", lambda d: d["global"].update(rate_hz=True), "global.rate_hz = True"),
     ("bad mode", lambda d: d["global"].update(mode="fast"),
      "global.mode = 'fast' is not one of lockstep, realtime"),
@@ -369,7 +371,7 @@ def test_malformed_config_exits_2_naming_the_field(tmp_path: Path) -> None:
     path.write_text("global: {rate_hz: 0}\nnodes: {plant_sim: {}}\n")
     res = _run_cli(str(path))
     assert res.returncode == 2
-    assert "global.rate_hz = 0 is outside the allowed range (0, 100000]" in res.stderr
+    assert "global.rate_hz = 0 is outside the allowed range (0, 20000]" in res.stderr
     res = _run_cli(str(path), "--duration", "-1")
     assert res.returncode == 2 and "--duration" in res.stderr
 
