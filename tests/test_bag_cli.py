@@ -221,6 +221,61 @@ def test_gain_changes_are_read_from_parameter_events(session_bag):
     assert len(session.joints["left_hip"].command) == len(session_bag[1]["t"])
 
 
+def _gain(name: str, value: float) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=value))
+
+
+def test_declarations_are_not_gain_changes_and_one_push_is_one_change(tmp_path):
+    """A node declaring its gains at start-up (``new_parameters``) is no change; the six
+    gains of one atomic push (one event) are one change, with every value in its label."""
+    from exo_ros.bag.analysis import load_session
+    from exo_ros.bag.reader import Bag
+    from exo_ros.bag.report import plot_joint
+
+    path = tmp_path / "pushed"
+    w = BagWriter(path)
+    js = w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    ref = w.add_topic("/exo/reference", "trajectory_msgs/msg/JointTrajectory")
+    pe = w.add_topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")
+    events = {
+        0: ParameterEvent(node="/pid_left_hip", new_parameters=[
+            _gain("gains.left_hip.kp", 0.633), _gain("gains.left_hip.ki", 3.8251)]),
+        1000: ParameterEvent(node="/pid_left_hip", changed_parameters=[
+            _gain("gains.left_hip.kp", 62.5), _gain("gains.left_hip.ki", 77.25)]),
+    }
+    for k in range(2000):
+        t, ns = k * DT, k * 1_000_000
+        m = JointTrajectory(joint_names=["left_hip"],
+                            points=[JointTrajectoryPoint(positions=[0.1])])
+        stamp(m, t)
+        w.write(ref, ns, serialize_message(m))
+        s = JointState(name=["left_hip"], position=[0.0])
+        stamp(s, t)
+        w.write(js, ns, serialize_message(s))
+        if k in events:
+            w.write(pe, ns, serialize_message(events[k]))
+    w.close()
+    hip = load_session(Bag(path)).joints["left_hip"]
+    assert hip.gain_changes == [(pytest.approx(1.0), "kp=62.5, ki=77.25")]
+    png = plot_joint(hip, tmp_path / "left_hip.png")
+    assert png.stat().st_size > 1000
+
+
+def test_before_after_figure_overlays_both_sessions(session_bag, tmp_path):
+    import matplotlib.image as mpimg
+
+    from exo_ros.bag.analysis import load_session
+    from exo_ros.bag.reader import Bag
+    from exo_ros.bag.report import plot_comparison
+
+    s = load_session(Bag(session_bag[0])).joints["left_knee"]
+    png = plot_comparison({"before": s, "after": s}, tmp_path / "cmp.png", "left_knee")
+    img = mpimg.imread(png)
+    assert img.shape[:2] == (600, 900)  # 9 x 6 in at 100 dpi: two panels
+    assert img[..., :3].std() > 0.05  # not a blank canvas
+
+
 def test_info_rates_are_per_topic(session_bag):
     res = exo_bag("info", session_bag[0], "--json")
     assert res.returncode == 0, res.stderr

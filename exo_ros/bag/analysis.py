@@ -2,7 +2,8 @@
 
 Reference positions come from ``/exo/reference`` (first trajectory point, by joint name),
 feedback from ``/joint_states``, the command (motor voltage or input u) from
-``/exo/<joint>/command`` and gain changes from ``/parameter_events`` (``gains.<joint>.*``).
+``/exo/<joint>/command`` and gain changes from ``/parameter_events`` (``gains.<joint>.*`` in
+``changed_parameters``; the gains set by one event form one change).
 Series are aligned on the ``/joint_states`` stamps: each state sample is paired with the
 reference stamped for the same time, or the latest earlier one (zero-order hold).
 The metrics are those of :mod:`exo_sim.metrics` (one implementation in the project).
@@ -98,8 +99,9 @@ def load_session(bag: Bag) -> Session:
             if msg.effort:
                 cmds[joint].append((t, float(msg.effort[0])))
         elif topic == PARAMETER_EVENTS:
+            # changes only: new_parameters are a node declaring its parameters at start-up
             t = _stamp(msg, raw.log_time)
-            for p in list(msg.new_parameters) + list(msg.changed_parameters):
+            for p in msg.changed_parameters:
                 if p.name.startswith("gains."):
                     gains.append((t, p.name, _param_text(p.value)))
     if not states:
@@ -119,14 +121,21 @@ def load_session(bag: Bag) -> Session:
         if cmds.get(name):
             ct, cv = _unique_sorted(cmds[name])
             series.command_t, series.command = ct - t0, cv
-        series.gain_changes = [
-            (t - t0, f"{pname.split('.')[-1]}={val}") for t, pname, val in gains
-            if pname.startswith(f"gains.{name}.")
-        ]
+        series.gain_changes = _group_changes(
+            [(t - t0, f"{pname.split('.')[-1]}={val}") for t, pname, val in gains
+             if pname.startswith(f"gains.{name}.")])
         joints[name] = series
     if not joints:
         raise BagReadError(f"{bag.path}: no joint has both a reference and a feedback")
     return Session(joints, t0)
+
+
+def _group_changes(changes: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    """One entry per change time: the gains set together (one atomic push) in one label."""
+    out: dict[float, list[str]] = {}
+    for t, label in changes:
+        out.setdefault(t, []).append(label)
+    return [(t, ", ".join(labels)) for t, labels in sorted(out.items())]
 
 
 def _param_text(v: Any) -> str:

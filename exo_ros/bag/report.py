@@ -2,8 +2,9 @@
 
 Each joint gets one figure with three panels: reference against actual position (deg),
 tracking error (deg), and the command (motor voltage, or the RAX-1 input u). Gain changes
-(``/parameter_events`` on ``gains.<joint>.*``) are marked with vertical lines on every
-panel.
+during the session (``/parameter_events`` changing ``gains.<joint>.*``) are marked with
+vertical lines on every panel. :func:`plot_comparison` overlays one joint of several
+sessions (``exo-demo``'s before/after figure).
 """
 
 from __future__ import annotations
@@ -47,14 +48,49 @@ def plot_joint(s: JointSeries, path: Path) -> Path:
         axes[2].text(0.5, 0.5, "no command recorded", transform=axes[2].transAxes, ha="center")
     axes[2].set_ylabel("command (V / u)")
     axes[2].set_xlabel("time (s)")
-    for t, label in s.gain_changes:
+    for k, (t, label) in enumerate(s.gain_changes):
         for ax in axes:
             ax.axvline(t, color="k", ls="--", lw=0.8, alpha=0.7)
-        axes[0].annotate(label, (t, 1.0), xycoords=("data", "axes fraction"),
-                         rotation=90, va="top", ha="right", fontsize=7)
+        axes[0].annotate(f"gains: {label}", (t, 0.97 - 0.1 * (k % 3)),
+                         xycoords=("data", "axes fraction"), va="top", ha="left", fontsize=7,
+                         xytext=(3, 0), textcoords="offset points",
+                         bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8, "lw": 0})
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.suptitle(s.name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_comparison(series: dict[str, JointSeries], path: Path, title: str) -> Path:
+    """One joint in several sessions (e.g. before/after tuning) on one PNG.
+
+    Top: the reference (of the first session) and each session's position, deg. Bottom:
+    each session's tracking error, deg. ``series``: ``{session label: JointSeries}``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    deg = 180.0 / math.pi
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    first = next(iter(series.values()))
+    axes[0].plot(first.t, first.reference * deg, color="k", ls="--", lw=1.2,
+                 label="reference")
+    for label, s in series.items():
+        axes[0].plot(s.t, s.actual * deg, lw=1.1, label=label)
+        axes[1].plot(s.t, s.error * deg, lw=1.0, label=label)
+    axes[0].set_ylabel("position (deg)")
+    axes[1].set_ylabel("tracking error r - y (deg)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].legend(loc="best", fontsize=9)
+    axes[1].legend(loc="best", fontsize=9)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
