@@ -35,6 +35,12 @@ Processes: every graph is run by :class:`exo_ros.launcher.GraphRunner` (own proc
 node, parent-death signal, SIGINT → SIGTERM → SIGKILL). Nodes released later are started by
 the runner through :mod:`exo_ros.demo_gate`, which imports the node and runs it when the demo
 creates a file.
+Numba kernels: before the first session the demo loads the nodes' kernels once itself
+(:func:`exo_ros.demo_gate.warm_node_kernels`), so that the nodes load them from the on-disk
+cache instead of five processes compiling the same kernels at once on the first run in a
+clone; the tuner's kernels are warmed by a background process (nice 10) during the first
+session (``python -m exo_ros.demo_gate --warm-tuner``), waited for before the tuning. On a
+warm cache both take a few seconds.
 Node logs go to ``<run>/demo.log``. Ctrl-C stops the graph in progress and exits 130; a
 failure stops it and exits 1; nothing is left running.
 """
@@ -48,6 +54,7 @@ import math
 import os
 import random
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -57,7 +64,15 @@ from pathlib import Path
 from typing import IO, Any
 
 from exo_msgs_py import topics
-from exo_ros.launcher import CONFIG_DIR, GraphRunner, NodeSpec, load_config, node_command
+from exo_ros.launcher import (
+    CONFIG_DIR,
+    GraphRunner,
+    NodeSpec,
+    _child_setup,
+    describe_exit,
+    load_config,
+    node_command,
+)
 from exo_sim.errors import ConfigError
 
 EXIT_OK = 0
@@ -395,17 +410,26 @@ def run_graph(commands: list[tuple[NodeSpec, list[str]]], worker: Callable[[Ctx]
     t.join(timeout=10.0)
     if getattr(runner, "_signals", None):  # Ctrl-C / SIGTERM reached the runner
         raise DemoInterrupted()
+    # A node that died on its own (before any shutdown) is the cause; the worker's error
+    # (e.g. the tune call cut short by the shutdown it caused) is only a consequence.
+    died = dict(runner.failures)
+    if died:
+        raise DemoError(_failed_text(what, died, Path(log.name)))
     if ctx.error is not None:
         raise DemoError(f"{what}: {ctx.error}") from ctx.error
     if time.monotonic() - t0 >= timeout - 0.5:
         raise DemoError(f"{what}: did not finish within {timeout:g} s (see the log)")
     failed = {n: c for n, c in runner.exit_codes.items() if c not in (0, -2, -15, 130, 143)}
     if code != 0 or failed:
-        reasons = _node_errors(Path(log.name), failed)
-        raise DemoError(f"{what}: node(s) failed: "
-                        + ", ".join(f"{n} (exit {c})" for n, c in failed.items())
-                        + (": " + " | ".join(reasons) if reasons else " (see the log)"))
+        raise DemoError(_failed_text(what, failed, Path(log.name)))
     return ctx
+
+
+def _failed_text(what: str, failed: dict[str, int], log_path: Path) -> str:
+    reasons = _node_errors(log_path, failed)
+    return (f"{what}: node(s) failed: "
+            + ", ".join(f"{n} ({describe_exit(c)})" for n, c in failed.items())
+            + (": " + " | ".join(reasons) if reasons else " (see the log)"))
 
 
 def _node_errors(log_path: Path, nodes: dict[str, int], per_node: int = 1) -> list[str]:
@@ -600,12 +624,19 @@ def write_demo_report(plan: Plan, before_bag: Path, after_bag: Path, summary: di
 
     ``sessions``: ``{'before'|'after': (session, metrics)}`` from :func:`bag_metrics`.
     """
-    from exo_ros.bag.report import write_report
+    from exo_ros.bag.report import plot_comparison, write_report
 
     out = plan.run_dir / "report"
     pages = {}
     for name, (session, metrics) in sessions.items():
         pages[name] = write_report(session, metrics, out / name, f"{plan.run_dir.name}/{name}")
+    before_s, after_s = sessions["before"][0], sessions["after"][0]
+    compared = {}
+    for joint, s in before_s.joints.items():
+        if joint in after_s.joints:
+            compared[joint] = plot_comparison(
+                {"before (papers' gains)": s, "after (tuned)": after_s.joints[joint]},
+                out / f"compare_{joint}.png", f"{joint}: before / after tuning ({plan.robot})")
     lines = [f"# exo-demo: {plan.robot}, {plan.setup.config}", "",
              f"- session: {plan.session_s:g} s sim, lockstep; bags `{before_bag}` and "
              f"`{after_bag}`",
@@ -625,12 +656,13 @@ def write_demo_report(plan: Plan, before_bag: Path, after_bag: Path, summary: di
         g1 = ", ".join(f"{v:.4g}" for v in (r.get("gains") or {}).values())
         lines.append(f"| {j} | {g0} | {g1} | {fmt_num(r.get('cost_in_use'))} | "
                      f"{fmt_num(r.get('cost'))} |")
-    lines += ["", "## Plots", ""]
-    for name, page in pages.items():
-        lines.append(f"- {name}: [{page.relative_to(out)}]({page.relative_to(out)})")
-        for png in sorted(page.parent.glob("*.png")):
-            lines += ["", f"### {name}: {png.stem}", "", f"![{name} {png.stem}]"
-                      f"({png.relative_to(out)})"]
+    lines += ["", "## Before / after plots", "",
+              "Position against the reference, and the tracking error, of both sessions. "
+              "Each session alone (position, error, command; gain changes marked): "
+              + ", ".join(f"[{name}]({p.relative_to(out)})" for name, p in pages.items())
+              + "."]
+    for joint, png in compared.items():
+        lines += ["", f"### {joint}", "", f"![{joint} before/after]({png.relative_to(out)})"]
     page = out / "report.md"
     page.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return page
@@ -778,6 +810,56 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
                 overrides=list(args.overrides))
 
 
+def start_tuner_warm_up(plan: Plan, log: IO[str], env: dict[str, str]) -> subprocess.Popen:
+    """Start, in the background (nice 10), the numba warm-up of the tuning step.
+
+    ``python -m exo_ros.demo_gate --warm-tuner``: a tiny tuning of the demo's own kind, so
+    that on the first run in a clone (cold numba cache) the tuner's kernels are compiled
+    while the first session runs, not after it. On a warm cache it only loads them (a few
+    seconds of one core). Own process group, dies with the demo (parent-death signal).
+    """
+    cfg = plan.config()
+    robot = str(cfg.global_parameters.get("robot", plan.robot))
+    rate = float(cfg.global_parameters.get("rate_hz", 1000.0))
+    pid = next((s for s in cfg.nodes if s.executable == "pid_controller"), None)
+    files = [str(f) for f in (pid.params_files if pid is not None else ())]
+    cmd = [sys.executable, "-m", "exo_ros.demo_gate", "--warm-tuner", robot, plan.algorithm,
+           plan.setup.reference, plan.joints[0], repr(rate), *files]
+    parent = os.getpid()
+
+    def setup() -> None:  # pragma: no cover - runs in the child
+        os.nice(10)
+        _child_setup(parent)
+
+    log.write(f"[exo-demo] starting the tuner's kernel warm-up: {' '.join(cmd)}\n")
+    log.flush()
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env,
+                            start_new_session=True, preexec_fn=setup)
+
+
+def finish_warm_up(proc: subprocess.Popen) -> None:
+    """Wait for the tuner's kernel warm-up (it is needed next); a failure only warns."""
+    if proc.poll() is None:
+        say("      waiting for the tuner's numba kernels (compiled on the first run only)")
+        t0 = time.monotonic()
+        proc.wait()
+        say(f"      kernels ready after {time.monotonic() - t0:.1f} s")
+    if proc.returncode != 0:
+        say(f"      warning: the kernel warm-up failed ({describe_exit(proc.returncode)}, see "
+            "demo.log); the tuner compiles them itself")
+
+
+def stop_process(proc: subprocess.Popen | None) -> None:
+    """Kill ``proc``'s process group if it is still running, and reap it."""
+    if proc is None or proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
+
+
 def _log_tail(path: Path, n: int = 25) -> str:
     try:
         lines = path.read_text(errors="replace").splitlines()
@@ -798,9 +880,18 @@ def run(plan: Plan, env: dict[str, str]) -> int:
     say(f"  ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, node logs in {log_path}")
     say(f"  tuner budget: {budget}; the papers' budget is {full[0]} x {full[1]} (--full)")
     t_all = time.monotonic()
+    warm: subprocess.Popen | None = None
     with open(log_path, "a", buffering=1, encoding="utf-8") as log:
         node = DemoNode()
         try:
+            warm = start_tuner_warm_up(plan, log, env)
+            say("  loading the nodes' numba kernels (the first run in a clone compiles them: "
+                "up to a minute)")
+            t0 = time.monotonic()
+            from exo_ros.demo_gate import warm_node_kernels
+
+            warm_node_kernels(str(plan.config().global_parameters.get("robot", plan.robot)))
+            say(f"  kernels loaded in {time.monotonic() - t0:.1f} s")
             say(f"[1/4] session before ({plan.setup.gains_source}) -> {before_bag}")
             t0 = time.monotonic()
             gate = plan.run_dir / ".gate_before"
@@ -811,6 +902,7 @@ def run(plan: Plan, env: dict[str, str]) -> int:
 
             say(f"[2/4] tuning: {budget}")
             t0 = time.monotonic()
+            finish_warm_up(warm)
             ctx = run_graph(tune_commands(plan, plan.run_dir / "tuner"), tune_worker(plan),
                             node, log, env, plan.timeout, "tuning")
             summary = ctx.result["summary"]
@@ -828,6 +920,7 @@ def run(plan: Plan, env: dict[str, str]) -> int:
                       plan.timeout, "session after")
             say(f"      done in {time.monotonic() - t0:.1f} s")
         finally:
+            stop_process(warm)
             node.close()
     say("[4/4] metrics from the bags (exo-bag metrics) and report")
     try:
@@ -868,6 +961,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise DemoInterrupted()
 
     previous = signal.signal(signal.SIGTERM, on_term)
+    # Ctrl-C is KeyboardInterrupt in every step, also when started with SIGINT ignored
+    # (`exo-demo &` from a script); GraphRunner handles it while a graph runs
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return run(plan, env)
     except (KeyboardInterrupt, DemoInterrupted):
@@ -881,6 +977,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -187,6 +187,10 @@ def test_demo_quick_end_to_end(tmp_path, ros_env):
     assert "| left_hip | RMSE [rad] |" in text
     pngs = list((run_dir / "report").glob("*/*.png"))
     assert len(pngs) == 8 and all(p.stat().st_size > 1000 for p in pngs), pngs
+    # one before/after figure per joint, shown on the page
+    compare = sorted(p.name for p in (run_dir / "report").glob("compare_*.png"))
+    assert compare == [f"compare_{j}.png" for j in sorted(table)], compare
+    assert all(f"]({name})" in text for name in compare), text
 
 
 @pytest.mark.timeout(300)
@@ -239,7 +243,48 @@ def test_demo_failure_reports_the_reason_and_leaves_no_process(tmp_path, ros_env
         env=demo_env(ros_env, token), capture_output=True, text=True, timeout=180)
     log = f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     assert proc.returncode == 1, log
-    assert "session before: node(s) failed: trajectory (exit 2)" in proc.stderr, log
+    assert "session before: node(s) failed: trajectory (exit code 2)" in proc.stderr, log
     assert "range_deg" in proc.stderr and "[0, 180] deg" in proc.stderr, log
     assert "[2/4]" not in proc.stdout, log
     assert wait_no_process(token) == [], log
+
+
+@pytest.mark.timeout(300)
+def test_demo_node_killed_during_tuning_is_named(tmp_path, ros_env):
+    """SIGKILL to a PID node while the tuner runs: exit 1, the message names the dead node
+    (not the tune call it cut short), and no process is left."""
+    token = uuid.uuid4().hex
+    proc = subprocess.Popen(
+        [str(EXO_DEMO), "--quick", "--iterations", "200", "--output-dir",
+         str(tmp_path / "bags"), "--domain-id", ros_env["ROS_DOMAIN_ID"]],
+        env=demo_env(ros_env, token), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    lines: list[str] = []
+    tuning = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if "tuner: left_hip (1/2) iteration" in line:
+                tuning.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert tuning.wait(240), "".join(lines)
+        victims = [p for p in marked_processes(token)
+                   if b"__node:=pid_right_hip" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        assert len(victims) == 1, victims
+        os.kill(victims[0], signal.SIGKILL)
+        code = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(timeout=5)
+    out = "".join(lines)
+    assert code == 1, out
+    assert "tuning: node(s) failed: pid_right_hip (killed by SIGKILL)" in out, out
+    assert "[3/4]" not in out, out
+    assert wait_no_process(token) == [], out
