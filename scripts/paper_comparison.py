@@ -418,7 +418,8 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
                 i = list(v["algorithms"]).index(a)
                 ax.axvline(c, color=f"C{i}", ls=":", lw=1)
         ax.set_yscale("log")
-        ax.set_xlabel("iteration")
+        ax.set_xscale("log")
+        ax.set_xlabel("iteration (log scale)")
         ax.set_ylabel("best-so-far gait RMSE (rad)")
         ax.set_title(f"LLE left {joint}: convergence on the gait ({n_runs} runs thin, mean "
                      "bold; dotted: the paper's 80 % iteration)", fontsize=10)
@@ -847,6 +848,14 @@ def _ratio_range(num: str, den: str) -> str:
     return f"{min(r):.3g}–{max(r):.3g}"
 
 
+def _ratio_span() -> str:
+    """Overall span of the paper's ITAE/IAE and ITSE/ISE ratios (s), rounded outwards."""
+    r = [P.RAX1_TABLE8[j][(a, n)][0] / P.RAX1_TABLE8[j][(a, d)][0]
+         for j in ("j1", "j2") for a in RAX1_ALGOS for n, d in (("itae", "iae"),
+                                                                 ("itse", "ise"))]
+    return f"{math.floor(min(r)):.0f}–{math.ceil(max(r)):.0f}"
+
+
 def _rax1_discussion(rax: dict) -> str:
     """Why the RAX-1 numbers differ (text with the run's numbers)."""
     import re
@@ -923,8 +932,9 @@ def _rax1_discussion(rax: dict) -> str:
         "and every integral of the error scales with them. Its time-weighted costs are "
         f"much larger than the unweighted ones (ITAE/IAE = {_ratio_range('itae', 'iae')} s, "
         f"ITSE/ISE = {_ratio_range('itse', 'ise')} s in Table 8; ours "
-        + (f"{min(ours_r):.2g}–{max(ours_r):.2g} s" if ours_r else "–") + "), as if its error "
-        "occurred some 5–10 s after t = 0 (a delayed step, or a longer record); this is our "
+        + (f"{min(ours_r):.2g}–{max(ours_r):.2g} s" if ours_r else "–") + "). Such a ratio "
+        "is the error-weighted mean time, so the bulk of the paper's error came some "
+        f"{_ratio_span()} s after t = 0 (a delayed step, or a longer record); this is our "
         "reading, the paper does not say. Only rankings within a column are comparable.",
         f"- **Different optima.** On j1 our tuners put Kp on its upper bound (10) in {kp_hi} "
         f"of 8 rows and keep Kd small (Kd = {min(kd1):.2g}–{max(kd1):.2g}), with Ki at its "
@@ -980,6 +990,13 @@ def _rax1_discussion(rax: dict) -> str:
 PAPER3 = ("bbo_c", "bbo_c_alpha", "abbo")
 
 
+def _pct(v: float, sign: bool = True) -> str:
+    """A fraction as a percentage with two significant digits (``0 %`` when exactly 0)."""
+    if v == 0:
+        return "0 %"
+    return f"{100 * v:+.2g} %" if sign else f"{100 * v:.2g} %"
+
+
 def _rel_spread(vals: Sequence[float]) -> float:
     """(max − min)/min of positive values."""
     return (max(vals) - min(vals)) / min(vals)
@@ -1031,9 +1048,12 @@ def _table7_bullet(t7: Mapping) -> str:
         txt = (f"{j}: ours " + " < ".join(LABELS[a] for a in order)
                + (" (the paper's order)" if order == pub_order else
                   " (paper: " + " < ".join(LABELS[a] for a in pub_order) + ")")
-               + f"; ABBO[printed] vs BBO-C-α {100 * d_ab:+.2g} % "
-               f"(two-group p = {fmt(p_pair, 2)}); the largest run-to-run sd is "
-               f"{100 * cv:.2g} % of its mean; three-group p = {fmt(p3, 3)} "
+               + f"; ABBO[printed] vs BBO-C-α {_pct(d_ab)} "
+               + ("(the same AE in every run of both: a tie)" if math.isnan(p_pair)
+                  else f"(two-group p = {fmt(p_pair, 2)}"
+                  + (": a tie within the run-to-run spread)" if p_pair > 0.05 else ")"))
+               + "; the largest run-to-run sd is "
+               f"{_pct(cv, sign=False)} of its mean; three-group p = {fmt(p3, 3)} "
                f"(paper {P.LLE_TABLE7[j]['p']})")
         out.append(txt)
     if not out:
@@ -1087,11 +1107,11 @@ def _blend_txt(t5: Mapping, t7: Mapping) -> str:
     for j in LLE_JOINTS:
         a, b = _g(t5, j, "abbo", "cost"), _g(t5, j, "abbo[blend]", "cost")
         if a and b:
-            parts.append(f"Table 5 {j} {100 * (b - a) / a:+.2g} %")
+            parts.append(f"Table 5 {j} {_pct((b - a) / a)}")
         a = _g(t7, j, "algorithms", "abbo", "cost", "mean")
         b = _g(t7, j, "algorithms", "abbo[blend]", "cost", "mean")
         if a and b:
-            parts.append(f"Table 7 {j} {100 * (b - a) / a:+.2g} % (mean)")
+            parts.append(f"Table 7 {j} {_pct((b - a) / a)} (mean)")
     return ("Final RMSE of ABBO[blend] relative to ABBO[printed]: " + ", ".join(parts) + "."
             if parts else "")
 
