@@ -276,6 +276,28 @@ def test_before_after_figure_overlays_both_sessions(session_bag, tmp_path):
     assert img[..., :3].std() > 0.05  # not a blank canvas
 
 
+def test_info_rate_is_undefined_for_messages_at_one_log_time(tmp_path):
+    """Start-up events of a sim-time bag, all logged at t = 0: no rate (was "0.00 Hz")."""
+    path = tmp_path / "startup"
+    w = BagWriter(path)
+    js = w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    pe = w.add_topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent")
+    for _ in range(3):
+        w.write(pe, 0, serialize_message(ParameterEvent(node="/pid_left_hip")))
+    for k in range(101):
+        s = JointState(name=["left_hip"], position=[0.0])
+        stamp(s, k * 0.01)
+        w.write(js, k * 10_000_000, serialize_message(s))
+    w.close()
+    res = exo_bag("info", path, "--json")
+    assert res.returncode == 0, res.stderr
+    rates = {t["name"]: t["rate_hz"] for t in json.loads(res.stdout)["topics"]}
+    assert rates == {"/joint_states": pytest.approx(100.0), "/parameter_events": None}
+    text = exo_bag("info", path).stdout
+    line = next(ln for ln in text.splitlines() if "/parameter_events" in ln)
+    assert "count         3" in line and "rate          - (one log time)" in line, text
+
+
 def test_info_rates_are_per_topic(session_bag):
     res = exo_bag("info", session_bag[0], "--json")
     assert res.returncode == 0, res.stderr

@@ -37,11 +37,15 @@ def _time_text(ns: int | None) -> str:
     return f"{stamp} ({ns * 1e-9:.9f})"
 
 
-def _rate(t: Any, bag_duration_s: float) -> float:
-    """Mean rate of a topic: over its own span when known, else over the bag's."""
+def _rate(t: Any, bag_duration_s: float) -> float | None:
+    """Mean rate of a topic: over its own span when known, else over the bag's.
+
+    None (undefined) when several messages share one log time, e.g. the start-up
+    ``/parameter_events`` of a sim-time bag, all logged at t = 0 before the first ``/clock``.
+    """
     if t.first_ns is not None and t.last_ns is not None and t.count > 1:
         span = (t.last_ns - t.first_ns) * 1e-9
-        return (t.count - 1) / span if span > 0 else 0.0
+        return (t.count - 1) / span if span > 0 else None
     return t.count / bag_duration_s if bag_duration_s > 0 else 0.0
 
 
@@ -81,7 +85,8 @@ def info_text(s: BagSummary) -> str:
     width = max((len(t["name"]) for t in d["topics"]), default=0)
     for t in d["topics"]:
         lines.append(f"  {t['name']:<{width}}  {t['type']:<36} count {t['count']:>9}"
-                     f"  rate {t['rate_hz']:10.2f} Hz")
+                     + ("  rate          - (one log time)" if t["rate_hz"] is None
+                        else f"  rate {t['rate_hz']:10.2f} Hz"))
     return "\n".join(lines)
 
 
