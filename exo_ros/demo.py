@@ -38,7 +38,7 @@ creates a file.
 Numba kernels: before the first session the demo loads the nodes' kernels once itself
 (:func:`exo_ros.demo_gate.warm_node_kernels`), so that the nodes load them from the on-disk
 cache instead of five processes compiling the same kernels at once on the first run in a
-clone; the tuner's kernels are warmed by a background process (nice 10) during the first
+clone; the tuner's kernels are warmed by a background process during the first
 session (``python -m exo_ros.demo_gate --warm-tuner``), waited for before the tuning. On a
 warm cache both take a few seconds.
 Node logs go to ``<run>/demo.log``. Ctrl-C stops the graph in progress and exits 130; a
@@ -811,7 +811,7 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
 
 
 def start_tuner_warm_up(plan: Plan, log: IO[str], env: dict[str, str]) -> subprocess.Popen:
-    """Start, in the background (nice 10), the numba warm-up of the tuning step.
+    """Start, in the background, the numba warm-up of the tuning step.
 
     ``python -m exo_ros.demo_gate --warm-tuner``: a tiny tuning of the demo's own kind, so
     that on the first run in a clone (cold numba cache) the tuner's kernels are compiled
@@ -828,7 +828,6 @@ def start_tuner_warm_up(plan: Plan, log: IO[str], env: dict[str, str]) -> subpro
     parent = os.getpid()
 
     def setup() -> None:  # pragma: no cover - runs in the child
-        os.nice(10)
         _child_setup(parent)
 
     log.write(f"[exo-demo] starting the tuner's kernel warm-up: {' '.join(cmd)}\n")
@@ -890,8 +889,11 @@ def run(plan: Plan, env: dict[str, str]) -> int:
             t0 = time.monotonic()
             from exo_ros.demo_gate import warm_node_kernels
 
-            warm_node_kernels(str(plan.config().global_parameters.get("robot", plan.robot)))
-            say(f"  kernels loaded in {time.monotonic() - t0:.1f} s")
+            try:
+                warm_node_kernels(str(plan.config().global_parameters.get("robot", plan.robot)))
+                say(f"  kernels loaded in {time.monotonic() - t0:.1f} s")
+            except Exception as exc:  # noqa: BLE001 - only a speed-up: the nodes compile them
+                say(f"  warning: loading the kernels failed ({exc}); the nodes compile them")
             say(f"[1/4] session before ({plan.setup.gains_source}) -> {before_bag}")
             t0 = time.monotonic()
             gate = plan.run_dir / ".gate_before"

@@ -43,7 +43,8 @@ def _robot_from_args(args: Sequence[str]) -> str | None:
 def warm_node_kernels(robot: str) -> None:
     """Load (compile, on a cold numba cache) the kernels plant_sim and the PID nodes use.
 
-    One plant step of ``robot``, one PID step and one gain change: the same cached kernels
+    One plant step of ``robot`` with the state's positions and efforts (what plant_sim
+    publishes), one PID step and one gain change: the same cached kernels
     the nodes call, so a node started afterwards loads them from the cache instead of
     compiling them itself (five processes compiling the same kernels at once on two cores).
     """
@@ -53,7 +54,10 @@ def warm_node_kernels(robot: str) -> None:
     from exo_sim.pid import PIDController
 
     plant = make_plant(robot)
-    plant.step(np.asarray(plant.initial_state(), dtype=float), np.zeros(plant.n_joints), 1e-3)
+    x0, u0 = np.asarray(plant.initial_state(), dtype=float), np.zeros(plant.n_joints)
+    plant.step(x0, u0, 1e-3)
+    plant.positions(x0)  # /joint_states: position
+    plant.efforts(x0, u0)  # /joint_states: effort
     pid = PIDController([1.0, 0.0, 0.0, 1.0, 1.0, 100.0], 1e-3)
     pid.step_u(0.0, 0.0)
     pid.set_gains([2.0, 0.0, 0.0, 1.0, 1.0, 100.0])  # a pushed gain change (bumpless)

@@ -288,3 +288,18 @@ def test_demo_node_killed_during_tuning_is_named(tmp_path, ros_env):
     assert "tuning: node(s) failed: pid_right_hip (killed by SIGKILL)" in out, out
     assert "[3/4]" not in out, out
     assert wait_no_process(token) == [], out
+
+
+def test_warm_up_runs_the_tuners_code_path_with_the_bundled_gains():
+    """The demo's kernel warm-up: the gains read from the bundled YAML are Table 8's, and the
+    tuner warm-up is a real (tiny) tuning of the demo's kind."""
+    from exo_ros.demo_gate import gains_in_files, warm_node_kernels, warm_tuner_kernels
+    from exo_ros.launcher import CONFIG_DIR
+
+    gains = gains_in_files([CONFIG_DIR / "lle_abbo_gains.yaml"])
+    assert len(gains) == 24
+    assert gains["gains.left_hip.kp"] == 0.633 and gains["gains.right_knee.n"] == 68.1906
+    warm_node_kernels("lle")
+    n = warm_tuner_kernels("lle", "abbo", "gait", "left_hip", 1000.0,
+                           [CONFIG_DIR / "lle_abbo_gains.yaml"])
+    assert n >= 4  # the population was evaluated
