@@ -220,6 +220,35 @@ class ExoNode(Node):
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 
+    def running(self) -> bool:
+        """True until the node finished or the context was shut down (a signal)."""
+        return not self.done.done() and self.context.ok()
+
+    def spin(self, executor) -> None:
+        """Process callbacks until :attr:`done` (override to drive the loop yourself).
+
+        EventsExecutor (rclpy 9.1) never returns from ``spin_until_future_complete``
+        without a timeout: spin in bounded slices.
+        """
+        while self.running():
+            executor.spin_until_future_complete(self.done, timeout_sec=0.5)
+
+    def spin_until(self, executor, until_ns: int, slack_ns: int = 50_000) -> bool:
+        """Process callbacks until ``time.monotonic_ns()`` reaches ``until_ns``.
+
+        The callbacks ready now are processed even when ``until_ns`` has passed (a late
+        loop still takes its inputs). Returns early, within ``slack_ns``, rather than pay
+        another executor call (about 0.1 ms) for a shorter wait. False once stopped.
+        """
+        left = until_ns - time.monotonic_ns()
+        while self.running():
+            # one C++ loop for every event until the timeout (spin_once: one event a call)
+            executor.spin_until_future_complete(self.done, timeout_sec=max(left, 0) * 1e-9)
+            left = until_ns - time.monotonic_ns()
+            if left <= slack_ns:
+                return self.running()
+        return False
+
 
 def _is_float_default(default: Any) -> bool:
     """True for a float default or a non-empty list of floats."""
@@ -325,10 +354,7 @@ def run_node(
         executor = make_executor(opts.executor)
         executor.add_node(node)
         try:
-            # EventsExecutor (rclpy 9.1) never returns from spin_until_future_complete
-            # without a timeout: spin in bounded slices.
-            while not node.done.done() and rclpy.ok():
-                executor.spin_until_future_complete(node.done, timeout_sec=0.5)
+            node.spin(executor)
             code = node.exit_code
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK

@@ -29,10 +29,11 @@ trace_file : str
 wait_log_period : float
     Seconds between two "waiting for ..." messages (default 2).
 spin_margin_us : float
-    Real time: busy-wait this long before each deadline instead of sleeping (default 200).
+    Real time: busy-wait this long before each deadline instead of processing callbacks
+    (default 200). The steps run in the executor's thread, between callbacks.
 sched_priority : int
-    Real time: run the node's threads at this ``SCHED_FIFO`` priority (1..99; needs
-    CAP_SYS_NICE; 0 = normal scheduling, the default).
+    Real time: run the node's threads (stepping loop, DDS threads) at this ``SCHED_FIFO``
+    priority (1..99; needs CAP_SYS_NICE; 0 = normal scheduling, the default).
 safety.hard_margin : float
     rad beyond the ROM before a ``hard_limit`` fault (default 0.05).
 safety.velocity_fault_factor : float
@@ -78,6 +79,9 @@ from exo_sim.safety import (
     PlantSupervisor,
     SafetyConfig,
 )
+
+#: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
+DIAGNOSTICS_WINDOW = 2000
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
@@ -218,6 +222,7 @@ class PlantSimNode(ExoNode):
         self.trace_lag: list[int] = []  # real time: steps the oldest command lagged
         self.stale = 0
         self.missed = 0
+        self.err_max_ns = 0  # real time: largest period error so far
         self._written = False
 
         # ROS interfaces; the hot path publishes serialized messages (exo_msgs_py.fastcdr)
@@ -264,18 +269,19 @@ class PlantSimNode(ExoNode):
             self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
         else:
             if self.sched_priority > 0:
-                # the executor thread too (it holds the GIL the stepping thread needs, a
-                # preempted GIL holder would stall the loop); threads started now inherit it
-                try:
-                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.sched_priority))
-                    self.get_logger().info(f"real time: SCHED_FIFO {self.sched_priority}")
-                except (OSError, AttributeError) as exc:
-                    self.get_logger().warning(
-                        f"real time: SCHED_FIFO {self.sched_priority} refused ({exc})"
-                    )
-            self._rt_stop = threading.Event()
-            self._rt_thread = threading.Thread(target=self.realtime_loop, daemon=True)
-            self._rt_thread.start()
+                self.set_fifo_priority(self.sched_priority)
+
+    def set_fifo_priority(self, priority: int) -> None:
+        """Run every thread of the process (the stepping loop, the DDS receive threads) and
+        those started later at ``SCHED_FIFO`` ``priority``; warn if refused."""
+        try:
+            param = os.sched_param(priority)
+            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            for tid in os.listdir("/proc/self/task"):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+            self.get_logger().info(f"real time: SCHED_FIFO {priority}")
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warning(f"real time: SCHED_FIFO {priority} refused ({exc})")
 
     # -- message hooks (one per incoming topic; a safety/validation hook goes here) --------
     def validate_command(self, joint: str, msg: JointState) -> tuple[int, float] | None:
@@ -445,42 +451,46 @@ class PlantSimNode(ExoNode):
         self.finish(EXIT_OK)
 
     # -- real time -----------------------------------------------------------------------
-    def realtime_loop(self) -> None:
-        """Step on a monotonic clock: sleep until each deadline, then step and publish."""
-        log = self.get_logger()
-        while not self._rt_stop.is_set():  # wait until every PID node is there
-            pubs = {j: self.count_publishers(topics.command_topic(j)) for j in self.controlled}
-            subs = self.pub_state.get_subscription_count()
-            refs = self.count_publishers(topics.REFERENCE)
-            if all(pubs.values()) and subs >= len(self.controlled) and refs:
-                break
-            now = time.monotonic()
-            if now - self._last_wait_log >= self.wait_log_period:
-                self._last_wait_log = now
-                log.warning(
-                    "real time: waiting for "
-                    + ", ".join(topics.pid_node_name(j) for j, c in pubs.items() if not c)
-                    + ("" if refs else ", trajectory")
-                    + f" ({subs} subscribers on {topics.JOINT_STATES})"
-                )
-            time.sleep(0.05)
-        time.sleep(0.5)  # let the last matched endpoints settle
+    def spin(self, executor) -> None:
+        """Lockstep: callbacks drive the steps. Real time: :meth:`realtime_loop`."""
+        if self.mode == "realtime":
+            self.realtime_loop(executor)
+        else:
+            super().spin(executor)
+
+    def realtime_loop(self, executor) -> None:
+        """Step on a monotonic clock, in the executor's thread.
+
+        Between two steps the thread processes callbacks (commands, services, timers) until
+        ``spin_margin_us`` before the deadline, then busy-waits for it. One thread does
+        everything, so no GIL hand-over (nor a preempted GIL holder) delays a step.
+        """
+        if not self.wait_for_peers(executor):
+            return
+        if not self.spin_until(executor, time.monotonic_ns() + 500_000_000):
+            return  # (0.5 s: let the last matched endpoints settle)
         self._t0_ns = time.time_ns()
         ctl_idx = np.array([self.index[j] for j in self.controlled], dtype=int)
-        self.warm_up(ctl_idx)
+        if not self.warm_up(executor, ctl_idx):
+            return
+        if self.step_on_clock(executor, ctl_idx):
+            self.get_logger().info(self.realtime_summary())
+            self.write_trace()
+            self.finish(EXIT_OK)
+
+    def step_on_clock(self, executor, ctl_idx: np.ndarray) -> bool:
+        """The real-time stepping loop; True when ``duration`` was reached."""
         dt_ns = self.dt_ns
         margin_ns = int(self.spin_margin * 1e9)
-        start = time.monotonic_ns()
         wall = np.zeros(self.n_steps or 600 * int(self.rate_hz), dtype=np.int64)
         self._wall = wall
         n_cap = len(wall)
-        log.info("real time: started")
+        self.get_logger().info("real time: started")
+        start = time.monotonic_ns()
+        prev_now = start
         i = 0  # step index; self.k == i after the step
-        while not self._rt_stop.is_set():
+        while self.spin_until(executor, start + i * dt_ns - margin_ns):
             deadline = start + i * dt_ns
-            now = time.monotonic_ns()
-            if deadline - now > margin_ns:
-                time.sleep((deadline - now - margin_ns) * 1e-9)
             while time.monotonic_ns() < deadline:
                 pass
             now = time.monotonic_ns()
@@ -493,34 +503,54 @@ class PlantSimNode(ExoNode):
                 if self.trace_file:  # -1: a joint has sent no command yet
                     self.trace_lag.append(-1 if got.min() < 0 else int(lag.max()))
                 self.advance(self.u_latest.copy())
+                self.err_max_ns = max(self.err_max_ns, abs(now - prev_now - dt_ns))
             if now - deadline > dt_ns:
                 self.missed += 1
             self.publish_state()
             if i < n_cap:
                 wall[i] = now - start
+            prev_now = now
             i += 1
             if self.n_steps and i >= self.n_steps:
-                break
-        if not self._rt_stop.is_set():
-            log.info(self.realtime_summary())
-            self.write_trace()
-            self.finish(EXIT_OK)
+                return True
+        return False
 
-    def warm_up(self, ctl_idx: np.ndarray) -> None:
+    def wait_for_peers(self, executor) -> bool:
+        """Wait until every PID node and the trajectory are there; False if stopped."""
+        log = self.get_logger()
+        while self.running():
+            pubs = {j: self.count_publishers(topics.command_topic(j)) for j in self.controlled}
+            subs = self.pub_state.get_subscription_count()
+            refs = self.count_publishers(topics.REFERENCE)
+            if all(pubs.values()) and subs >= len(self.controlled) and refs:
+                return True
+            now = time.monotonic()
+            if now - self._last_wait_log >= self.wait_log_period:
+                self._last_wait_log = now
+                log.warning(
+                    "real time: waiting for "
+                    + ", ".join(topics.pid_node_name(j) for j, c in pubs.items() if not c)
+                    + ("" if refs else ", trajectory")
+                    + f" ({subs} subscribers on {topics.JOINT_STATES})"
+                )
+            self.spin_until(executor, time.monotonic_ns() + 50_000_000)
+        return False
+
+    def warm_up(self, executor, ctl_idx: np.ndarray) -> bool:
         """Offer state 0 until every PID node has answered it once, before the clock starts.
 
         A PID node's first answer may take long (numba compiling its kernel on a cold
         cache, its first reference); on the wall clock that would show as hundreds of
         stale steps. A PID node answers a repeated state with the same command and no
         step, so state 0 can be offered as often as needed. It is not traced here: the
-        stepping loop publishes and traces it again as step 0.
+        stepping loop publishes and traces it again as step 0. False if stopped.
         """
         log = self.get_logger()
         stamp0 = self.stamp_ns()
-        while not self._rt_stop.is_set():
+        while self.running():
             answered = self.u_stamp[ctl_idx] == stamp0
             if answered.all():
-                return
+                return True
             self.publish_state(trace=False)
             now = time.monotonic()
             if now - self._last_wait_log >= self.wait_log_period:
@@ -532,24 +562,34 @@ class PlantSimNode(ExoNode):
                         for m in np.flatnonzero(~answered)
                     )
                 )
-            time.sleep(0.05)
+            self.spin_until(executor, time.monotonic_ns() + 50_000_000)
+        return False
 
-    def realtime_stats(self) -> dict[str, float]:
-        """Achieved rate and period error statistics of the real-time run so far."""
+    def realtime_stats(self, window: int = 0) -> dict[str, float]:
+        """Achieved rate and period error statistics of the real-time run so far.
+
+        Parameters
+        ----------
+        window : int
+            Percentiles over the last ``window`` steps only (0 = the whole run). The rate,
+            the maximum period error and the counters always cover the whole run.
+            ``/diagnostics`` uses a window, so that its 1 Hz tick stays short (it runs
+            between two steps), the end-of-run summary and the trace the whole run.
+        """
         wall = getattr(self, "_wall", None)
         n = min(self.k, len(wall)) if wall is not None else 0
         if n < 3:
             return {}
-        w = wall[:n].astype(float) * 1e-9
-        periods = np.diff(w)
-        err = np.abs(periods - self.dt) * 1e3
-        late = (w - np.arange(n) * self.dt) * 1e3
+        lo = max(0, n - window) if window else 0
+        w = wall[lo:n].astype(float) * 1e-9
+        err = np.abs(np.diff(w) - self.dt) * 1e3
+        late = (w - np.arange(lo, n) * self.dt) * 1e3
         return {
             "rate_target_hz": self.rate_hz,
-            "rate_achieved_hz": (n - 1) / (w[-1] - w[0]),
+            "rate_achieved_hz": (n - 1) / ((wall[n - 1] - wall[0]) * 1e-9),
             "period_error_p50_ms": float(np.percentile(err, 50)),
             "period_error_p99_ms": float(np.percentile(err, 99)),
-            "period_error_max_ms": float(err.max()),
+            "period_error_max_ms": self.err_max_ns * 1e-6,
             "lateness_p99_ms": float(np.percentile(late, 99)),
             "missed_steps": self.missed,
             "stale_commands": self.stale,
@@ -571,7 +611,7 @@ class PlantSimNode(ExoNode):
         }
         level, message = convert.LEVEL_OK, "running"
         if self.mode == "realtime":
-            values.update(self.realtime_stats())
+            values.update(self.realtime_stats(window=DIAGNOSTICS_WINDOW))
             if self.missed:
                 level, message = convert.LEVEL_WARN, f"{self.missed} missed steps"
         elif time.monotonic() - self._last_progress > self.wait_log_period:
@@ -611,12 +651,8 @@ class PlantSimNode(ExoNode):
 
     def on_shutdown(self) -> None:
         """Stop the real-time thread and write the trace."""
-        if self.mode == "realtime":
-            self._rt_stop.set()
-            if self._rt_thread.is_alive():
-                self._rt_thread.join(timeout=2.0)
-            if self.k > 2:
-                self.get_logger().info(self.realtime_summary())
+        if self.mode == "realtime" and not self.done.done() and self.k > 2:
+            self.get_logger().info(self.realtime_summary())  # stopped before the end
         self.write_trace()
 
 
