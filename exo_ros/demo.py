@@ -702,7 +702,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=(
             "budgets (population x iterations): default LLE "
             f"{lle.budget[0]}x{lle.budget[1]}, RAX-1 {rax.budget[0]}x{rax.budget[1]} per "
-            "joint (the\nwhole demo in under 3 minutes on a loaded 2-core machine); --quick "
+            "joint (the\nwhole demo in under 3 minutes on a loaded 2-core machine, also the "
+            "first run in a\nclone, which compiles the numba kernels); --quick "
             f"{lle.quick_budget[0]}x{lle.quick_budget[1]} with a "
             f"{lle.quick_session_s:g} s session (a smoke test);\n--full the published "
             f"budget (ABBO {lle.full_budget[0]}x{lle.full_budget[1]}, ABC "
@@ -710,7 +711,8 @@ def build_parser() -> argparse.ArgumentParser:
             "\n"
             "output: <output-dir>/demo_<robot>_<time>/ with before/ and after/ (MCAP bags:\n"
             "exo-bag info|metrics|report, Foxglove, PlotJuggler), tuner/ (summary.json,\n"
-            "gains.yaml), report/report.md (table and plots), demo.log (every node's log).\n"
+            "gains.yaml), report/report.md (table, gains, one before/after figure per joint),\n"
+            "demo.log (every node's log).\n"
             "\n"
             "ROS: ROS_DOMAIN_ID from --domain-id, else the environment, else random in\n"
             "[100, 200]; discovery LOCALHOST unless ROS_AUTOMATIC_DISCOVERY_RANGE is set.\n"
@@ -752,7 +754,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give up a step (session or tuning) after S wall seconds (default 900)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an entry of the graph config, as exo-launch --set "
-                        "(e.g. nodes.trajectory.parameters.form=ramp)")
+                        "(e.g. with --robot rax1: nodes.trajectory.parameters.form=ramp; a "
+                        "parameter the node does not declare is ignored by it)")
     return p
 
 
