@@ -117,7 +117,7 @@ def test_numbers_come_from_the_run(quick_run):
             assert pc.fmt(row["cost"]) in md, (joint, algo)
     for v in data["lle_table7"].values():
         for s in v["algorithms"].values():
-            assert f"{pc.fmt(s['ae']['mean'])} ± {pc.fmt(s['ae']['sd'], 2)}" in md
+            assert f"{pc.fmt(s['ae']['mean'])} ± {pc._sd(s['ae'])}" in md
         for p in v["anova_p_ae"].values():
             assert pc.fmt(p, 3) in md
     # the paper's RAX-1 gains on our model, with and without saturation
