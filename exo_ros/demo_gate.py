@@ -44,23 +44,31 @@ def warm_node_kernels(robot: str) -> None:
     """Load (compile, on a cold numba cache) the kernels plant_sim and the PID nodes use.
 
     One plant step of ``robot`` with the state's positions and efforts (what plant_sim
-    publishes), one PID step and one gain change: the same cached kernels
-    the nodes call, so a node started afterwards loads them from the cache instead of
-    compiling them itself (five processes compiling the same kernels at once on two cores).
+    publishes), one PID step, one gain change and the PID node's loop-growth check: the
+    same cached kernels the nodes call, so a node started afterwards loads them from the
+    cache instead of compiling them itself (five processes compiling the same kernels at
+    once on two cores).
     """
     import numpy as np
 
-    from exo_ros.nodes.common import make_plant
+    from exo_ros.nodes.common import make_plant, plant_stepper
     from exo_sim.pid import PIDController
+    from exo_sim.safety import plant_loop_growth_rate
 
     plant = make_plant(robot)
     x0, u0 = np.asarray(plant.initial_state(), dtype=float), np.zeros(plant.n_joints)
     plant.step(x0, u0, 1e-3)
+    plant_stepper(plant)(x0, u0, 1e-3)  # plant_sim's jitted step (compiled per process)
     plant.positions(x0)  # /joint_states: position
     plant.efforts(x0, u0)  # /joint_states: effort
-    pid = PIDController([1.0, 0.0, 0.0, 1.0, 1.0, 100.0], 1e-3)
+    gains = np.array([1.0, 0.0, 0.0, 1.0, 1.0, 100.0])
+    pid = PIDController(gains, 1e-3)
     pid.step_u(0.0, 0.0)
     pid.set_gains([2.0, 0.0, 0.0, 1.0, 1.0, 100.0])  # a pushed gain change (bumpless)
+    # the PID node's loop-growth check (first diagnostics tick, every gain change): the
+    # plant linearised by complex step, i.e. the plant kernels on complex arrays
+    q0 = [min(max(0.0, lim.q_min), lim.q_max) for lim in plant.limits]
+    plant_loop_growth_rate(plant, 0, gains, 1e-3, q0)
 
 
 def gains_in_files(files: Sequence[str | Path]) -> dict[str, Any]:
