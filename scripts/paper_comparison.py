@@ -899,6 +899,11 @@ def _rax1_discussion(rax: dict) -> str:
             a, b = om(j, f"pso/{o}", "cost"), om(j, f"abc/{o}", "cost")
             if a and b and abs(a - b) / min(a, b) < 0.005:
                 n_agree += 1
+    ms_ratio = {}
+    for j in ("j1", "j2"):
+        r = [pm(j, "/".join(k), "ms") / v[5] for k, v in P.RAX1_TABLE8[j].items()
+             if pm(j, "/".join(k), "ms")]
+        ms_ratio[j] = f"{min(r):.2f}–{max(r):.2f}" if r else "–"
     pub_d = [100 * abs(P.RAX1_TABLE8[j][("pso", o)][0] - P.RAX1_TABLE8[j][("abc", o)][0])
              / min(P.RAX1_TABLE8[j][("pso", o)][0], P.RAX1_TABLE8[j][("abc", o)][0])
              for j in ("j1", "j2") for o in OBJECTIVES]
@@ -978,7 +983,13 @@ def _rax1_discussion(rax: dict) -> str:
         "- **Ms** (eq. 22 on the linear loop) is the most comparable column; our tuned "
         f"loops have Ms = {ms_rng}, inside the 1.2–2.0 'robust' range or below it. Some of "
         "the paper's j2 gains (PSO ITSE, ITAE) are close to instability on our model "
-        f"(Ms = {fmt(pm('j2', 'pso/itse', 'ms'), 3)} and {fmt(pm('j2', 'pso/itae', 'ms'), 3)}).",
+        f"(Ms = {fmt(pm('j2', 'pso/itse', 'ms'), 3)} and {fmt(pm('j2', 'pso/itae', 'ms'), 3)}). "
+        "Ms depends on C(s) and P(s) only, not on the step, the window or the saturation, so "
+        "the paper's own gains on eq. 9 with eq. 11 should give its Ms if that is the loop it "
+        f"analysed. They do not: ours/paper = {ms_ratio['j1']} on j1 and {ms_ratio['j2']} on "
+        "j2 over the nine rows. This is the cleanest sign that the paper's loop differs from "
+        "the printed eq. 9 and eq. 11 (eq. 22 prints 1/|1 − C·P|, the sign convention of a "
+        "controller that feeds back −y; we read it as the usual 1/|1 + C·P|).",
         "- **Normalised average.** Applied to the paper's own Table 8 numbers, our eq. 23 "
         f"reading (each column over the eight PSO/ABC rows of a joint) gives the printed value "
         f"within 0.01 in {n_norm['j1']} of 8 j1 rows and {n_norm['j2']} of 8 j2 rows (see "
