@@ -12,13 +12,14 @@ from exo_sim.errors import ConfigError
 from .optimisers.base import check_float
 
 
-def convergence_iteration(history, fraction: float = 0.8) -> int:
+def convergence_iteration(history, fraction: float = 0.8) -> int | None:
     """First iteration (1-based) at which the best cost has made ``fraction`` of its final
     improvement (``001_…`` §7: "reached 80 percent of its optimal value").
 
-    The improvement is measured from the first finite entry of ``history`` to its last
-    entry. Returns that first finite iteration if there is no improvement; raises
-    :class:`ConfigError` if no entry is finite.
+    The improvement is measured from the first finite entry of ``history`` (the best cost
+    after the first iteration, as the optimisers record it) to its last entry. Returns
+    ``None`` for a run that never improved on that entry (no convergence speed to
+    measure); raises :class:`ConfigError` if no entry is finite.
     """
     fraction = check_float("fraction", fraction, 0.0, 1.0)
     h = np.asarray(history, dtype=float).reshape(-1)
@@ -28,7 +29,7 @@ def convergence_iteration(history, fraction: float = 0.8) -> int:
     i0 = int(np.argmax(finite))
     start, end = h[i0], h[-1]
     if not start > end:
-        return i0 + 1
+        return None
     target = start - fraction * (start - end)
     reached = np.nonzero(finite & (h <= target + 1e-12 * abs(target)))[0]
     return int(reached[0]) + 1

@@ -502,7 +502,8 @@ def _improved(run: Mapping) -> bool:
 
 def _conv80(runs: Sequence[Mapping]) -> dict[str, Any]:
     """80 % iterations of the runs that improved after their first iteration (``None`` for a
-    run that never did: ``convergence_iteration`` returns 1 there, which is no speed)."""
+    run that never did: ``convergence_iteration`` returns ``None`` there; JSON written
+    before that change holds 1, so the ``improved`` flag decides)."""
     per = [r["conv80"] if _improved(r) else None for r in runs]
     ok = [v for v in per if v is not None]
     return dict(per=per, n=len(ok), of=len(per),

@@ -71,7 +71,8 @@ def test_convergence_iteration():
     assert convergence_iteration(h, 0.5) == 3  # <= 6
     assert convergence_iteration(h, 1.0) == 6
     assert convergence_iteration([np.inf, 4.0, 4.0, 1.0]) == 4
-    assert convergence_iteration([2.0, 2.0]) == 1
+    assert convergence_iteration([2.0, 2.0]) is None  # never improved: no speed
+    assert convergence_iteration([np.inf, 3.0, 3.0]) is None
     with pytest.raises(ConfigError):
         convergence_iteration([np.inf, np.nan])
 
