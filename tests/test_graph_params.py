@@ -157,7 +157,10 @@ def test_gain_change_is_bumpless_in_a_running_loop(tmp_path):
         topic = topics.controller_state_topic(J)
         client.collect(topic, Float64MultiArray)
         try:
-            client.wait_for_messages(topic, 600, 180.0)
+            # the change must land while b r - y is clearly non-zero (t in 0.1..0.9 s; it
+            # crosses zero near t = 1 s, where no naive bump would show): the loop runs on
+            # while the client catches up and the call travels, so ask early
+            client.wait_for_messages(topic, 300, 180.0)
             (res,) = client.set_parameters(NODE, {topics.gain_param(J, "kp"): 3 * GAINS["kp"]})
             assert res.successful, res.reason
             n = len(client.messages(topic))
