@@ -200,6 +200,22 @@ def test_trajectory_refuses_a_range_outside_the_rom(tmp_path):
     assert "range_deg" in msg and "range of motion" in msg and "-50" in msg
 
 
+@pytest.mark.parametrize(
+    ("params", "field", "allowed"),
+    [
+        ({"robot": "lle", "mode": "gait", "form": "zigzag"}, "form", "ramp, sine, pulse"),
+        ({"robot": "lle", "exercise": "jumping"}, "exercise", "rotation, abduction, flexion"),
+        ({"robot": "lle", "exercise_joint": "j3"}, "exercise_joint", "j1, j2"),
+    ],
+)
+def test_trajectory_checks_every_choice_whatever_the_mode(params, field, allowed):
+    # gait mode does not use form/exercise/exercise_joint, yet a typo there is refused
+    res = run_node("trajectory", params, env=isolated_env(), timeout=120.0)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert f"configuration error: {field} " in res.stderr, res.stderr
+    assert allowed in res.stderr and "Traceback" not in res.stderr
+
+
 def test_bad_plant_parameter_exits_with_the_reason():
     res = run_node(
         "plant_sim",

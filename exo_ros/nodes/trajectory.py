@@ -49,12 +49,16 @@ from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
 from exo_sim.errors import ConfigError
 from exo_sim.references import (
     DEFAULT_V_MAX,
+    FORMS,
     ExerciseReference,
     GaitReference,
     ShoulderExercise,
 )
+from exo_sim.rom import EXERCISES
 
 TRAJECTORY_MODES = ("exercise", "gait")
+#: The joints ``exercise_joint`` may name (RAX-1's; '' = the exercise's own joint).
+EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
 BLOCK_STEPS = 1000
 
@@ -107,13 +111,16 @@ class TrajectoryNode(ExoNode):
         self.dt_ns = convert.dt_ns_of_rate(self.rate_hz)
         default_mode = "gait" if self.robot == "lle" else "exercise"
         self.mode = self.param_choice("mode", default_mode, TRAJECTORY_MODES, "reference kind")
-        exercise = self.param("exercise", "abduction", "rotation | abduction | flexion")
-        form = self.param("form", "sine", "ramp | sine | pulse")
+        # every choice is checked whatever the mode (a typo must not wait for another mode)
+        exercise = self.param_choice("exercise", "abduction", EXERCISES, "shoulder exercise")
+        form = self.param_choice("form", "sine", FORMS, "exercise waveform")
         range_deg = self.param("range_deg", [0.0, 90.0], "[lo, hi] deg inside the ROM")
         freq_hz = self.param("freq_hz", 0.25, "exercise frequency, Hz")
         reps = self.param("repetitions", 0, "exercise cycles, 0 = forever")
         v_max = self.param("v_max", DEFAULT_V_MAX, "exercise velocity limit, rad/s")
-        ex_joint = self.param("exercise_joint", "", "RAX-1 joint ('' = exercise default)")
+        ex_joint = self.param_choice(
+            "exercise_joint", "", ("", *EXERCISE_JOINTS), "RAX-1 joint ('' = exercise default)"
+        )
         gait_freq = self.param("gait_freq", float(np.pi), "gait angular frequency, rad/s")
 
         self.exercise: ShoulderExercise | None = None
