@@ -1,7 +1,8 @@
 """Session-wide test isolation for every test that starts ROS 2 processes.
 
-At import time (before any test module imports ``rclpy``) this conftest exports into
-``os.environ``, so that every subprocess started by a test inherits them:
+When pytest loads it (``pytest_configure``: before any test module is collected, so before
+any imports ``rclpy``) this conftest exports into ``os.environ``, so that every subprocess
+started by a test inherits them:
 
 ``ROS_DOMAIN_ID``
     A random domain id in ``[100, 200]`` that no other concurrent test run on this
@@ -18,6 +19,10 @@ At import time (before any test module imports ``rclpy``) this conftest exports 
 
 The fixture :func:`ros_env` returns a copy of the environment for ``subprocess`` calls;
 :func:`ros_domain_id` returns the claimed id.
+
+:func:`claim_domain_id` is the domain locking on its own, for the benchmarks: importing this
+module changes nothing (``bench/bench_recorder.py`` imports it the way
+``bench/bench_graph.py`` imports ``tests/graph_helpers.py``, and honours ``ROS_DOMAIN_ID``).
 
 Safety net: at the end of the session, any process that a test started and left running
 (a direct child of the pytest process) gets SIGTERM, then SIGKILL, and is reported, so that
@@ -45,30 +50,37 @@ DOMAIN_ID_MAX = 200
 _lock_handle: IO[str] | None = None
 
 
-def _claim_domain_id() -> int:
+def claim_domain_id(forced_var: str = "EXO_TEST_ROS_DOMAIN_ID") -> int:
     """Claim a ROS domain id that no other concurrent test session on this machine holds.
+
+    The id is held with an exclusive ``flock`` on ``$TMPDIR/exo_ros_domain_<id>.lock``
+    until this process exits (the descriptor is not inherited by subprocesses).
+
+    Parameters
+    ----------
+    forced_var : str
+        Environment variable that, when set, forces the id (no lock is taken): the test
+        session uses ``EXO_TEST_ROS_DOMAIN_ID``, a benchmark ``ROS_DOMAIN_ID``.
 
     Returns
     -------
     int
-        The claimed domain id, in ``[DOMAIN_ID_MIN, DOMAIN_ID_MAX]``.
+        The claimed domain id, in ``[DOMAIN_ID_MIN, DOMAIN_ID_MAX]`` (or the forced one).
 
     Raises
     ------
     RuntimeError
-        If ``EXO_TEST_ROS_DOMAIN_ID`` is malformed or every id in the range is taken.
+        If ``forced_var`` is malformed or every id in the range is taken.
     """
     global _lock_handle
-    forced = os.environ.get("EXO_TEST_ROS_DOMAIN_ID")
+    forced = os.environ.get(forced_var)
     if forced:
         try:
             value = int(forced)
         except ValueError as exc:
-            raise RuntimeError(
-                f"EXO_TEST_ROS_DOMAIN_ID = {forced!r} is not an integer in [0, 232]"
-            ) from exc
+            raise RuntimeError(f"{forced_var} = {forced!r} is not an integer in [0, 232]") from exc
         if not 0 <= value <= 232:
-            raise RuntimeError(f"EXO_TEST_ROS_DOMAIN_ID = {value} is outside [0, 232]")
+            raise RuntimeError(f"{forced_var} = {value} is outside [0, 232]")
         return value
     candidates = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1))
     random.SystemRandom().shuffle(candidates)
@@ -93,7 +105,7 @@ def _claim_domain_id() -> int:
 
 def _isolate_environment() -> None:
     """Export the isolation variables into ``os.environ`` (inherited by subprocesses)."""
-    os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+    os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
     os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range above
@@ -108,7 +120,9 @@ def _isolate_environment() -> None:
         os.environ["PATH"] = os.pathsep.join([bin_dir, *path])
 
 
-_isolate_environment()
+def pytest_configure(config: pytest.Config) -> None:
+    """Isolate the session (runs before any test module is collected and imports rclpy)."""
+    _isolate_environment()
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
