@@ -20,6 +20,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -782,6 +783,44 @@ def state_probe():
     probe.close()
 
 
+#: What a node stopped by a signal must not print (tracebacks, the EventsExecutor's FATAL
+#: line of a callback that raised, rclpy errors of publishing into a shut-down context).
+UNCLEAN_STOP = re.compile(
+    r"Traceback|FATAL|RCLError|KeyboardInterrupt|context is invalid|Error occurred at"
+)
+
+
+def _assert_clean_stop_logs(logs: str, nodes: Sequence[str]) -> None:
+    """Every node's log: one clean stop line, no traceback or shutdown error."""
+    bad = [line for line in logs.splitlines() if UNCLEAN_STOP.search(line)]
+    assert not bad, "\n".join(bad[:40])
+    for name in nodes:
+        mine = [ln for ln in logs.splitlines() if ln.startswith(f"[{name}]")]
+        stops = [ln for ln in mine if "stopped by SIGINT" in ln or "SIGINT during start-up" in ln]
+        assert len(stops) == 1, (name, mine[-10:])
+
+
+@pytest.mark.timeout(360)
+@pytest.mark.parametrize("delay_s", [0.3, 2.5])
+def test_real_lle_graph_ctrl_c_during_start_up_is_clean(tmp_path, launch, delay_s) -> None:
+    """Ctrl-C while the nodes still import rclpy/numba or build themselves: exit 0, one line.
+
+    (A SIGINT during the imports used to print a KeyboardInterrupt traceback per node.)
+    """
+    lh = launch("lle_gait", "--sigint-timeout", "30", "--sigterm-timeout", "3")
+    lh.wait_for("started 'trajectory'", timeout=30.0)
+    time.sleep(delay_s)
+    os.kill(lh.proc.pid, signal.SIGINT)
+    code = lh.wait(timeout=60)
+    out, err = lh.text()
+    logs = out + err
+    assert code == 0, logs[-4000:]
+    for name in LLE_NODES:
+        assert f"node '{name}' stopped (exit code 0)" in err, logs[-4000:]
+    assert "SIGTERM" not in err and "SIGKILL" not in err
+    _assert_clean_stop_logs(logs, LLE_NODES)
+
+
 @pytest.mark.timeout(360)
 @pytest.mark.parametrize("executor", ["single", "events"])
 def test_real_lle_graph_runs_and_stops_on_ctrl_c(
@@ -826,6 +865,7 @@ def test_real_lle_graph_runs_and_stops_on_ctrl_c(
     for name in LLE_NODES:  # stopped by the forwarded SIGINT, without escalation
         assert f"node '{name}' stopped (exit code 0)" in err, logs[-4000:]
     assert "SIGTERM" not in err and "SIGKILL" not in err
+    _assert_clean_stop_logs(logs, LLE_NODES)
     data = np.load(trace)
     assert list(data["joints"]) == ["left_hip", "left_knee", "right_hip", "right_knee"]
     assert data["q"].shape[0] >= 50 and data["q"].shape[1] == 4

@@ -7,3 +7,63 @@
 
 The message contract is in :mod:`exo_msgs_py` (``exo_msgs_py/README.md``).
 """
+
+import os as _os
+import signal as _signal
+import sys as _sys
+import threading as _threading
+
+#: The node executables (console scripts and ``ros/lib/exo_ros/<name>``).
+NODE_EXECUTABLES = frozenset({"plant_sim", "pid_controller", "trajectory", "tuner", "recorder"})
+
+
+class StopRequested(SystemExit):
+    """SIGINT/SIGTERM during a node's start-up (imports, numba, node construction).
+
+    A ``SystemExit`` with code 0: uncaught (an import interrupted), Python exits 0 without
+    a traceback; :func:`exo_ros.nodes.common.run_node` catches it.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(0)
+        self.signum = signum
+
+
+#: ``signal`` = the stop signal received (None: none yet); ``spinning``: the node runs, a
+#: signal only ends the spin (rclpy's own handler shuts the context down), nothing raises.
+STOP: dict = {"signal": None, "spinning": False}
+
+
+def _on_stop_signal(signum: int, _frame) -> None:
+    first = STOP["signal"] is None
+    STOP["signal"] = signum
+    if STOP["spinning"]:
+        return  # no KeyboardInterrupt inside a callback: the executor sees the shutdown
+    if first:
+        prog = _os.path.basename(_sys.argv[0]) if _sys.argv else "node"
+        print(f"[{prog}] {_signal.Signals(signum).name} during start-up: stopping",
+              file=_sys.stderr, flush=True)
+    raise StopRequested(signum)
+
+
+def install_stop_handlers() -> bool:
+    """Handle SIGINT/SIGTERM with :func:`_on_stop_signal` (main thread only).
+
+    Must run before ``rclpy.init``: rclpy's handler chains to the Python one it finds.
+    """
+    if _threading.current_thread() is not _threading.main_thread():
+        return False
+    for s in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(s, _on_stop_signal)
+    return True
+
+
+def stop_signal_name() -> str | None:
+    """``'SIGINT'``/``'SIGTERM'`` once one was received, else None."""
+    s = STOP["signal"]
+    return None if s is None else _signal.Signals(s).name
+
+
+# a node process: a Ctrl-C while it still imports (rclpy, numba: seconds) ends it cleanly
+if _sys.argv and _os.path.basename(_sys.argv[0]) in NODE_EXECUTABLES:
+    install_stop_handlers()

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -29,6 +30,13 @@ from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
+from exo_ros.nodes import (
+    NODE_EXECUTABLES,
+    STOP,
+    StopRequested,
+    install_stop_handlers,
+    stop_signal_name,
+)
 from exo_sim.errors import ConfigError
 from exo_sim.safety import apply_discovery_default
 
@@ -109,6 +117,7 @@ class ExoNode(Node):
         """
         self.dropped.setdefault(topic, 0)
         logger = self.get_logger()
+        context = self.context
 
         def cb(msg: Any) -> None:
             try:
@@ -125,7 +134,13 @@ class ExoNode(Node):
             if value is None:
                 self.dropped[topic] += 1
                 return
-            handle(value)
+            try:
+                handle(value)
+            except Exception:
+                if context.ok():
+                    raise
+                # the signal handler shut the context down under us (a publish raises
+                # "context is invalid"): the node is stopping, not failing
 
         return cb
 
@@ -148,6 +163,7 @@ class ExoNode(Node):
         hook as for message objects) drops, counts and logs it exactly as before.
         """
         slow = self.guarded(topic, lambda b: validate(parse(b)), handle)
+        context = self.context
 
         def cb(b: bytes) -> None:
             try:
@@ -156,8 +172,12 @@ class ExoNode(Node):
                 value = None
             if value is None:
                 slow(b)
-            else:
+                return
+            try:
                 handle(value)
+            except Exception:
+                if context.ok():
+                    raise  # a real error (stopping: see guarded)
 
         return self.create_subscription(msg_type, topic, cb, qos_profile, raw=True)
 
@@ -178,7 +198,11 @@ class ExoNode(Node):
                         self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
                     )
                 ]
-            self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
+            try:
+                self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
+            except Exception:
+                if self.context.ok():
+                    raise  # else: stopping (context shut down by a signal)
 
         self._diag_timer = self.create_timer(period_s, tick, clock=self._steady)
 
@@ -219,6 +243,17 @@ class ExoNode(Node):
 
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
+
+    def log_info(self, message: str) -> None:
+        """Log ``message`` at INFO; once a signal shut the context down, on stderr.
+
+        rclpy's logger would print it, then a "Failed to publish log message to rosout:
+        publisher's context is invalid" line (``on_shutdown`` summaries).
+        """
+        if self.context.ok():
+            self.get_logger().info(message)
+        else:
+            print(f"[INFO] [{self.get_name()}]: {message}", file=sys.stderr, flush=True)
 
     def running(self) -> bool:
         """True until the node finished or the context was shut down (a signal)."""
@@ -333,6 +368,27 @@ def run_node(
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = [prog, *argv]
     opts = parse_cli(argv, prog, description)
+    # before rclpy.init: rclpy's signal handler chains to this one (see _on_stop_signal)
+    previous = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
+    installed = install_stop_handlers()
+    STOP["spinning"] = False
+    try:
+        return _run_node(factory, argv, prog, opts)
+    except StopRequested:  # SIGINT/SIGTERM while starting (the handler said so, once)
+        return EXIT_OK
+    finally:
+        # a node process keeps them to its exit (a second signal must not kill on_shutdown
+        # or the exit); an in-process caller (a test) gets its own handling back
+        if installed and os.path.basename(sys.argv[0] if sys.argv else "") not in (
+            NODE_EXECUTABLES
+        ):
+            STOP["spinning"] = False
+            signal.signal(signal.SIGINT, previous[0])
+            signal.signal(signal.SIGTERM, previous[1])
+
+
+def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) -> int:
+    """:func:`run_node` once the stop handlers are in place."""
     # localhost-only discovery unless the user chose a range (docs/safety.md)
     localhost_default = apply_discovery_default(os.environ)
     rclpy.init(args=argv)
@@ -354,22 +410,27 @@ def run_node(
         executor = make_executor(opts.executor)
         executor.add_node(node)
         try:
+            STOP["spinning"] = True  # from now on a signal only ends the spin
+            if stop_signal_name() is not None:
+                raise ExternalShutdownException()  # a signal arrived just before
             node.spin(executor)
             code = node.exit_code
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
-        except Exception as exc:  # noqa: BLE001 - see _stopped_by_signal
+        except Exception:  # noqa: BLE001 - see _stopped_by_signal
             if not _stopped_by_signal():
                 raise
-            # rclpy 9.1's EventsExecutor can raise from a callback dispatched while the
-            # signal handler is shutting the context down; that is still a clean stop
-            node.get_logger().info(f"stopped during shutdown ({type(exc).__name__}: {exc})")
+            # a publish or a callback racing the signal handler's context shutdown (rclpy
+            # raises RCLError "context is invalid"): still a clean stop
             code = EXIT_OK
-        finally:
+        finally:  # STOP["spinning"] stays True: a late signal must not break on_shutdown
             try:
                 executor.shutdown(timeout_sec=1.0)
             except Exception:  # noqa: BLE001 - best effort at exit
                 pass
+        name = stop_signal_name()
+        if name is not None:
+            print(f"[{prog}] stopped by {name}", file=sys.stderr, flush=True)
     finally:
         if node is not None:
             try:
@@ -399,6 +460,8 @@ def _stopped_by_signal(wait_s: float = 0.5) -> bool:
     SIGINT/SIGTERM make rclpy's signal handler shut the context down; an exception the
     executor raises in that window belongs to the stop, not to the node.
     """
+    if stop_signal_name() is not None:
+        return True
     deadline = time.monotonic() + wait_s
     while rclpy.ok():
         if time.monotonic() >= deadline:

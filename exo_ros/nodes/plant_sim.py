@@ -652,7 +652,7 @@ class PlantSimNode(ExoNode):
     def on_shutdown(self) -> None:
         """Stop the real-time thread and write the trace."""
         if self.mode == "realtime" and not self.done.done() and self.k > 2:
-            self.get_logger().info(self.realtime_summary())  # stopped before the end
+            self.log_info(self.realtime_summary())  # stopped before the end
         self.write_trace()
 
 
