@@ -7,6 +7,7 @@ The test process talks to real node processes with the standard rcl_interfaces s
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +246,61 @@ def test_integer_values_of_double_parameters_are_accepted():
     res = run_node("trajectory", {"robot": "rax1", "rate_hz": "fast"}, env=isolated_env(),
                    timeout=120.0)
     assert res.returncode == 2 and "rate_hz = 'fast' is not a number" in res.stderr
+
+
+def _start_until(tmp_path, node: str, params: dict, needle: str, params_files=(),
+                 timeout: float = 120.0):
+    """Start ``node``, wait until its log shows ``needle``, then SIGINT it: (code, log)."""
+    import signal
+    import subprocess
+    import time
+
+    from graph_helpers import REPO_ROOT, node_command, ros_args
+
+    argv = node_command(node) + ros_args(params, params_files=params_files)
+    log_path = tmp_path / f"{node}.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(argv, env=isolated_env(), cwd=str(REPO_ROOT), stdout=log,
+                                stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + timeout
+            while (needle not in log_path.read_text() and time.monotonic() < deadline
+                   and proc.poll() is None):
+                time.sleep(0.1)
+            time.sleep(0.5)  # the rest of the start-up log
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return code, log_path.read_text()
+
+
+GAINS_FILE = Path(__file__).resolve().parents[1] / "exo_ros" / "config" / "lle_abbo_gains.yaml"
+
+
+def test_unknown_parameters_are_warned_with_the_probable_name(tmp_path):
+    # -p kp:=abc (the real name is gains.left_hip.kp) and a typo in this joint's gains are
+    # warned about; the other joints' gains and the PID settings of the /** file are not
+    code, log = _start_until(
+        tmp_path, "pid_controller",
+        {"robot": "lle", "joint": "left_hip", "kp": "abc", "gains.left_hip.kq": 1.0},
+        "gains {", params_files=[GAINS_FILE],
+    )
+    assert code == 0, log
+    warned = [ln for ln in log.splitlines() if "is not a parameter of" in ln]
+    assert len(warned) == 2, log
+    assert any("'kp'" in ln and "did you mean 'gains.left_hip.kp'" in ln and "WARN" in ln
+               for ln in warned), warned
+    assert any("'gains.left_hip.kq'" in ln and "'gains.left_hip.kp'" in ln for ln in warned)
+    assert "stopped by SIGINT" in log and "Traceback" not in log
+    # the trajectory gets the same /** gains file: u_max (close to its v_max) and the gains
+    # are the PID nodes' parameters, not typos; a -p typo of its own is
+    code, log = _start_until(
+        tmp_path, "trajectory", {"robot": "lle", "gait_frq": 3.0}, "gait f =",
+        params_files=[GAINS_FILE],
+    )
+    assert code == 0, log
+    warned = [ln for ln in log.splitlines() if "is not a parameter of" in ln]
+    assert len(warned) == 1 and "'gait_frq'" in warned[0] and "'gait_freq'" in warned[0], log

@@ -12,6 +12,7 @@ stderr and in the log), 1 unexpected error.
 from __future__ import annotations
 
 import argparse
+import difflib
 import gc
 import os
 import signal
@@ -401,6 +402,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             print(f"[{prog}] configuration error: {exc}", file=sys.stderr, flush=True)
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
+        warn_unknown_parameters(node, argv)
         freeze_heap()
         if localhost_default:
             node.get_logger().info(
@@ -440,6 +442,113 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
         if rclpy.ok():
             rclpy.try_shutdown()
     return code
+
+
+#: The PID settings besides the gains that a ``/**`` gains file gives every node
+#: (``exo_ros/config/*_gains.yaml``): not a typo on the plant or the trajectory.
+PID_FILE_PARAMETERS = frozenset(
+    {"u_min", "u_max", "anti_windup", "tt", "controller_state_every", "joint"}
+)
+
+
+def override_sources(argv: Sequence[str]) -> tuple[set[str], set[str], set[str]]:
+    """Names given by ``-p name:=value``, by node sections and by ``/**`` sections of files.
+
+    A section whose key holds a ``*`` is a wildcard (``/**``: every node); any other section
+    names one node (rclpy only hands a node the sections that match it).
+    """
+    explicit: set[str] = set()
+    named: set[str] = set()
+    wildcard: set[str] = set()
+    args = list(argv)
+    for i, a in enumerate(args[:-1]):
+        nxt = args[i + 1]
+        if a in ("-p", "--param") and ":=" in nxt:
+            explicit.add(nxt.split(":=", 1)[0])
+        elif a == "--params-file":
+            try:
+                import yaml
+
+                with open(nxt) as f:
+                    doc = yaml.safe_load(f) or {}
+            except (OSError, ValueError, ImportError):
+                continue  # rclpy reports an unreadable file itself
+            for section, body in doc.items() if isinstance(doc, dict) else ():
+                params = body.get("ros__parameters") if isinstance(body, dict) else None
+                if isinstance(params, dict):
+                    target = wildcard if "*" in str(section) else named
+                    target.update(_flatten_keys(params))
+    return explicit, named, wildcard
+
+
+def _flatten_keys(d: Mapping[str, Any], prefix: str = "") -> list[str]:
+    out: list[str] = []
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _flatten_keys(v, name + ".")
+        else:
+            out.append(name)
+    return out
+
+
+def suggest_parameter(name: str, declared: Iterable[str]) -> list[str]:
+    """Declared names ``name`` probably meant (difflib; also by the last dotted part)."""
+    declared = sorted(declared)
+    close = difflib.get_close_matches(name, declared, n=2, cutoff=0.75)
+    if close:
+        return close
+    leaf = name.rsplit(".", 1)[-1]
+    by_leaf: dict[str, list[str]] = {}
+    for d in declared:
+        by_leaf.setdefault(d.rsplit(".", 1)[-1], []).append(d)
+    leaves = difflib.get_close_matches(leaf, list(by_leaf), n=1, cutoff=0.75)
+    return by_leaf[leaves[0]][:2] if leaves else []
+
+
+def unknown_parameters(node: Node, argv: Sequence[str]) -> list[tuple[str, list[str]]]:
+    """``[(name, suggestions)]`` of the overrides ``node`` got but does not declare.
+
+    ``-p`` and node-section keys are all reported. A ``/**`` section serves every node (a
+    gains file gives every joint's gains and the PID settings to the plant too), so its
+    keys are reported only when they look meant for this node: ``gains.<this joint>.*``
+    on a PID node, or a key close to one this node declares (a typo); ``gains.<another
+    joint>.*`` belongs to that joint's node, which checks it.
+    """
+    declared = set(node._parameters)
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    unknown = [n for n in overrides if n not in declared]
+    if not unknown:
+        return []
+    explicit, named, wildcard = override_sources(argv)
+    joint = getattr(node, "joint", None)
+    out = []
+    for name in sorted(unknown):
+        hints = suggest_parameter(name, declared)
+        if name not in explicit and name not in named and name in wildcard:
+            parts = name.split(".")
+            mine = bool(joint) and len(parts) >= 3 and parts[0] == "gains" and parts[1] == joint
+            if (parts[0] == "gains" and not mine) or name in PID_FILE_PARAMETERS:
+                continue
+            if not mine and not hints:
+                continue  # another node's parameter
+        out.append((name, hints))
+    return out
+
+
+def warn_unknown_parameters(node: Node, argv: Sequence[str]) -> list[str]:
+    """Log a WARNING for each parameter ``node`` was given but does not declare.
+
+    ROS ignores such an override silently; the node still starts (ROS convention).
+    Returns the names warned about.
+    """
+    found = unknown_parameters(node, argv)
+    for name, hints in found:
+        hint = f" (did you mean {' or '.join(repr(h) for h in hints)}?)" if hints else ""
+        node.get_logger().warning(
+            f"parameter {name!r} is not a parameter of {node.get_name()}: ignored{hint}"
+        )
+    return [n for n, _ in found]
 
 
 def freeze_heap() -> None:
