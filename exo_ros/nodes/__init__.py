@@ -17,18 +17,6 @@ import threading as _threading
 NODE_EXECUTABLES = frozenset({"plant_sim", "pid_controller", "trajectory", "tuner", "recorder"})
 
 
-class StopRequested(SystemExit):
-    """SIGINT/SIGTERM during a node's start-up (imports, numba, node construction).
-
-    A ``SystemExit`` with code 0: uncaught (an import interrupted), Python exits 0 without
-    a traceback; :func:`exo_ros.nodes.common.run_node` catches it.
-    """
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(0)
-        self.signum = signum
-
-
 #: ``signal`` = the stop signal received (None: none yet); ``spinning``: the node runs, a
 #: signal only ends the spin (rclpy's own handler shuts the context down), nothing raises.
 STOP: dict = {"signal": None, "spinning": False}
@@ -39,11 +27,18 @@ def _on_stop_signal(signum: int, _frame) -> None:
     STOP["signal"] = signum
     if STOP["spinning"]:
         return  # no KeyboardInterrupt inside a callback: the executor sees the shutdown
+    # start-up (imports, numba compiling, the node's construction): nothing to save yet,
+    # and an exception raised here could land inside numba/llvmlite callbacks (which only
+    # print it): leave at once, exit 0
     if first:
         prog = _os.path.basename(_sys.argv[0]) if _sys.argv else "node"
-        print(f"[{prog}] {_signal.Signals(signum).name} during start-up: stopping",
-              file=_sys.stderr, flush=True)
-    raise StopRequested(signum)
+        try:
+            print(f"[{prog}] {_signal.Signals(signum).name} during start-up: stopping",
+                  file=_sys.stderr, flush=True)
+            _sys.stdout.flush()
+        except Exception:  # noqa: BLE001 - exiting anyway
+            pass
+    _os._exit(0)
 
 
 def install_stop_handlers() -> bool:

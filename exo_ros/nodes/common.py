@@ -15,7 +15,6 @@ import argparse
 import difflib
 import gc
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -34,7 +33,6 @@ from exo_msgs_py.validation import DropCounters, counters_status, fault_status, 
 from exo_ros.nodes import (
     NODE_EXECUTABLES,
     STOP,
-    StopRequested,
     install_stop_handlers,
     stop_signal_name,
 )
@@ -370,22 +368,12 @@ def run_node(
         argv = [prog, *argv]
     opts = parse_cli(argv, prog, description)
     # before rclpy.init: rclpy's signal handler chains to this one (see _on_stop_signal)
-    previous = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
-    installed = install_stop_handlers()
+    # a node process (not an in-process caller such as a test): before rclpy.init, so that
+    # rclpy's signal handler chains to this one (exo_ros.nodes._on_stop_signal)
+    if sys.argv and os.path.basename(sys.argv[0]) in NODE_EXECUTABLES:
+        install_stop_handlers()
     STOP["spinning"] = False
-    try:
-        return _run_node(factory, argv, prog, opts)
-    except StopRequested:  # SIGINT/SIGTERM while starting (the handler said so, once)
-        return EXIT_OK
-    finally:
-        # a node process keeps them to its exit (a second signal must not kill on_shutdown
-        # or the exit); an in-process caller (a test) gets its own handling back
-        if installed and os.path.basename(sys.argv[0] if sys.argv else "") not in (
-            NODE_EXECUTABLES
-        ):
-            STOP["spinning"] = False
-            signal.signal(signal.SIGINT, previous[0])
-            signal.signal(signal.SIGTERM, previous[1])
+    return _run_node(factory, argv, prog, opts)
 
 
 def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) -> int:
