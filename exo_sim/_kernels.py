@@ -19,6 +19,7 @@ within 1 ulp of libm) because libm calls do not vectorise.
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from exo_sim._kernels_lle import lle_deriv, lle_leg_deriv
@@ -117,3 +118,30 @@ def rk4_step(kind, x, u, p, dt, substeps, k1, k2, k3, k4, xt):
             for lane in range(w):
                 x[j, lane] += (h / 6.0) * (k1[j, lane] + 2.0 * k2[j, lane]
                                            + 2.0 * k3[j, lane] + k4[j, lane])
+
+
+@njit(cache=True)
+def step_once(kind, x, u, u_max, p, dt, substeps):  # pragma: no cover - jitted
+    """``Plant.step`` without its checks: ``x`` (n,), ``u`` (m,) -> new (n,) state.
+
+    The same kernels with the same arguments as ``Plant.step`` (``saturate`` then
+    ``rk4_step`` on (n, 1) columns), so the result is bit-identical. Module level with the
+    plant's parameters as arguments, so the compiled code is cached on disk (a closure over
+    them is compiled again in every process).
+    """
+    n = x.shape[0]
+    m = u.shape[0]
+    xs = np.empty((n, 1))
+    for j in range(n):
+        xs[j, 0] = x[j]
+    uc = np.empty((m, 1))
+    for j in range(m):
+        uc[j, 0] = u[j]
+    us = np.empty((m, 1))
+    saturate(uc, u_max, us)
+    w = np.empty((5, n, 1))
+    rk4_step(kind, xs, us, p, dt, substeps, w[0], w[1], w[2], w[3], w[4])
+    out = np.empty(n)
+    for j in range(n):
+        out[j] = xs[j, 0]
+    return out

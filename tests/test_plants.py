@@ -258,3 +258,28 @@ def test_bad_input_names_the_field():
         LLELeg(substeps=0)
     with pytest.raises(ConfigError, match="D"):
         LTIPlant.from_tf([1.0, 0.0], [1.0, 1.0])
+
+
+@pytest.mark.parametrize("robot", ["lle", "lle_leg", "rax1", "rax1_linear"])
+def test_stepper_is_the_disk_cached_kernel_and_bit_identical_to_step(robot):
+    # the stepper calls the module-level exo_sim._kernels.step_once (cache=True, the plant's
+    # parameters as arguments): a closure over them was compiled again in every process
+    from numba.core.caching import NullCache
+
+    from exo_sim import _kernels as K
+    from exo_sim.plants import make_plant
+
+    assert not isinstance(K.step_once._cache, NullCache)
+    plant = make_plant(robot)
+    step = plant.stepper()
+    assert step is not plant.step  # the self-check passed: not the fallback
+    assert step.__closure__ is not None and any(
+        c.cell_contents is K.step_once for c in step.__closure__
+    )
+    rng = np.random.default_rng(7)
+    x = np.asarray(plant.initial_state(), dtype=float)
+    for _ in range(200):
+        u = 3.0 * rng.standard_normal(plant.n_joints)  # saturation included
+        x_fast, x_ref = step(x, u, 1e-3), plant.step(x, u, 1e-3)
+        assert np.array_equal(x_fast, x_ref)
+        x = x_ref

@@ -125,11 +125,12 @@ class Plant:
         """Return a fast :meth:`step`: validated once here, then one jitted call per step.
 
         ``f(x, u, dt) -> x_next`` runs the very same kernels as :meth:`step`
-        (``_kernels.saturate`` then ``_kernels.rk4_step``, same arguments, ``kind`` frozen
-        as a compile-time constant), so the result is bit-identical; it only skips the
-        per-call argument checks (``x``: (n_states,) floats, ``u``: (n_joints,) floats,
-        ``dt`` in (0, 10] s are the caller's responsibility). The returned array is new.
-        The first call compiles (about a second); the stepper checks itself against
+        (``_kernels.step_once``: ``saturate`` then ``rk4_step``, same arguments), so the
+        result is bit-identical; it only skips the per-call argument checks (``x``:
+        (n_states,) floats, ``u``: (n_joints,) floats, ``dt`` in (0, 10] s are the caller's
+        responsibility). The returned array is new. ``step_once`` is a module-level,
+        disk-cached kernel taking the plant's parameters as arguments (a closure over them
+        was compiled again in every process). The stepper checks itself against
         :meth:`step` on a test state and falls back to :meth:`step` if they differ.
         """
         return _make_stepper(self)
@@ -209,32 +210,12 @@ def check_substeps(value) -> int:
 
 
 def _make_stepper(plant: Plant):
-    from numba import njit
-
     kind = int(plant.kind)
     params = np.ascontiguousarray(plant.params, dtype=float)
     substeps = int(plant.substeps)
     u_max = np.ascontiguousarray(plant.u_max, dtype=float)
     n, m = int(plant.n_states), int(plant.n_joints)
-    rk4_step, saturate = K.rk4_step, K.saturate
-
-    @njit
-    def _step(x, u, dt):  # pragma: no cover - jitted
-        xs = np.empty((n, 1))
-        for j in range(n):
-            xs[j, 0] = x[j]
-        uc = np.empty((m, 1))
-        for j in range(m):
-            uc[j, 0] = u[j]
-        us = np.empty((m, 1))
-        saturate(uc, u_max, us)
-        w = np.empty((5, n, 1))
-        rk4_step(kind, xs, us, params, dt, substeps, w[0], w[1], w[2], w[3], w[4])
-        out = np.empty(n)
-        for j in range(n):
-            out[j] = xs[j, 0]
-        return out
-
+    _step = K.step_once  # module level, cache=True: loaded from disk, not compiled per process
     ndarray, f64 = np.ndarray, np.float64
 
     def step(x, u, dt):
@@ -242,7 +223,7 @@ def _make_stepper(plant: Plant):
             x = np.asarray(x, dtype=float)
         if type(u) is not ndarray or u.dtype != f64:
             u = np.asarray(u, dtype=float)
-        return _step(x.reshape(-1), u.reshape(-1), float(dt))
+        return _step(kind, x.reshape(-1), u.reshape(-1), u_max, params, float(dt), substeps)
 
     rng = np.random.default_rng(0)
     x0 = np.asarray(plant.initial_state(), dtype=float) + 1e-3 * rng.standard_normal(n)
