@@ -414,10 +414,170 @@ class SafetyConfig:
 
 
 # --------------------------------------------------------------------------------------
+# The scalar laws (one joint, plain floats). The array paths below loop over them, so that
+# each law has one implementation; a PID node's per-step calls use them directly (no numpy:
+# numpy on 1-element arrays cost ~100 us per step, tests/test_safety.py proves the results
+# equal the previous numpy implementation bit for bit).
+# --------------------------------------------------------------------------------------
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip(x, lo, hi)`` of one float with array bounds, bit for bit.
+
+    numpy's ``max`` then ``min``, each keeping the bound unless the value is strictly past it
+    (so with equal values, e.g. ``-0.0`` against a bound ``0.0``, the bound's sign wins) and
+    propagating NaN.
+    """
+    m = x if (x > lo or x != x) else lo
+    return m if (m < hi or m != m) else hi
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of one float: 1.0, -1.0, 0.0 for either zero, NaN for NaN."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return x if x != x else 0.0
+
+
+def _clamp(x: float, lo: float, hi: float) -> tuple[float, bool]:
+    """Clamp one position to ``[lo, hi]`` (rad); a non-finite one becomes 0 clipped in.
+
+    Returns
+    -------
+    (float, bool)
+        The clamped position (rad) and whether it was changed (or not finite).
+    """
+    bad = not math.isfinite(x)
+    safe = _clip(0.0, lo, hi) if bad else x
+    out = _clip(safe, lo, hi)
+    return out, bad or out != safe
+
+
+def _rate_limit(target: float, previous: float, dt: float, v_max: float) -> tuple[float, bool]:
+    """Move from ``previous`` towards ``target`` (rad) by at most ``v_max * dt``.
+
+    ``dt`` (s) <= 0 allows no motion. Returns the limited position (rad; the target itself,
+    bit-exact, when it is within reach) and whether it was limited.
+    """
+    step = v_max * max(float(dt), 0.0)
+    delta = target - previous
+    if abs(delta) > step:
+        return previous + _clip(delta, -step, step), True
+    return target, False
+
+
+def _limit_one(
+    t: float,
+    pos: float,
+    vel: float,
+    prev: float | None,
+    t_prev: float | None,
+    lo: float,
+    hi: float,
+    v_max: float,
+) -> tuple[float, float, bool, bool]:
+    """The reference-limiter law of one joint for one sample (see :class:`ReferenceLimiter`).
+
+    Parameters
+    ----------
+    t : float
+        Time of the sample, s.
+    pos, vel : float
+        Requested position (rad) and velocity (rad/s), possibly not finite.
+    prev : float or None
+        Previous limited position, rad (None: no previous sample, no rate limit).
+    t_prev : float or None
+        Its time, s (None: no rate limit on this sample).
+    lo, hi : float
+        Soft range of motion, rad.
+    v_max : float
+        Velocity limit, rad/s.
+
+    Returns
+    -------
+    (float, float, bool, bool)
+        Limited position (rad), velocity (rad/s), clamped, rate-limited.
+    """
+    if not math.isfinite(vel):
+        vel = 0.0
+    rate = False
+    target = pos
+    if prev is not None:
+        safe_target = pos if math.isfinite(pos) else prev
+        if t_prev is None:  # reset without a time: no rate limit on this sample
+            target = safe_target
+        else:  # dt <= 0 (repeated stamp, clock reset) allows no motion
+            target, rate = _rate_limit(safe_target, prev, float(t) - t_prev, v_max)
+    out, clamped = _clamp(target, lo, hi)
+    vel = _clip(vel, -v_max, v_max)
+    # at a bound, no velocity pointing outwards; rate-limited joints move at +-v_max
+    if (out >= hi and vel > 0) or (out <= lo and vel < 0):
+        vel = 0.0
+    if rate and not clamped:
+        vel = _sign(out - prev) * v_max
+    return out, vel, clamped or not math.isfinite(pos), rate
+
+
+def _track_one(
+    t: float,
+    e: float,
+    threshold: float,
+    window: float,
+    release: float,
+    since: float,
+    last_above: float,
+    peak: float,
+) -> tuple[float, float, float, bool]:
+    """The tracking-error law of one joint for one sample (see :class:`TrackingErrorMonitor`).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    e : float
+        Tracking error, rad (non-finite counts as above the threshold).
+    threshold, window, release : float
+        rad, s, s.
+    since, last_above, peak : float
+        State: start of the exceedance (s, NaN: none), last time above the threshold (s,
+        NaN: never), peak ``|e|`` of the exceedance (rad, 0 outside one).
+
+    Returns
+    -------
+    (float, float, float, bool)
+        The new ``since``, ``last_above``, ``peak``, and whether the joint trips now.
+    """
+    mag = abs(e) if math.isfinite(e) else math.inf
+    above = mag > threshold
+    if above:
+        last_above = t
+    if above or (t - last_above <= release and release > 0):  # NaN compares False
+        if since != since:
+            since = t
+        if mag > peak:
+            peak = mag
+        return since, last_above, peak, t - since > window
+    return math.nan, last_above, 0.0, False
+
+
+def _ramp_blend(q0, s, r):
+    """The ramp-in law ``q0 + s (r - q0)`` (rad); floats or float arrays alike (numpy's
+    elementwise float64 arithmetic gives the same bits as Python floats)."""
+    return q0 + s * (r - q0)
+
+
+def _read_only(values: Sequence[float]) -> np.ndarray:
+    """A read-only float array of ``values`` (a view of settings kept as floats)."""
+    a = np.array(values, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+# --------------------------------------------------------------------------------------
 # Reference limiting
 # --------------------------------------------------------------------------------------
 def clamp_to_rom(pos: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Clamp ``pos`` to ``[lo, hi]``.
+    """Clamp ``pos`` to ``[lo, hi]`` (rad, broadcast).
 
     Returns
     -------
@@ -425,29 +585,35 @@ def clamp_to_rom(pos: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.nd
         Clamped positions and a boolean mask of the entries that were changed. NaN entries
         are replaced by the nearest bound of 0 clipped into the range (and flagged).
     """
-    pos = np.asarray(pos, dtype=float)
-    bad = ~np.isfinite(pos)
-    safe = np.where(bad, np.clip(0.0, lo, hi), pos)
-    out = np.clip(safe, lo, hi)
-    return out, bad | (out != safe)
+    p, lo_, hi_ = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (pos, lo, hi)))
+    res = [
+        _clamp(x, a, b)
+        for x, a, b in zip(
+            p.ravel().tolist(), lo_.ravel().tolist(), hi_.ravel().tolist(), strict=True
+        )
+    ]
+    out = np.array([r[0] for r in res], dtype=float).reshape(p.shape)
+    return out, np.array([r[1] for r in res], dtype=bool).reshape(p.shape)
 
 
 def rate_limit(
     target: np.ndarray, previous: np.ndarray, dt: float, v_max: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Move from ``previous`` towards ``target`` by at most ``v_max * dt`` per joint.
+    """Move from ``previous`` towards ``target`` (rad) by at most ``v_max * dt`` per joint.
 
     Returns
     -------
     (np.ndarray, np.ndarray)
-        The limited positions and a boolean mask of the joints that were limited.
+        The limited positions (rad) and a boolean mask of the joints that were limited.
     """
-    step = np.asarray(v_max, dtype=float) * max(float(dt), 0.0)
-    target = np.asarray(target, dtype=float)
-    delta = target - previous
-    limited = np.abs(delta) > step
-    # unlimited joints get the target itself (bit-exact), not previous + (target - previous)
-    return np.where(limited, previous + np.clip(delta, -step, step), target), limited
+    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (target, previous, v_max)))
+    shape = arrs[0].shape
+    res = [
+        _rate_limit(x, p, dt, v)
+        for x, p, v in zip(*(a.ravel().tolist() for a in arrs), strict=True)
+    ]
+    out = np.array([r[0] for r in res], dtype=float).reshape(shape)
+    return out, np.array([r[1] for r in res], dtype=bool).reshape(shape)
 
 
 def smoothstep(a: float) -> float:
@@ -487,26 +653,36 @@ class ReferenceLimiter:
     ----------
     limits : sequence of JointSafetyLimits
         One per joint, in the order of the arrays passed to :meth:`apply`.
+
+    Notes
+    -----
+    ``lo``, ``hi`` and ``v_max`` are read-only arrays: the limits are fixed at construction.
+    :meth:`apply` (arrays, any number of joints) and :meth:`apply_scalar` (one joint, plain
+    floats, the per-step call of a PID node) run the same law on the same state.
     """
 
     def __init__(self, limits: Sequence[JointSafetyLimits]) -> None:
         self.limits = tuple(limits)
-        self.lo = np.array([lim.soft_min for lim in self.limits])
-        self.hi = np.array([lim.soft_max for lim in self.limits])
-        self.v_max = np.array([lim.v_max for lim in self.limits])
-        self._prev: np.ndarray | None = None
+        self._lo = [float(lim.soft_min) for lim in self.limits]
+        self._hi = [float(lim.soft_max) for lim in self.limits]
+        self._vmax = [float(lim.v_max) for lim in self.limits]
+        self.lo = _read_only(self._lo)
+        self.hi = _read_only(self._hi)
+        self.v_max = _read_only(self._vmax)
+        self._prev: list[float] | None = None
         self._t_prev: float | None = None
         self.n_clamped = 0
         self.n_rate_limited = 0
 
     def reset(self, q: np.ndarray | None = None, t: float | None = None) -> None:
-        """Start the next reference from ``q`` (e.g. the current position) at time ``t``."""
+        """Start the next reference from ``q`` (rad, e.g. the current position) at ``t`` (s)."""
         if q is None:
             self._prev, self._t_prev = None, None
             return
-        self._prev = clamp_to_rom(
-            np.asarray(q, dtype=float).reshape(self.lo.shape), self.lo, self.hi
-        )[0]
+        qs = np.asarray(q, dtype=float).reshape(self.lo.shape).tolist()
+        self._prev = [
+            _clamp(x, lo, hi)[0] for x, lo, hi in zip(qs, self._lo, self._hi, strict=True)
+        ]
         self._t_prev = t
 
     def apply(self, t: float, pos, vel=None) -> LimitedReference:
@@ -521,30 +697,71 @@ class ReferenceLimiter:
         vel : array_like, optional
             Requested velocities, rad/s (zeros if omitted).
         """
-        pos = np.asarray(pos, dtype=float).reshape(self.lo.shape)
-        vel = np.zeros_like(pos) if vel is None else np.asarray(vel, dtype=float).reshape(pos.shape)
-        vel = np.where(np.isfinite(vel), vel, 0.0)
-        rate = np.zeros(pos.shape, dtype=bool)
-        target = pos
-        if self._prev is not None:
-            safe_target = np.where(np.isfinite(target), target, self._prev)
-            if self._t_prev is None:  # reset without a time: no rate limit on this sample
-                target = safe_target
-            else:  # dt <= 0 (repeated stamp, clock reset) allows no motion
-                target, rate = rate_limit(
-                    safe_target, self._prev, float(t) - self._t_prev, self.v_max
-                )
-        out, clamped = clamp_to_rom(target, self.lo, self.hi)
-        vel = np.clip(vel, -self.v_max, self.v_max)
-        # at a bound, no velocity pointing outwards; rate-limited joints move at +-v_max
-        vel = np.where((out >= self.hi) & (vel > 0) | (out <= self.lo) & (vel < 0), 0.0, vel)
-        if self._prev is not None:
-            vel = np.where(rate & ~clamped, np.sign(out - self._prev) * self.v_max, vel)
-        clamped = clamped | ~np.isfinite(pos)
+        pos_a = np.asarray(pos, dtype=float).reshape(self.lo.shape)
+        ps = pos_a.tolist()
+        vs = (
+            [0.0] * len(ps)
+            if vel is None
+            else np.asarray(vel, dtype=float).reshape(pos_a.shape).tolist()
+        )
+        prev = self._prev or [None] * len(ps)
+        res = [
+            _limit_one(t, p, v, q, self._t_prev, lo, hi, vm)
+            for p, v, q, lo, hi, vm in zip(
+                ps, vs, prev, self._lo, self._hi, self._vmax, strict=True
+            )
+        ]
+        out = [r[0] for r in res]
+        clamped = [r[2] for r in res]
+        rate = [r[3] for r in res]
         self._prev, self._t_prev = out, float(t)
-        self.n_clamped += int(np.count_nonzero(clamped))
-        self.n_rate_limited += int(np.count_nonzero(rate))
-        return LimitedReference(pos=out, vel=vel, clamped=clamped, rate_limited=rate)
+        self.n_clamped += sum(clamped)
+        self.n_rate_limited += sum(rate)
+        return LimitedReference(
+            pos=np.array(out, dtype=float),
+            vel=np.array([r[1] for r in res], dtype=float),
+            clamped=np.array(clamped, dtype=bool),
+            rate_limited=np.array(rate, dtype=bool),
+        )
+
+    def apply_scalar(
+        self, t: float, pos: float, vel: float = 0.0
+    ) -> tuple[float, float, bool, bool]:
+        """:meth:`apply` for a one-joint limiter, in plain floats (no numpy, ~1 us).
+
+        Parameters
+        ----------
+        t : float
+            Time the reference is for, s.
+        pos : float
+            Requested position, rad.
+        vel : float
+            Requested velocity, rad/s.
+
+        Returns
+        -------
+        (float, float, bool, bool)
+            Limited position (rad), velocity (rad/s), clamped, rate-limited.
+        """
+        if len(self._lo) != 1:
+            raise ValueError(
+                f"apply_scalar needs a one-joint limiter, this one has {len(self._lo)}"
+            )
+        prev = self._prev
+        out, v, clamped, rate = _limit_one(
+            t,
+            float(pos),
+            float(vel),
+            None if prev is None else prev[0],
+            self._t_prev,
+            self._lo[0],
+            self._hi[0],
+            self._vmax[0],
+        )
+        self._prev, self._t_prev = [out], float(t)
+        self.n_clamped += clamped
+        self.n_rate_limited += rate
+        return out, v, clamped, rate
 
 
 # --------------------------------------------------------------------------------------
@@ -640,21 +857,30 @@ class TrackingErrorMonitor:
     ``t - since > window`` while the exceedance lasts. Samples may arrive at any rate or
     irregularly; only the times matter. A non-finite error counts as above the threshold.
     If time runs backwards (clock reset), every exceedance restarts.
+
+    ``thresholds``, ``windows`` and ``release`` are read-only arrays (fixed at construction);
+    ``since``, ``last_above`` and ``peak`` are copies of the per-joint state. :meth:`update`
+    (arrays) and :meth:`update_scalar` (one joint, plain floats, the per-step call of a PID
+    node) run the same law on the same state.
     """
 
     def __init__(self, names: Sequence[str], thresholds, windows, release=0.0) -> None:
         self.names = tuple(names)
         n = len(self.names)
-        self.thresholds = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).copy()
-        self.windows = np.broadcast_to(np.asarray(windows, dtype=float), (n,)).copy()
-        self.release = np.broadcast_to(np.asarray(release, dtype=float), (n,)).copy()
+        thr = np.broadcast_to(np.asarray(thresholds, dtype=float), (n,)).tolist()
+        win = np.broadcast_to(np.asarray(windows, dtype=float), (n,)).tolist()
+        rel = np.broadcast_to(np.asarray(release, dtype=float), (n,)).tolist()
         for i, name in enumerate(self.names):
-            check_range(f"safety.{name}.tracking_threshold", self.thresholds[i], 1e-9, 1e3)
-            check_range(f"safety.{name}.tracking_window", self.windows[i], 0.0, 1e4)
-            check_range(f"safety.{name}.tracking_release", self.release[i], 0.0, 1e4)
-        self.since = np.full(n, np.nan)
-        self.last_above = np.full(n, np.nan)
-        self.peak = np.zeros(n)
+            check_range(f"safety.{name}.tracking_threshold", thr[i], 1e-9, 1e3)
+            check_range(f"safety.{name}.tracking_window", win[i], 0.0, 1e4)
+            check_range(f"safety.{name}.tracking_release", rel[i], 0.0, 1e4)
+        self._thr, self._win, self._rel = thr, win, rel
+        self.thresholds = _read_only(thr)
+        self.windows = _read_only(win)
+        self.release = _read_only(rel)
+        self._since = [math.nan] * n
+        self._last_above = [math.nan] * n
+        self._peak = [0.0] * n
         self._t_last = -math.inf
 
     @classmethod
@@ -667,40 +893,96 @@ class TrackingErrorMonitor:
             [lim.tracking_release for lim in limits],
         )
 
+    @property
+    def since(self) -> np.ndarray:
+        """Per joint: start of the current exceedance, s (NaN: none)."""
+        return np.array(self._since, dtype=float)
+
+    @property
+    def last_above(self) -> np.ndarray:
+        """Per joint: last time ``|e|`` was above the threshold, s (NaN: never)."""
+        return np.array(self._last_above, dtype=float)
+
+    @property
+    def peak(self) -> np.ndarray:
+        """Per joint: peak ``|e|`` of the current exceedance, rad (0 outside one)."""
+        return np.array(self._peak, dtype=float)
+
     def reset(self) -> None:
         """Forget every exceedance (after a reset)."""
-        self.since[:] = np.nan
-        self.last_above[:] = np.nan
-        self.peak[:] = 0.0
+        n = len(self.names)
+        self._since = [math.nan] * n
+        self._last_above = [math.nan] * n
+        self._peak = [0.0] * n
         self._t_last = -math.inf
 
+    def _fault(self, i: int, t: float) -> Fault:
+        return Fault(
+            self.names[i],
+            FaultReason.TRACKING_ERROR,
+            t=t,
+            value=self._peak[i],  # peak |e| of the exceedance
+            limit=self._thr[i],
+            detail=f"for more than {self._win[i]:g} s",
+        )
+
     def update(self, t: float, e) -> list[Fault]:
-        """Feed the errors ``e`` (rad) at time ``t``; return the faults of this sample."""
+        """Feed the errors ``e`` (rad) at time ``t`` (s); return the faults of this sample."""
         t = float(t)
         if t < self._t_last:
             self.reset()
         self._t_last = t
-        e = np.asarray(e, dtype=float).reshape(self.thresholds.shape)
-        mag = np.where(np.isfinite(e), np.abs(e), np.inf)
-        above = mag > self.thresholds
-        self.last_above = np.where(above, t, self.last_above)
-        with np.errstate(invalid="ignore"):
-            lasting = above | (t - self.last_above <= self.release) & (self.release > 0)
-        self.since = np.where(lasting, np.where(np.isnan(self.since), t, self.since), np.nan)
-        self.peak = np.where(lasting, np.maximum(self.peak, mag), 0.0)
+        es = np.asarray(e, dtype=float).reshape(self.thresholds.shape).tolist()
         faults = []
-        for i in np.flatnonzero(lasting & (t - self.since > self.windows)):
-            faults.append(
-                Fault(
-                    self.names[i],
-                    FaultReason.TRACKING_ERROR,
-                    t=t,
-                    value=float(self.peak[i]),  # peak |e| of the exceedance
-                    limit=float(self.thresholds[i]),
-                    detail=f"for more than {self.windows[i]:g} s",
-                )
+        for i, ei in enumerate(es):
+            self._since[i], self._last_above[i], self._peak[i], trip = _track_one(
+                t,
+                ei,
+                self._thr[i],
+                self._win[i],
+                self._rel[i],
+                self._since[i],
+                self._last_above[i],
+                self._peak[i],
             )
+            if trip:
+                faults.append(self._fault(i, t))
         return faults
+
+    def update_scalar(self, t: float, e: float) -> Fault | None:
+        """:meth:`update` for a one-joint monitor, in plain floats (no numpy, ~1 us).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        e : float
+            Tracking error, rad.
+
+        Returns
+        -------
+        Fault or None
+            The fault of this sample, if the joint trips.
+        """
+        if len(self._thr) != 1:
+            raise ValueError(
+                f"update_scalar needs a one-joint monitor, this one has {len(self._thr)}"
+            )
+        t = float(t)
+        if t < self._t_last:
+            self.reset()
+        self._t_last = t
+        self._since[0], self._last_above[0], self._peak[0], trip = _track_one(
+            t,
+            float(e),
+            self._thr[0],
+            self._win[0],
+            self._rel[0],
+            self._since[0],
+            self._last_above[0],
+            self._peak[0],
+        )
+        return self._fault(0, t) if trip else None
 
 
 # --------------------------------------------------------------------------------------
@@ -839,6 +1121,7 @@ class RampIn:
     def __init__(self, t0: float, q0, duration: float) -> None:
         self.t0 = float(t0)
         self.q0 = np.asarray(q0, dtype=float).copy()
+        self._q0 = self.q0.ravel().tolist()
         self.duration = float(check_range("safety.ramp_time", duration, 0.0, 60.0))
 
     def scale(self, t: float) -> float:
@@ -852,9 +1135,14 @@ class RampIn:
         return float(t) >= self.t0 + self.duration
 
     def blend(self, t: float, r) -> np.ndarray:
-        """Blended reference for time ``t``."""
-        s = self.scale(t)
-        return self.q0 + s * (np.asarray(r, dtype=float) - self.q0)
+        """Blended reference (rad) for time ``t`` (s) and live reference ``r`` (rad)."""
+        return _ramp_blend(self.q0, self.scale(t), np.asarray(r, dtype=float))
+
+    def blend_scalar(self, t: float, r: float) -> float:
+        """:meth:`blend` of a one-joint ramp, in plain floats (rad; no numpy)."""
+        if len(self._q0) != 1:
+            raise ValueError(f"blend_scalar needs a one-joint ramp, this one has {len(self._q0)}")
+        return _ramp_blend(self._q0[0], self.scale(t), float(r))
 
 
 class EstopStateMachine:
@@ -1093,6 +1381,13 @@ class ControllerGuard:
         The node's joint.
     config : SafetyConfig
         ``state_timeout`` and ``ramp_time`` are used.
+
+    Notes
+    -----
+    The per-step calls (:meth:`limit_reference`, :meth:`check_tracking`) run the one-joint
+    laws in plain Python floats (``ReferenceLimiter.apply_scalar``,
+    ``TrackingErrorMonitor.update_scalar``, ``RampIn.blend_scalar``): a few us each, with
+    the results of the array paths bit for bit (``bench/bench_safety.py``).
     """
 
     def __init__(self, limits: JointSafetyLimits, config: SafetyConfig | None = None) -> None:
@@ -1108,19 +1403,28 @@ class ControllerGuard:
     def limit_reference(self, t: float, r: float, v: float = 0.0) -> tuple[float, float, bool]:
         """Clamp/rate-limit and (after a reset) ramp in the reference for time ``t``.
 
+        Parameters
+        ----------
+        t : float
+            Time of the reference, s.
+        r : float
+            Requested position, rad.
+        v : float
+            Requested velocity, rad/s.
+
         Returns
         -------
         (float, float, bool)
             Position (rad), velocity (rad/s), and whether the request was clamped.
         """
         requested = float(r)
-        if self.ramp is not None:  # blend first, then limit: the output obeys v_max
-            requested = float(self.ramp.blend(t, [r])[0])
-            if self.ramp.done(t):
+        ramp = self.ramp
+        if ramp is not None:  # blend first, then limit: the output obeys v_max
+            requested = ramp.blend_scalar(t, requested)
+            if ramp.done(t):
                 self.ramp = None
-        lim = self.limiter.apply(t, [requested], [v])
-        pos = lim.pos
-        return float(pos[0]), float(lim.vel[0]), bool(lim.clamped[0])
+        pos, vel, clamped, _ = self.limiter.apply_scalar(t, requested, v)
+        return pos, vel, clamped
 
     def on_state(self, now: float) -> None:
         """A valid joint state arrived at ``now`` (monotonic)."""
@@ -1152,8 +1456,12 @@ class ControllerGuard:
         return st is WatchdogStatus.OK
 
     def check_tracking(self, t: float, e: float) -> list[Fault]:
-        """Feed the tracking error; return the *new* faults (latched, reported once)."""
-        return self.latch.extend(self.tracking.update(t, [e]))
+        """Feed the tracking error ``e`` (rad) at ``t`` (s); return the *new* faults (latched,
+        reported once)."""
+        fault = self.tracking.update_scalar(t, e)
+        if fault is None or not self.latch.raise_fault(fault):
+            return []
+        return [fault]
 
     def start_ramp(self, t: float, y: float) -> None:
         """After a reset: restart the reference from the measured position ``y``."""

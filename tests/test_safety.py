@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -549,3 +550,369 @@ def test_command_watchdog_arms_after_a_delay_but_always_zeroes_a_stale_input():
     (f,) = sup.latch.take_new()
     assert f.key == ("j2", "command_timeout") and 0.6 < f.t <= 0.6111
     assert sup.state is SafetyState.RUNNING  # ESTOP only after command_estop_after more
+
+
+# --- the scalar per-step paths equal the previous numpy implementation bit for bit ---------
+# ``_Np*`` below is a frozen copy of the numpy laws of exo_sim/safety.py at commit a74e81b
+# (the implementation before the scalar fast path): the oracle. ControllerGuard's per-step
+# calls (limit_reference, check_tracking) and the array paths (ReferenceLimiter.apply,
+# TrackingErrorMonitor.update, RampIn.blend, clamp_to_rom, rate_limit) must give the same
+# bits, the same faults and the same counters for any sequence of calls.
+def _np_clamp_to_rom(pos, lo, hi):
+    pos = np.asarray(pos, dtype=float)
+    bad = ~np.isfinite(pos)
+    safe = np.where(bad, np.clip(0.0, lo, hi), pos)
+    out = np.clip(safe, lo, hi)
+    return out, bad | (out != safe)
+
+
+def _np_rate_limit(target, previous, dt, v_max):
+    step = np.asarray(v_max, dtype=float) * max(float(dt), 0.0)
+    target = np.asarray(target, dtype=float)
+    delta = target - previous
+    limited = np.abs(delta) > step
+    return np.where(limited, previous + np.clip(delta, -step, step), target), limited
+
+
+class _NpLimiter:
+    def __init__(self, limits):
+        self.lo = np.array([lim.soft_min for lim in limits])
+        self.hi = np.array([lim.soft_max for lim in limits])
+        self.v_max = np.array([lim.v_max for lim in limits])
+        self._prev = None
+        self._t_prev = None
+        self.n_clamped = 0
+        self.n_rate_limited = 0
+
+    def reset(self, q=None, t=None):
+        if q is None:
+            self._prev, self._t_prev = None, None
+            return
+        self._prev = _np_clamp_to_rom(
+            np.asarray(q, dtype=float).reshape(self.lo.shape), self.lo, self.hi
+        )[0]
+        self._t_prev = t
+
+    def apply(self, t, pos, vel=None):
+        pos = np.asarray(pos, dtype=float).reshape(self.lo.shape)
+        vel = np.zeros_like(pos) if vel is None else np.asarray(vel, dtype=float).reshape(pos.shape)
+        vel = np.where(np.isfinite(vel), vel, 0.0)
+        rate = np.zeros(pos.shape, dtype=bool)
+        target = pos
+        if self._prev is not None:
+            safe_target = np.where(np.isfinite(target), target, self._prev)
+            if self._t_prev is None:
+                target = safe_target
+            else:
+                target, rate = _np_rate_limit(
+                    safe_target, self._prev, float(t) - self._t_prev, self.v_max
+                )
+        out, clamped = _np_clamp_to_rom(target, self.lo, self.hi)
+        vel = np.clip(vel, -self.v_max, self.v_max)
+        vel = np.where((out >= self.hi) & (vel > 0) | (out <= self.lo) & (vel < 0), 0.0, vel)
+        if self._prev is not None:
+            vel = np.where(rate & ~clamped, np.sign(out - self._prev) * self.v_max, vel)
+        clamped = clamped | ~np.isfinite(pos)
+        self._prev, self._t_prev = out, float(t)
+        self.n_clamped += int(np.count_nonzero(clamped))
+        self.n_rate_limited += int(np.count_nonzero(rate))
+        return out, vel, clamped, rate
+
+
+class _NpTracking:
+    def __init__(self, limits):
+        n = len(limits)
+        self.names = tuple(lim.name for lim in limits)
+        self.thresholds = np.array([lim.tracking_threshold for lim in limits], dtype=float)
+        self.windows = np.array([lim.tracking_window for lim in limits], dtype=float)
+        self.release = np.array([lim.tracking_release for lim in limits], dtype=float)
+        self.since = np.full(n, np.nan)
+        self.last_above = np.full(n, np.nan)
+        self.peak = np.zeros(n)
+        self._t_last = -math.inf
+
+    def reset(self):
+        self.since[:] = np.nan
+        self.last_above[:] = np.nan
+        self.peak[:] = 0.0
+        self._t_last = -math.inf
+
+    def update(self, t, e):
+        t = float(t)
+        if t < self._t_last:
+            self.reset()
+        self._t_last = t
+        e = np.asarray(e, dtype=float).reshape(self.thresholds.shape)
+        mag = np.where(np.isfinite(e), np.abs(e), np.inf)
+        above = mag > self.thresholds
+        self.last_above = np.where(above, t, self.last_above)
+        with np.errstate(invalid="ignore"):
+            lasting = above | (t - self.last_above <= self.release) & (self.release > 0)
+        self.since = np.where(lasting, np.where(np.isnan(self.since), t, self.since), np.nan)
+        self.peak = np.where(lasting, np.maximum(self.peak, mag), 0.0)
+        faults = []
+        for i in np.flatnonzero(lasting & (t - self.since > self.windows)):
+            faults.append(
+                Fault(
+                    self.names[i],
+                    FaultReason.TRACKING_ERROR,
+                    t=t,
+                    value=float(self.peak[i]),
+                    limit=float(self.thresholds[i]),
+                    detail=f"for more than {self.windows[i]:g} s",
+                )
+            )
+        return faults
+
+
+class _NpRamp:
+    def __init__(self, t0, q0, duration):
+        self.t0 = float(t0)
+        self.q0 = np.asarray(q0, dtype=float).copy()
+        self.duration = float(duration)
+
+    def scale(self, t):
+        if self.duration <= 0.0:
+            return 1.0 if t >= self.t0 else 0.0
+        return smoothstep((float(t) - self.t0) / self.duration)
+
+    def done(self, t):
+        return float(t) >= self.t0 + self.duration
+
+    def blend(self, t, r):
+        s = self.scale(t)
+        return self.q0 + s * (np.asarray(r, dtype=float) - self.q0)
+
+
+class _NpGuard:
+    """ControllerGuard.limit_reference / check_tracking / start_ramp at a74e81b."""
+
+    def __init__(self, limits, config):
+        self.config = config
+        self.limiter = _NpLimiter([limits])
+        self.tracking = _NpTracking([limits])
+        self.latch = FaultLatch()
+        self.ramp = None
+
+    def limit_reference(self, t, r, v=0.0):
+        requested = float(r)
+        if self.ramp is not None:
+            requested = float(self.ramp.blend(t, [r])[0])
+            if self.ramp.done(t):
+                self.ramp = None
+        pos, vel, clamped, _ = self.limiter.apply(t, [requested], [v])
+        return float(pos[0]), float(vel[0]), bool(clamped[0])
+
+    def check_tracking(self, t, e):
+        return self.latch.extend(self.tracking.update(t, [e]))
+
+    def start_ramp(self, t, y):
+        self.ramp = _NpRamp(t, [y], self.config.ramp_time)
+        self.limiter.reset([y], t)
+        self.tracking.reset()
+        self.latch.clear()
+
+
+def _bits(x) -> bytes:
+    """The 8 bytes of a float (so 0.0 != -0.0 and NaN == NaN of the same payload)."""
+    import struct
+
+    return struct.pack("<d", float(x))
+
+
+def _same_array(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def _fault_bits(f: Fault) -> tuple:
+    return (f.joint, f.reason, f.level, f.detail, _bits(f.t), _bits(f.value), _bits(f.limit))
+
+
+_SPECIAL = [math.nan, math.inf, -math.inf, 0.0, -0.0, 5e-324, -5e-324, 1e308, -1e308]
+_F = st.one_of(
+    st.floats(-3.0, 3.0),
+    st.sampled_from(_SPECIAL),
+    st.floats(allow_nan=True, allow_infinity=True),
+)
+_DT = st.one_of(
+    st.sampled_from([0.001, 0.001, 0.0, -0.0, -0.001, 1e-9, 0.5, 0.125, 0.25]),
+    st.floats(-0.05, 0.2),
+)
+
+
+@st.composite
+def _joint_limits(draw, name="j"):
+    q_min = draw(st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.0, -0.0])))
+    width = draw(st.floats(1e-3, 5.0))
+    frac = draw(st.one_of(st.just(0.0), st.floats(0.0, 0.999)))
+    return JointSafetyLimits(
+        name,
+        q_min,
+        q_min + width,
+        draw(st.one_of(st.floats(1e-3, 100.0), st.sampled_from([1e6, 2.0]))),
+        soft_margin=frac * 0.5 * width * 0.999,
+        # dyadic windows and releases with dyadic time steps hit the boundaries exactly
+        tracking_threshold=draw(st.one_of(st.floats(1e-6, 2.0), st.just(0.5))),
+        tracking_window=draw(st.one_of(st.floats(0.0, 0.2), st.sampled_from([0.0, 0.25, 0.5]))),
+        tracking_release=draw(st.one_of(st.floats(0.0, 0.1), st.sampled_from([0.0, 0.25, 0.5]))),
+    )
+
+
+def _value(kind: int, x: float, lim: JointSafetyLimits) -> float:
+    """A request ``x`` or, for kind > 0, a value at or next to a soft bound."""
+    if kind == 0:
+        return x
+    b = lim.soft_min if kind % 2 else lim.soft_max
+    return [b, math.nextafter(b, math.inf), math.nextafter(b, -math.inf)][kind // 2 % 3]
+
+
+_OP = st.one_of(
+    st.tuples(st.just("ref"), _DT, st.integers(0, 6), _F, _F),
+    st.tuples(st.just("ref"), _DT, st.just(0), st.floats(-3.0, 3.0), st.just(0.0)),
+    st.tuples(st.just("track"), _DT, _F),
+    st.tuples(st.just("track"), _DT, st.floats(-1.0, 1.0)),
+    st.tuples(st.just("track_at"), _DT, st.integers(0, 5)),  # |e| at/next to the threshold
+    st.tuples(st.just("ramp"), _DT, _F),
+    st.tuples(st.just("lim_reset"), _DT, _F, st.booleans()),
+    st.tuples(st.just("t"), st.sampled_from([math.nan, math.inf, -math.inf, 0.0, 100.0])),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    _joint_limits(),
+    st.one_of(st.floats(0.0, 0.3), st.just(0.0)),
+    st.lists(_OP, min_size=1, max_size=120),
+)
+def test_controller_guard_per_step_calls_equal_the_numpy_implementation_bit_for_bit(
+    lim, ramp_time, ops
+):
+    cfg = SafetyConfig(ramp_time=ramp_time)
+    new, old = ControllerGuard(lim, cfg), _NpGuard(lim, cfg)
+    t = 0.0
+    for op in ops:
+        kind = op[0]
+        if kind == "t":  # a clock jump (or a non-finite time) for the next calls
+            t = op[1]
+            continue
+        t_op = t + op[1] if math.isfinite(t) else op[1]
+        if math.isfinite(t_op):
+            t = t_op
+        if kind == "ref":
+            r = _value(op[2], op[3], lim)
+            a, b = new.limit_reference(t_op, r, op[4]), old.limit_reference(t_op, r, op[4])
+            assert [type(x) for x in a] == [float, float, bool]
+            assert (_bits(a[0]), _bits(a[1]), a[2]) == (_bits(b[0]), _bits(b[1]), b[2])
+        elif kind in ("track", "track_at"):
+            e = op[2]
+            if kind == "track_at":
+                thr = lim.tracking_threshold
+                e = [thr, math.nextafter(thr, 0.0), math.nextafter(thr, 9.0)][op[2] % 3]
+                e = -e if op[2] > 2 else e
+            fa, fb = new.check_tracking(t_op, e), old.check_tracking(t_op, e)
+            assert [_fault_bits(f) for f in fa] == [_fault_bits(f) for f in fb]
+        elif kind == "ramp":
+            new.start_ramp(t_op, op[2])
+            old.start_ramp(t_op, op[2])
+        else:  # what the node does at its first step: limiter.reset([y], t - dt)
+            ts = t_op if op[3] else None
+            new.limiter.reset([op[2]], ts)
+            old.limiter.reset([op[2]], ts)
+        assert (new.limiter.n_clamped, new.limiter.n_rate_limited) == (
+            old.limiter.n_clamped,
+            old.limiter.n_rate_limited,
+        )
+        assert [_fault_bits(f) for f in new.latch.active] == [
+            _fault_bits(f) for f in old.latch.active
+        ]
+        assert (new.ramp is None) == (old.ramp is None)
+    assert _same_array(new.tracking.since, old.tracking.since)
+    assert _same_array(new.tracking.last_above, old.tracking.last_above)
+    assert _same_array(new.tracking.peak, old.tracking.peak)
+
+
+@pytest.mark.filterwarnings("ignore:.*encountered:RuntimeWarning")  # numpy on inf/NaN input
+@settings(max_examples=250, deadline=None)
+@given(
+    st.lists(_joint_limits(), min_size=1, max_size=4),
+    st.lists(
+        st.tuples(
+            _DT,
+            st.lists(_F, min_size=4, max_size=4),
+            st.lists(_F, min_size=4, max_size=4),
+            st.integers(0, 9),
+        ),
+        min_size=1,
+        max_size=60,
+    ),
+)
+def test_array_paths_equal_the_numpy_implementation_bit_for_bit(limits, samples):
+    names = [f"j{i}" for i in range(len(limits))]
+    limits = [replace(lim, name=n) for lim, n in zip(limits, names, strict=True)]
+    n = len(limits)
+    lim_new, lim_old = ReferenceLimiter(limits), _NpLimiter(limits)
+    mon_new, mon_old = TrackingErrorMonitor.from_limits(limits), _NpTracking(limits)
+    t = 0.0
+    for dt, p, v, action in samples:
+        t += dt
+        p, v = p[:n], v[:n]
+        if action == 0:
+            lim_new.reset(p, t)
+            lim_old.reset(p, t)
+        elif action == 1:
+            lim_new.reset(p)
+            lim_old.reset(p)
+        a = lim_new.apply(t, p, None if action == 2 else v)
+        b = lim_old.apply(t, p, None if action == 2 else v)
+        for x, y in zip((a.pos, a.vel, a.clamped, a.rate_limited), b, strict=True):
+            assert _same_array(x, y)
+        assert (lim_new.n_clamped, lim_new.n_rate_limited) == (
+            lim_old.n_clamped,
+            lim_old.n_rate_limited,
+        )
+        fa, fb = mon_new.update(t, v), mon_old.update(t, v)
+        assert [_fault_bits(f) for f in fa] == [_fault_bits(f) for f in fb]
+        for name in ("since", "last_above", "peak"):
+            assert _same_array(getattr(mon_new, name), getattr(mon_old, name))
+        lo, hi = np.array(p), np.array(p) + np.abs(np.array(v))
+        if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
+            for x, y in zip(clamp_to_rom(v, lo, hi), _np_clamp_to_rom(v, lo, hi), strict=True):
+                assert _same_array(x, y)
+        vm = np.abs(np.nan_to_num(np.array(v), nan=1.0)) + 1e-3
+        target = np.nan_to_num(np.array(p), nan=0.0, posinf=1e3, neginf=-1e3)
+        x, y = rate_limit(target, lo * 0.0, dt, vm), _np_rate_limit(target, lo * 0.0, dt, vm)
+        assert _same_array(x[0], y[0]) and _same_array(x[1], y[1])
+        ramp_new, ramp_old = RampIn(0.0, v, 0.5), _NpRamp(0.0, v, 0.5)
+        assert _same_array(ramp_new.blend(t, p), ramp_old.blend(t, p))
+
+
+_EDGE = [-math.inf, -1.0, -5e-324, -0.0, 0.0, 5e-324, 1.0, math.inf, math.nan]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 7, 16, 33])
+def test_scalar_clip_and_sign_equal_numpy_on_every_edge_value(n):
+    from exo_sim.safety import _clip, _sign
+
+    for x in _EDGE:
+        assert _bits(_sign(x)) == _bits(np.sign(np.full(n, x))[n - 1])
+        for lo in _EDGE:
+            for hi in _EDGE:
+                if not lo <= hi:  # the laws only clip with lo <= hi (both NaN-free)
+                    continue
+                want = np.clip(np.full(n, x), np.full(n, lo), np.full(n, hi))[n - 1]
+                assert _bits(_clip(x, lo, hi)) == _bits(want), (x, lo, hi)
+
+
+def test_scalar_paths_need_one_joint_and_settings_are_read_only():
+    with pytest.raises(ValueError, match="one-joint"):
+        ReferenceLimiter(LIMITS).apply_scalar(0.0, 0.0)
+    with pytest.raises(ValueError, match="one-joint"):
+        TrackingErrorMonitor.from_limits(LIMITS).update_scalar(0.0, 0.0)
+    with pytest.raises(ValueError, match="one-joint"):
+        RampIn(0.0, [0.0, 1.0], 1.0).blend_scalar(0.5, 0.0)
+    lim = ReferenceLimiter(LIMITS)
+    mon = TrackingErrorMonitor.from_limits(LIMITS)
+    for a in (lim.lo, lim.hi, lim.v_max, mon.thresholds, mon.windows, mon.release):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 1.0
