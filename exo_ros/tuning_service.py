@@ -66,20 +66,76 @@ def _objective_names() -> tuple[str, ...]:
     return tuple(OBJECTIVES)
 
 
-def warm_up() -> None:
-    """Import the tuning stack and run two tiny closed loops (loads the numba kernels)."""
+#: Robots a tuner can meet (``plant_sim``'s ``robot``), warmed when the plant is unknown.
+WARM_ROBOTS: tuple[str, ...] = ("lle", "rax1", "rax1_linear")
+#: Stable gains to warm the kernels with (values do not matter to numba, stability to the
+#: checks that the first call runs too): the bundled gains files.
+_WARM_GAINS_FILES = {"lle": "lle_abbo_gains.yaml", "rax1": "rax1_abc_gains.yaml",
+                     "rax1_linear": "rax1_abc_gains.yaml"}
+
+
+def _warm_gains(robot: str, joints: Sequence[str]) -> dict[str, np.ndarray]:
+    import yaml
+
+    path = Path(__file__).resolve().parent / "config" / _WARM_GAINS_FILES.get(robot, "")
+    flat: dict[str, Any] = {}
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+        for section in doc.values():
+            for j, g in ((section or {}).get("ros__parameters", {}).get("gains") or {}).items():
+                flat.update({f"gains.{j}.{k}": v for k, v in g.items()})
+    except (OSError, AttributeError, ValueError):
+        pass
+    out = {}
+    for j in joints:
+        try:
+            out[j] = gains_from_params(j, flat)
+        except ConfigError:
+            out[j] = np.array([1.0, 0.0, 0.0, 1.0, 1.0, 100.0])
+    return out
+
+
+def warm_up(plant_values: Mapping[str, Any] | None = None,
+            settings_values: Mapping[str, Any] | None = None) -> list[str]:
+    """Compile (or load from the numba cache) exactly what the first tuning call runs.
+
+    One tiny :func:`run_tuning` (population 4, one iteration, 50 ms horizon, no push) of
+    the tuner's own code path: the batched closed loop of the plant ``plant_values``
+    describes (``plant_sim``'s :data:`PLANT_PARAMS`: robot, rate, inductance, ...; when
+    None, every robot of :data:`WARM_ROBOTS` at 1 kHz) with the settings
+    ``settings_values`` (the node's; algorithm, objective, reference, joints), then the
+    final checks (Ms, the step evaluation). Returns the robots warmed.
+    """
+    import tempfile
+
     import control  # noqa: F401 - imported by PIDGains.transfer_function (Ms of the search)
 
     import exo_tuner  # noqa: F401
     from exo_sim import robustness  # noqa: F401
-    from exo_sim.closed_loop import simulate_costs
-    from exo_sim.plants import make_plant
     from exo_tuner import problems  # noqa: F401
 
-    for name in ("lle_leg", "rax1_linear"):
-        plant = make_plant(name)
-        g = np.tile([1.0, 0.0, 0.0, 1.0, 1.0, 100.0], (1, plant.n_joints, 1))
-        simulate_costs(plant, g, np.zeros((5, plant.n_joints)), 1e-3)
+    plants = ([dict(plant_values)] if plant_values else
+              [{"robot": r, "rate_hz": 1000.0} for r in WARM_ROBOTS])
+    warmed = []
+    with tempfile.TemporaryDirectory() as d:
+        tiny = {"population": 4, "iterations": 1, "t_final": 0.05, "push": False,
+                "results_dir": d}
+        for values in plants:
+            info = plant_info_from_params(values)
+            gains = _warm_gains(info.robot, info.controlled)
+            for base in (dict(settings_values or {}), {}):  # the node's settings, else defaults
+                raw = {k: spec.default for k, spec in SETTINGS.items()}
+                raw.update({k: v for k, v in base.items() if k in SETTINGS})
+                raw.update(tiny)
+                try:
+                    settings = settings_from_params(raw)
+                    joints = check_joints(settings, info)
+                    run_tuning(settings, info, joints, gains)
+                except ConfigError:
+                    continue  # e.g. reference 'exercise' set, plant an LLE: the defaults
+                warmed.append(info.robot)
+                break
+    return warmed
 
 
 # --------------------------------------------------------------------------- settings

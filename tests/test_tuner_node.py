@@ -15,6 +15,7 @@ tuned on a step, ``pid_j2`` killed (SIGKILL) while the tuner works.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -384,3 +385,40 @@ def test_hung_or_killed_pid_node_leaves_the_others_unchanged(tmp_path) -> None:
 
         tune_with(kill)
         assert k.gains_of("j1") == WEAK["j1"]
+
+
+_WARM_THEN_TUNE = """
+import sys, tempfile
+from exo_ros import tuning_service as ts
+pv = {"robot": sys.argv[1], "rate_hz": 1000.0}
+print("warmed", ts.warm_up(pv, {}), flush=True)
+print("=== FIRST CALL", flush=True)
+info = ts.plant_info_from_params(pv)
+with tempfile.TemporaryDirectory() as d:
+    raw = {k: s.default for k, s in ts.SETTINGS.items()}
+    raw.update(population=4, iterations=2, push=False, results_dir=d)
+    st = ts.settings_from_params(raw)
+    gains = ts._warm_gains(info.robot, info.controlled)
+    out = ts.run_tuning(st, info, ts.check_joints(st, info), gains)
+    print("nfev", out.nfev, flush=True)
+"""
+
+
+@pytest.mark.timeout(900)
+def test_warm_up_compiles_what_the_first_tune_call_runs(tmp_path) -> None:
+    # cold numba cache: after warm_up(plant of the graph), the first tuning (the node's code
+    # path, default settings) compiles no cached kernel (it used to compile the batched
+    # closed loop of the LLE: ~50 s)
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), NUMBA_DEBUG_CACHE="1")
+    res = subprocess.run([sys.executable, "-c", _WARM_THEN_TUNE, "lle"], env=env,
+                         capture_output=True, text=True, timeout=880)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    before, marker, after = res.stdout.partition("=== FIRST CALL")
+    assert marker and "warmed ['lle']" in before, res.stdout[-2000:]
+    assert before.count("data saved") > 0  # the cache really was cold
+    compiled = [ln for ln in after.splitlines() if "data saved" in ln]
+    assert not compiled, compiled
+    assert "nfev" in after

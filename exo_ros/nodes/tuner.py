@@ -65,6 +65,9 @@ PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 SUCCESS_STATUSES = ("pushed", "tuned")
 
 
+#: How long the warm-up waits for ``plant_sim``'s parameters (which robot to warm), s.
+WARM_WAIT_S = 10.0
+
 class TunerNode(ExoNode):
     """The tuning service node (see the module docstring)."""
 
@@ -99,7 +102,10 @@ class TunerNode(ExoNode):
                                f"/progress; settings {self.settings_values()}")
 
     def warm_up(self) -> None:
-        """Import the tuning stack and load the compiled kernels once, in the background.
+        """Compile/load what the first call runs, in the background (:func:`ts.warm_up`).
+
+        The plant is read from ``plant_sim`` (waiting up to :data:`WARM_WAIT_S`); without
+        it every robot is warmed.
 
         The first call would otherwise spend seconds (tens on a loaded machine) importing
         python-control/scipy and loading numba kernels; a call made meanwhile just waits on
@@ -107,8 +113,15 @@ class TunerNode(ExoNode):
         """
         t0 = time.monotonic()
         try:
-            ts.warm_up()
-            self.get_logger().info(f"warm-up done in {time.monotonic() - t0:.1f} s")
+            try:  # the running plant (robot, rate, inductance): what the first call tunes
+                plant = self.get_remote_params(topics.PLANT_NODE, ts.PLANT_PARAMS, WARM_WAIT_S)
+                ts.plant_info_from_params(plant)
+            except Exception:  # noqa: BLE001 - no plant_sim yet: warm every robot
+                plant = None
+            warmed = ts.warm_up(plant, self.settings_values())
+            self.get_logger().info(
+                f"warm-up done in {time.monotonic() - t0:.1f} s ({', '.join(warmed)})"
+            )
         except Exception as exc:  # noqa: BLE001 - only a speed-up; the call reports errors
             self.get_logger().warning(f"warm-up failed (the first call will be slower): {exc}")
         finally:
