@@ -53,6 +53,7 @@ from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, topics
 from exo_ros import tuning_service as ts
+from exo_ros.nodes import STOP, stop_signal_name
 from exo_ros.nodes.common import EXIT_CONFIG, EXIT_OK, ExoNode
 from exo_sim.errors import ConfigError
 
@@ -381,11 +382,16 @@ def main(args: Sequence[str] | None = None) -> int:
             return EXIT_CONFIG
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
+        # a stop signal from now on only ends the spin (exo_ros.nodes._on_stop_signal; during
+        # start-up it exits 0 at once): on_shutdown still cancels a running tuning
+        STOP["spinning"] = True
         try:
             executor.spin_until_future_complete(node.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
+            if stop_signal_name() is not None:
+                print(f"[tuner] stopped by {stop_signal_name()}", file=sys.stderr, flush=True)
             node.on_shutdown()
             try:
                 executor.shutdown(timeout_sec=2.0)
