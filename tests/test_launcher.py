@@ -800,15 +800,31 @@ def _assert_clean_stop_logs(logs: str, nodes: Sequence[str]) -> None:
         assert len(stops) == 1, (name, mine[-10:])
 
 
+def _importing_extensions(pid: int) -> bool:
+    """True once ``pid`` has loaded a compiled extension of the venv (past Python's start)."""
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            return any("site-packages" in line and ".so" in line for line in f)
+    except OSError:
+        return False
+
+
 @pytest.mark.timeout(360)
-@pytest.mark.parametrize("delay_s", [0.3, 2.5])
+@pytest.mark.parametrize("delay_s", [0.0, 2.5])
 def test_real_lle_graph_ctrl_c_during_start_up_is_clean(tmp_path, launch, delay_s) -> None:
     """Ctrl-C while the nodes still import rclpy/numba or build themselves: exit 0, one line.
 
-    (A SIGINT during the imports used to print a KeyboardInterrupt traceback per node.)
+    (A SIGINT during the imports used to print a KeyboardInterrupt traceback per node.) The
+    signal goes once every node imports compiled extensions (numpy, rclpy), ``delay_s``
+    later: before that the interpreter itself is starting, which no node code can cover.
     """
     lh = launch("lle_gait", "--sigint-timeout", "30", "--sigterm-timeout", "3")
     lh.wait_for("started 'trajectory'", timeout=30.0)
+    pids = [int(p) for p in re.findall(r"started '\w+' \(pid (\d+)\)", lh.text()[1])]
+    assert len(pids) == 6
+    deadline = time.monotonic() + 60.0
+    while not all(_importing_extensions(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.01)
     time.sleep(delay_s)
     os.kill(lh.proc.pid, signal.SIGINT)
     code = lh.wait(timeout=60)

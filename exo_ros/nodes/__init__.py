@@ -11,7 +11,6 @@ The message contract is in :mod:`exo_msgs_py` (``exo_msgs_py/README.md``).
 import os as _os
 import signal as _signal
 import sys as _sys
-import threading as _threading
 
 #: The node executables (console scripts and ``ros/lib/exo_ros/<name>``).
 NODE_EXECUTABLES = frozenset({"plant_sim", "pid_controller", "trajectory", "tuner", "recorder"})
@@ -46,10 +45,11 @@ def install_stop_handlers() -> bool:
 
     Must run before ``rclpy.init``: rclpy's handler chains to the Python one it finds.
     """
-    if _threading.current_thread() is not _threading.main_thread():
+    try:
+        for s in (_signal.SIGINT, _signal.SIGTERM):
+            _signal.signal(s, _on_stop_signal)
+    except ValueError:  # not the main thread
         return False
-    for s in (_signal.SIGINT, _signal.SIGTERM):
-        _signal.signal(s, _on_stop_signal)
     return True
 
 
@@ -59,6 +59,14 @@ def stop_signal_name() -> str | None:
     return None if s is None else _signal.Signals(s).name
 
 
+def is_node_process() -> bool:
+    """True when this process runs a node executable (or ``python -m exo_ros.nodes.X``)."""
+    if not _sys.argv:
+        return False
+    name = _os.path.basename(_sys.argv[0])
+    return name.removesuffix(".py") in NODE_EXECUTABLES
+
+
 # a node process: a Ctrl-C while it still imports (rclpy, numba: seconds) ends it cleanly
-if _sys.argv and _os.path.basename(_sys.argv[0]) in NODE_EXECUTABLES:
+if is_node_process():
     install_stop_handlers()

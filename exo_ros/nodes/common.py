@@ -31,9 +31,9 @@ from rclpy.task import Future
 from exo_msgs_py import convert, qos, topics
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_ros.nodes import (
-    NODE_EXECUTABLES,
     STOP,
     install_stop_handlers,
+    is_node_process,
     stop_signal_name,
 )
 from exo_sim.errors import ConfigError
@@ -370,7 +370,7 @@ def run_node(
     # before rclpy.init: rclpy's signal handler chains to this one (see _on_stop_signal)
     # a node process (not an in-process caller such as a test): before rclpy.init, so that
     # rclpy's signal handler chains to this one (exo_ros.nodes._on_stop_signal)
-    if sys.argv and os.path.basename(sys.argv[0]) in NODE_EXECUTABLES:
+    if is_node_process():
         install_stop_handlers()
     STOP["spinning"] = False
     return _run_node(factory, argv, prog, opts)
