@@ -755,7 +755,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an entry of the graph config, as exo-launch --set "
                         "(e.g. with --robot rax1: nodes.trajectory.parameters.form=ramp; a "
-                        "parameter the node does not declare is ignored by it)")
+                        "parameter the node does not declare is ignored, with a warning)")
     return p
 
 
