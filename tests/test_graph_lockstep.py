@@ -8,6 +8,7 @@ episode and compares the plant's trace (and the /joint_states received over DDS)
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -229,3 +230,21 @@ def test_missing_node_makes_the_plant_wait_then_start(tmp_path):
         assert g.wait_exit("plant_sim", TIMEOUT) == 0
     with np.load(trace) as d:
         assert d["q"].shape == (200, 4)
+
+
+def test_plant_stopped_before_its_first_step_writes_an_empty_trace(tmp_path):
+    """Ctrl-C while the plant still waits for its nodes: exit 0 and an empty (0, 4) trace."""
+    trace = tmp_path / "empty.npz"
+    with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs_empty") as g:
+        plant = g.start(
+            "plant_sim", {"robot": "lle", "trace_file": str(trace), "wait_log_period": 0.2}
+        )
+        deadline = time.monotonic() + TIMEOUT
+        while "lockstep waiting at step 0" not in plant.output():
+            assert plant.poll() is None and time.monotonic() < deadline, plant.tail()
+            time.sleep(0.1)
+        assert plant.stop() == 0, plant.tail()
+    with np.load(trace) as d:
+        assert d["q"].shape == d["u"].shape == (0, 4) and d["t_ns"].shape == (0,)
+        assert list(d["joints"]) == ["left_hip", "left_knee", "right_hip", "right_knee"]
+    assert "Traceback" not in plant.log_path.read_text(errors="replace")

@@ -634,12 +634,13 @@ class PlantSimNode(ExoNode):
             return
         self._written = True
         n = len(self.trace_u)
+        m = len(self.joints)  # (n, m) also when the plant stopped before its first step
         kw = {
             "t_ns": np.array(self.trace_t[:n], dtype=np.int64),
-            "q": np.array(self.trace_q[:n]).reshape(n, -1),
-            "dq": np.array(self.trace_dq[:n]).reshape(n, -1),
-            "y": np.array(self.trace_y[:n]).reshape(n, -1),
-            "u": np.array(self.trace_u).reshape(n, -1),
+            "q": np.array(self.trace_q[:n], dtype=float).reshape(n, m),
+            "dq": np.array(self.trace_dq[:n], dtype=float).reshape(n, m),
+            "y": np.array(self.trace_y[:n], dtype=float).reshape(n, m),
+            "u": np.array(self.trace_u, dtype=float).reshape(n, m),
             "joints": np.array(self.joints),
             "dt": self.dt,
         }
