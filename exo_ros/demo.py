@@ -446,6 +446,24 @@ def _node_errors(log_path: Path, nodes: dict[str, int], per_node: int = 1) -> li
     return out
 
 
+def stop_recorder_first(runner: GraphRunner, stop: threading.Event,
+                        timeout_s: float = 60.0) -> None:
+    """SIGINT the session's recorder alone and wait (at most ``timeout_s``) for its bag.
+
+    Every publisher stays alive meanwhile: a reliable DDS writer that exits takes the
+    samples its reader has not acknowledged with it, and under load that cost the bag its
+    last steps. The recorder takes what DDS still holds before it finishes the bag.
+    """
+    for child in runner.children:
+        if child.spec.executable != "recorder" or child.proc.poll() is not None:
+            continue
+        child.proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        while child.proc.poll() is None and time.monotonic() < deadline:
+            if stop.wait(0.05):
+                return
+
+
 def session_worker(name: str, gate: Path, session_s: float) -> Callable[[Ctx], None]:
     """Release the PID nodes once the recorder listens; print the plant's progress."""
 
@@ -474,9 +492,10 @@ def session_worker(name: str, gate: Path, session_s: float) -> Callable[[Ctx], N
         next_report = t_start + 2.0
         while not ctx.stop.wait(0.1):
             if topics.PLANT_NODE in ctx.runner.exit_codes:
-                # the session is over: let the recorder take what is still in flight
-                # before the graph (the recorder) is stopped, so no step is lost
+                # the session is over: let the recorder take what is still in flight,
+                # then stop it alone, before the publishers, so no step is lost
                 ctx.stop.wait(RECORDER_DRAIN_S)
+                stop_recorder_first(ctx.runner, ctx.stop)
                 ctx.runner.request_shutdown(f"session {name} complete")
                 break
             if time.monotonic() < next_report:

@@ -193,12 +193,11 @@ def test_demo_quick_end_to_end(tmp_path, ros_env):
     assert all(f"]({name})" in text for name in compare), text
 
 
-@pytest.mark.timeout(300)
-def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
-    token = uuid.uuid4().hex
+def start_demo(args: list[str], ros_env, token: str, marker: str):
+    """Start exo-demo (marked with ``token``); a reader thread collects its output lines
+    and sets the returned event once a line contains ``marker``."""
     proc = subprocess.Popen(
-        [str(EXO_DEMO), "--quick", "--output-dir", str(tmp_path / "bags"),
-         "--domain-id", ros_env["ROS_DOMAIN_ID"]],
+        [str(EXO_DEMO), *args, "--domain-id", ros_env["ROS_DOMAIN_ID"]],
         env=demo_env(ros_env, token), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     lines: list[str] = []
@@ -208,11 +207,20 @@ def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
         assert proc.stdout is not None
         for line in proc.stdout:
             lines.append(line)
-            if "recorder listening" in line:
+            if marker in line:
                 seen.set()
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
+    return proc, lines, seen, reader
+
+
+@pytest.mark.timeout(300)
+def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
+    token = uuid.uuid4().hex
+    proc, lines, seen, reader = start_demo(
+        ["--quick", "--output-dir", str(tmp_path / "bags")], ros_env, token,
+        "recorder listening")
     try:
         assert seen.wait(240), "".join(lines)
         # the first session is running: recorder, plant, trajectory and the PID nodes
@@ -254,23 +262,9 @@ def test_demo_node_killed_during_tuning_is_named(tmp_path, ros_env):
     """SIGKILL to a PID node while the tuner runs: exit 1, the message names the dead node
     (not the tune call it cut short), and no process is left."""
     token = uuid.uuid4().hex
-    proc = subprocess.Popen(
-        [str(EXO_DEMO), "--quick", "--iterations", "200", "--output-dir",
-         str(tmp_path / "bags"), "--domain-id", ros_env["ROS_DOMAIN_ID"]],
-        env=demo_env(ros_env, token), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
-    lines: list[str] = []
-    tuning = threading.Event()
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            lines.append(line)
-            if "tuner: left_hip (1/2) iteration" in line:
-                tuning.set()
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
+    proc, lines, tuning, reader = start_demo(
+        ["--quick", "--iterations", "200", "--output-dir", str(tmp_path / "bags")], ros_env,
+        token, "tuner: left_hip (1/2) iteration")
     try:
         assert tuning.wait(240), "".join(lines)
         victims = [p for p in marked_processes(token)
