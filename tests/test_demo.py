@@ -215,6 +215,15 @@ def start_demo(args: list[str], ros_env, token: str, marker: str):
     return proc, lines, seen, reader
 
 
+def reap(proc: subprocess.Popen, reader: threading.Thread, lines: list[str]) -> str:
+    """Kill the demo if it still runs; return everything it printed."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    reader.join(timeout=5)
+    return "".join(lines)
+
+
 @pytest.mark.timeout(300)
 def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
     token = uuid.uuid4().hex
@@ -230,11 +239,7 @@ def test_demo_ctrl_c_leaves_no_process(tmp_path, ros_env):
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    reader.join(timeout=5)
-    out = "".join(lines)
+        out = reap(proc, reader, lines)
     assert code == 130, out
     assert "interrupted" in out, out
     assert wait_no_process(token) == [], out
@@ -273,11 +278,7 @@ def test_demo_node_killed_during_tuning_is_named(tmp_path, ros_env):
         os.kill(victims[0], signal.SIGKILL)
         code = proc.wait(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    reader.join(timeout=5)
-    out = "".join(lines)
+        out = reap(proc, reader, lines)
     assert code == 1, out
     assert "tuning: node(s) failed: pid_right_hip (killed by SIGKILL)" in out, out
     assert "[3/4]" not in out, out
