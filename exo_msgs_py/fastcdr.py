@@ -537,18 +537,10 @@ def decode_joint_state(b: bytes):
 
 
 def decode_command(b: bytes, joint: str | None = None) -> tuple[int, float]:
-    """``(t_ns, u)`` of a serialized command, checked like ``convert.command_to_value``."""
-    m = parse_joint_state(b)
-    names = m.name
-    if joint is not None and (len(names) != 1 or names[0] != joint):
-        raise ConfigError("command.name", f"= {names}, expected [{joint!r}]")
-    effort = m.effort
-    if len(effort) != 1:
-        raise ConfigError("command.effort", f"has {len(effort)} values, expected 1")
-    u = effort[0]
-    if not math.isfinite(u):
-        raise ConfigError("command.effort", f"= {u} must be finite (no NaN or inf)")
-    return _ns(m.header.stamp), u
+    """``(t_ns, u)`` of a serialized command, checked by ``convert.command_to_value``."""
+    from exo_msgs_py.convert import command_to_value
+
+    return command_to_value(parse_joint_state(b), joint)
 
 
 def decode_reference(b: bytes):
