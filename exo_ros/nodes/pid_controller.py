@@ -86,6 +86,7 @@ from exo_sim.safety import (
     DEFAULT_TRACKING_THRESHOLD,
     DEFAULT_TRACKING_WINDOW,
     ControllerGuard,
+    ControllerMode,
     JointSafetyLimits,
     SafetyConfig,
     SafetyState,
@@ -357,11 +358,10 @@ class PIDControllerNode(ExoNode):
             self.ctrl.reset(y)
             self.guard.limiter.reset([y], t - self.dt)  # the reference starts from y
             self.started = True
-        if self.local_state is SafetyState.ESTOP:  # safe state: zero output, integrator held
+        if not self.modes.active:  # safe state: zero output, integrator held
             self.hold(stamp, y, r)
             return
-        if self.ramp_pending:  # after a reset: start again from the measured position
-            self.ramp_pending = False
+        if self.modes.take_activation():  # bumpless: start again from the measured position
             self.ctrl.reset(y)
             self.guard.start_ramp(t, y)
         r, _, clamped = self.guard.limit_reference(t, r)
@@ -430,8 +430,7 @@ class PIDControllerNode(ExoNode):
         )
         self.known = frozenset(topics.joint_names(self.robot))
         self.own = (self.joint,)
-        self.local_state = SafetyState.RUNNING
-        self.ramp_pending = False
+        self.modes = ControllerMode()  # exo_sim.safety.modes: follows /exo/safety_state
         self.ref_clamped = 0
         self.stale_states = 0
         self.estop_requests = 0
@@ -490,17 +489,11 @@ class PIDControllerNode(ExoNode):
                 topics.SAFETY_STATE, Verdict(False, DropReason.MALFORMED, repr(msg.data))
             )
             return
-        if state is SafetyState.ESTOP:
-            self.local_state = SafetyState.ESTOP
-        elif self.local_state is SafetyState.ESTOP:  # reset: ramp in from where we are
-            self.local_state = state
-            self.ramp_pending = True
-        else:
-            self.local_state = state
+        self.modes.follow(state)
 
     def request_estop(self, why: str) -> None:
         """Go to the safe state at once and ask the plant for a graph-wide e-stop."""
-        self.local_state = SafetyState.ESTOP
+        self.modes.estop()
         self.estop_requests += 1
         if self.estop_client.service_is_ready():
             self.estop_client.call_async(Trigger.Request())
@@ -529,7 +522,7 @@ class PIDControllerNode(ExoNode):
             steps=self.steps,
             saturated_steps=self.saturated_steps,
             dropped_messages=sum(self.dropped.values()),
-            safety_state=str(self.local_state),
+            safety_state=str(self.modes.state),
             reference_clamped=self.ref_clamped,
             reference_rate_limited=self.guard.limiter.n_rate_limited,
             stale_states=self.stale_states,
@@ -542,7 +535,7 @@ class PIDControllerNode(ExoNode):
         if len(self.guard.latch):  # ERROR for a tracking fault, WARN for a stale state
             level = int(self.guard.latch.level)
             msg = "; ".join(f.message() for f in self.guard.latch.active)
-        elif self.local_state is SafetyState.ESTOP:
+        elif not self.modes.active:
             level, msg = convert.LEVEL_WARN, "ESTOP: output held at zero"
         return [self.status(level, msg, values)]
 

@@ -1,0 +1,27 @@
+"""Network isolation: localhost-only DDS discovery by default."""
+
+from __future__ import annotations
+
+from collections.abc import MutableMapping
+
+DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
+    """Make DDS discovery localhost-only unless the user chose a range.
+
+    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` in ``env`` (e.g. ``os.environ``, before
+    ``rclpy.init``) when neither it nor the deprecated ``ROS_LOCALHOST_ONLY`` is set, so that
+    another machine on the network does not discover (and cannot command) the joints by
+    default. An explicit ``SUBNET``, ``OFF`` or ``SYSTEM_DEFAULT`` is kept; ``ROS_STATIC_PEERS``
+    still works with ``LOCALHOST`` (see docs/safety.md).
+
+    Returns
+    -------
+    bool
+        True if the default was applied.
+    """
+    if env.get(DISCOVERY_RANGE_VAR, "").strip() or env.get("ROS_LOCALHOST_ONLY", "").strip():
+        return False
+    env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    return True
