@@ -13,7 +13,9 @@ import signal as _signal
 import sys as _sys
 
 #: The node executables (console scripts and ``ros/lib/exo_ros/<name>``).
-NODE_EXECUTABLES = frozenset({"plant_sim", "pid_controller", "trajectory", "tuner", "recorder"})
+NODE_EXECUTABLES = frozenset(
+    {"plant_sim", "pid_controller", "trajectory", "tuner", "recorder", "control_host"}
+)
 
 
 #: ``signal`` = the stop signal received (None: none yet); ``spinning``: the node runs, a

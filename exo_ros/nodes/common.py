@@ -56,8 +56,11 @@ class ExoNode(Node):
     diagnostics publisher, and an ``on_shutdown`` hook.
     """
 
-    def __init__(self, name: str, **kw: Any) -> None:
+    def __init__(self, name: str, *, hosted: bool = False, **kw: Any) -> None:
         super().__init__(name, **kw)
+        #: True when the node runs inside the control host (exo_ros.control_host): the
+        #: control path reaches it in memory, not through its subscriptions.
+        self.hosted = hosted
         self.done: Future = Future()
         self.exit_code = EXIT_OK
         self.dropped: dict[str, int] = {}

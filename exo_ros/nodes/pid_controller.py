@@ -115,8 +115,8 @@ def _node_name_from_args(args: Sequence[str] | None) -> str:
 class PIDControllerNode(ExoNode):
     """One joint's PID node (see the module docstring for the parameters)."""
 
-    def __init__(self, node_name: str = "pid_controller") -> None:
-        super().__init__(node_name)
+    def __init__(self, node_name: str = "pid_controller", *, hosted: bool = False, **kw) -> None:
+        super().__init__(node_name, hosted=hosted, **kw)
         self.robot = self.param_choice(
             "robot",
             "lle",
@@ -177,6 +177,21 @@ class PIDControllerNode(ExoNode):
         )
         # lockstep: lose nothing; real time: act on the newest sample, skip stale ones
         sub_qos = qos.DATA_QOS if self.mode == "lockstep" else qos.LATEST_QOS
+        #: hosted: the host's supervisor (``request_estop`` calls it instead of the service)
+        self.estop_hook = None
+        if not hosted:  # hosted: state, reference and safety state come in memory
+            self.subscribe_graph(sub_qos)
+        self.add_on_set_parameters_callback(self.check_parameters)
+        self.add_post_set_parameters_callback(self.apply_parameters)
+        self.start_diagnostics(self.make_status)
+        self.get_logger().info(
+            f"{self.joint}: gains {dict(zip(GAIN_NAMES, self.gains.tolist(), strict=True))}, "
+            f"u in [{u_min:g}, {u_max:g}], anti_windup {aw}, {self.rate_hz:g} Hz, {self.mode}"
+            + (" (hosted)" if hosted else "")
+        )
+
+    def subscribe_graph(self, sub_qos) -> None:
+        """The distributed graph's inputs: state, reference, safety state, e-stop client."""
         self.raw_subscription(
             JointTrajectory,
             topics.REFERENCE,
@@ -201,13 +216,6 @@ class PIDControllerNode(ExoNode):
         self.estop_client = self.create_client(Trigger, topics.ESTOP)
         if self.mode == "realtime":
             self.create_timer(0.005, self.check_staleness, clock=self._steady)
-        self.add_on_set_parameters_callback(self.check_parameters)
-        self.add_post_set_parameters_callback(self.apply_parameters)
-        self.start_diagnostics(self.make_status)
-        self.get_logger().info(
-            f"{self.joint}: gains {dict(zip(GAIN_NAMES, self.gains.tolist(), strict=True))}, "
-            f"u in [{u_min:g}, {u_max:g}], anti_windup {aw}, {self.rate_hz:g} Hz, {self.mode}"
-        )
 
     def _num_param(self, name: str, default: float, description: str = "") -> float:
         """Declare a numeric parameter (int accepted) and return it as a finite float."""
@@ -351,8 +359,21 @@ class PIDControllerNode(ExoNode):
             return
         self.compute(stamp, y, r)
 
-    def compute(self, stamp: int, y: float, r: float) -> None:
-        """One PID step; publish the command (stamped like the state) and the state."""
+    def host_step(self, stamp: int, y: float, r: float) -> float:
+        """Hosted: answer the state ``(stamp, y)`` with the reference ``r``; return ``u``.
+
+        The same :meth:`compute` as a state arriving over DDS (the command and
+        ``controller_state`` are still published, through the host's queue).
+        """
+        self.guard.on_state(time.monotonic())
+        self.last_y = y
+        return self.compute(stamp, y, r)
+
+    def compute(self, stamp: int, y: float, r: float) -> float:
+        """One PID step; publish the command (stamped like the state) and the state.
+
+        Returns the command ``u`` sent.
+        """
         t = stamp * 1e-9
         if not self.started:
             self.ctrl.reset(y)
@@ -360,7 +381,7 @@ class PIDControllerNode(ExoNode):
             self.started = True
         if not self.modes.active:  # safe state: zero output, integrator held
             self.hold(stamp, y, r)
-            return
+            return 0.0
         if self.modes.take_activation():  # bumpless: start again from the measured position
             self.ctrl.reset(y)
             self.guard.start_ramp(t, y)
@@ -378,6 +399,7 @@ class PIDControllerNode(ExoNode):
             self.publish_faults(new)
             self.request_estop("; ".join(f.message() for f in new))
         self.forget_references(stamp)
+        return u
 
     def send_command(self, stamp: int, u: float) -> None:
         """Publish the command ``u`` answering the state stamped ``stamp``."""
@@ -495,7 +517,9 @@ class PIDControllerNode(ExoNode):
         """Go to the safe state at once and ask the plant for a graph-wide e-stop."""
         self.modes.estop()
         self.estop_requests += 1
-        if self.estop_client.service_is_ready():
+        if self.estop_hook is not None:
+            self.estop_hook(f"{self.get_name()}: {why}")
+        elif self.estop_client.service_is_ready():
             self.estop_client.call_async(Trigger.Request())
         else:
             self.get_logger().error(f"{topics.ESTOP} unavailable; holding zero output ({why})")

@@ -69,6 +69,7 @@ from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
+from exo_ros.hardware import SensorModel, SimulatedHardware
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_sim.errors import ConfigError, check_range
 from exo_sim.safety import (
@@ -85,37 +86,6 @@ DIAGNOSTICS_WINDOW = 2000
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
-class SensorModel:
-    """Position sensor: additive Gaussian noise (seeded) then encoder quantisation.
-
-    Parameters
-    ----------
-    n : int
-        Number of joints.
-    noise_std : float
-        rad, >= 0.
-    seed : int
-        Noise seed.
-    resolution : float
-        Quantisation step, rad (0 = off).
-    """
-
-    def __init__(self, n: int, noise_std: float = 0.0, seed: int = 0, resolution: float = 0.0):
-        self.n = n
-        self.noise_std = float(check_range("noise_std", noise_std, 0.0, 1.0))
-        self.resolution = float(check_range("encoder_resolution", resolution, 0.0, 1.0))
-        self.rng = np.random.default_rng(int(seed))
-
-    def measure(self, q: np.ndarray) -> np.ndarray:
-        """Return the measured positions for true positions ``q``."""
-        y = q
-        if self.noise_std > 0.0:
-            y = y + self.rng.normal(0.0, self.noise_std, self.n)
-        if self.resolution > 0.0:
-            y = np.round(y / self.resolution) * self.resolution
-        return y
-
-
 class LockstepGate:
     """Collects one command per controlled joint for the current step stamp."""
 
@@ -158,8 +128,8 @@ def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list 
 class PlantSimNode(ExoNode):
     """The plant simulator node (see the module docstring for the parameters)."""
 
-    def __init__(self) -> None:
-        super().__init__(topics.PLANT_NODE)
+    def __init__(self, *, hosted: bool = False, **kw) -> None:
+        super().__init__(topics.PLANT_NODE, hosted=hosted, **kw)
         self.robot = self.param_choice("robot", "lle", topics.NODE_ROBOTS, "robot model")
         self.rate_hz = self.param_rate()
         self.mode = self.param_choice("mode", "lockstep", topics.MODES, "stepping mode")
@@ -180,14 +150,21 @@ class PlantSimNode(ExoNode):
         for j, lim in enumerate(self.plant.limits):
             check_range(f"initial_positions[{j}] ({lim.name})", q0[j], lim.q_min, lim.q_max)
             check_range(f"initial_velocities[{j}] ({lim.name})", dq0[j], -lim.v_max, lim.v_max)
-        self.x = np.asarray(self.plant.initial_state(q0, dq0), dtype=float)
-
         self.sensor = SensorModel(
             n,
             self.param("noise_std", 0.0, "position noise std, rad"),
             self.param("noise_seed", 0, "noise seed"),
             self.param("encoder_resolution", 0.0, "position quantisation, rad (0 = off)"),
         )
+        # the hardware behind the supervisor: here the simulated plant (exo_ros.hardware)
+        self.hw = SimulatedHardware(
+            self.plant,
+            self.plant.initial_state(q0, dq0),
+            self.dt,
+            self.sensor,
+            self.plant_step,
+        )
+        self.hw.activate()
         ctl = _list_param(self, "controlled_joints", str, "joints with a PID node (default all)")
         ctl = list(self.joints) if ctl is None else ctl
         for j in ctl:
@@ -209,7 +186,6 @@ class PlantSimNode(ExoNode):
 
         # state of the run
         self.k = 0
-        self.u = np.zeros(n)  # last applied input (for efforts)
         self.u_latest = np.zeros(n)
         self.u_stamp = np.full(n, -1, dtype=np.int64)
         self.index = {j: i for i, j in enumerate(self.joints)}
@@ -237,7 +213,7 @@ class PlantSimNode(ExoNode):
             else None
         )
         self.gate = LockstepGate(self.controlled)
-        for j in self.controlled:
+        for j in () if hosted else self.controlled:  # hosted: commands come in memory
             codec = fastcdr.CommandEncoder(j)
             self.raw_subscription(
                 JointState,
@@ -263,7 +239,9 @@ class PlantSimNode(ExoNode):
             f"controlled {list(self.controlled)}, "
             + (f"{self.n_steps} steps" if self.n_steps else "no end")
         )
-        if self.mode == "lockstep":
+        if hosted:
+            pass  # the control host drives the steps (exo_ros.control_host)
+        elif self.mode == "lockstep":
             self.gate.open(0)
             self.publish_state()
             self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
@@ -337,7 +315,7 @@ class PlantSimNode(ExoNode):
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response):
         """``/exo/reset``: clear the faults, ramp in from the current position."""
-        q = self.plant.positions(self.x)
+        q = self.hw.positions()
         with self._safety_lock:
             ok, message = self.safety.reset(self.k * self.dt, q)
         self.get_logger().info(message) if ok else self.get_logger().warning(message)
@@ -350,13 +328,32 @@ class PlantSimNode(ExoNode):
         """Stamp of the current step ``k``."""
         return self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns)
 
-    def publish_state(self, trace: bool = True) -> None:
-        """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep)."""
+    @property
+    def x(self) -> np.ndarray:
+        """The simulated plant's state (:attr:`hw`)."""
+        return self.hw.x
+
+    @x.setter
+    def x(self, value) -> None:
+        self.hw.x = np.asarray(value, dtype=float)
+
+    @property
+    def u(self) -> np.ndarray:
+        """The last input applied to the hardware."""
+        return self.hw.u
+
+    def publish_state(self, trace: bool = True) -> tuple[int, np.ndarray]:
+        """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep).
+
+        Returns
+        -------
+        (int, np.ndarray)
+            The stamp (ns) and the measured positions (rad) that were published.
+        """
         t_ns = self.stamp_ns()
-        q = self.plant.positions(self.x)
-        dq = self.plant.velocities(self.x)
-        y = self.sensor.measure(q)
-        tau = self.plant.efforts(self.x, self.u)
+        st = self.hw.read(t_ns)
+        q = self.hw.last_q
+        dq, y, tau = st.velocity, st.position, st.effort
         if self.pub_clock is not None:
             self.clock_bytes = self.clock_enc.encode(t_ns)
             if self.pub_clock.get_subscription_count():  # read every step: none is lost
@@ -369,6 +366,7 @@ class PlantSimNode(ExoNode):
             self.trace_dq.append(np.array(dq, dtype=float))
             self.trace_y.append(np.array(y, dtype=float))
             self.trace_wall.append(time.monotonic_ns())
+        return t_ns, y
 
     def on_command(self, joint: str, stamp: int, u: float) -> None:
         """Store a command; in lockstep, step once every joint answered the current stamp."""
@@ -396,8 +394,8 @@ class PlantSimNode(ExoNode):
         The safety supervisor first checks the state (hard limits, velocity), the command
         watchdogs (real time) and the e-stop state, and may replace ``u_k`` (zero, ramp).
         """
-        q = self.plant.positions(self.x)
-        dq = self.plant.velocities(self.x)
+        q = self.hw.positions()
+        dq = self.hw.velocities()
         with self._safety_lock:
             u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
             new = self.safety.latch.take_new()
@@ -407,8 +405,7 @@ class PlantSimNode(ExoNode):
             self.publish_safety_state()
         if self.trace_file:
             self.trace_u.append(u_k.copy())
-        self.x = self.plant_step(self.x, u_k, self.dt)
-        self.u = u_k
+        self.hw.write(u_k)
         self.k += 1
 
     def lockstep_watchdog(self) -> None:

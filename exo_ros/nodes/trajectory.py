@@ -101,8 +101,8 @@ class ReferenceBlock:
 class TrajectoryNode(ExoNode):
     """The reference generator node (see the module docstring for the parameters)."""
 
-    def __init__(self) -> None:
-        super().__init__(topics.TRAJECTORY_NODE)
+    def __init__(self, *, hosted: bool = False, **kw) -> None:
+        super().__init__(topics.TRAJECTORY_NODE, hosted=hosted, **kw)
         self.robot = self.param_choice("robot", "lle", topics.NODE_ROBOTS, "robot model")
         self.joints = topics.joint_names(self.robot)
         self.known = frozenset(self.joints)
@@ -151,15 +151,16 @@ class TrajectoryNode(ExoNode):
         self.block = ReferenceBlock(self.reference, self.dt) if self.reference else None
         self.joint_states_codec = fastcdr.JointStateEncoder(self.joints)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.DATA_QOS)
-        self.raw_subscription(
-            JointState,
-            topics.JOINT_STATES,
-            self.fast_state,
-            fastcdr.parse_joint_state,
-            self.validate_state,
-            self.on_state,
-            qos.DATA_QOS,
-        )
+        if not hosted:  # hosted: the control host hands each state over in memory
+            self.raw_subscription(
+                JointState,
+                topics.JOINT_STATES,
+                self.fast_state,
+                fastcdr.parse_joint_state,
+                self.validate_state,
+                self.on_state,
+                qos.DATA_QOS,
+            )
         self.start_diagnostics(self.make_status)
         what = (
             f"gait f = {gait_freq:g} rad/s"
@@ -204,6 +205,14 @@ class TrajectoryNode(ExoNode):
         for kk in range(first, k + 2):
             self.publish(kk)
         self.last_state_k = max(self.last_state_k, k)
+
+    def reference_at(self, t_ns: int) -> list[float] | None:
+        """Positions (rad) of the reference stamped ``t_ns`` (a state already answered by
+        :meth:`on_state`), or None before the first state / after a failed start."""
+        if self.t0_ns is None or self.block is None or self.done.done():
+            return None
+        k = (t_ns - self.t0_ns + self.dt_ns // 2) // self.dt_ns
+        return self.block.at(k)[0] if k >= 0 else None
 
     def publish(self, k: int) -> None:
         """Publish the reference of step ``k`` (stamp t0 + k·dt_ns, value at t = k·dt)."""

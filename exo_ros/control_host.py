@@ -1,0 +1,469 @@
+"""The control host: the graph's nodes in one process, the control path in memory.
+
+``ros2 run exo_ros control_host`` (or ``exo-launch <config> --composed``) builds, in one
+process, the very node classes of the distributed graph, as separate rclpy nodes with
+their names, parameters, parameter services and validation:
+
+- ``plant_sim`` (:class:`~exo_ros.nodes.plant_sim.PlantSimNode`): the hardware
+  (:class:`~exo_ros.hardware.SimulatedHardware`) behind the safety supervisor
+  (:class:`exo_sim.safety.PlantSupervisor`, ``/exo/estop``, ``/exo/reset``,
+  ``/exo/safety_state``);
+- one ``pid_<joint>`` (:class:`~exo_ros.nodes.pid_controller.PIDControllerNode`) per
+  controlled joint (the plant's ``controlled_joints``);
+- ``trajectory`` (:class:`~exo_ros.nodes.trajectory.TrajectoryNode`);
+- ``control_host`` itself (this module's :class:`ControlHostNode`: its settings and
+  diagnostics).
+
+Each cycle, in memory and in this order (ros2_control's read / update / write):
+
+1. read the hardware (``plant_sim.publish_state``: sensor model, ``/joint_states``);
+2. sample the reference (``trajectory.on_state``);
+3. clamp it and 4. run every PID update (``pid_<joint>.host_step``: the node's
+   ``ControllerGuard`` limits the reference, then the PID law);
+5. apply the safety filter to the input and 6. write it to the hardware
+   (``plant_sim.advance``: ``PlantSupervisor.filter_input`` then ``hardware.write``).
+
+Every topic of the distributed graph is still published by the same node with the same
+type and stamp; the hot-path publications (``/joint_states``, ``/clock``,
+``/exo/reference``, ``/exo/<joint>/command``, ``controller_state``) go to a queue that is
+drained off the control path: in lockstep after each cycle, in real time in the slack
+before the next deadline (bounded: what does not fit waits for the next slack).
+
+Parameters of ``control_host``
+------------------------------
+publish : bool
+    Publish the hot-path topics (default true). False is the benchmark's "publications
+    off" (the diagnostics, the safety state and the services stay).
+publish_every : int
+    Publish the hot-path topics of every n-th cycle only (default 1 = every cycle; an
+    explicit decimation, off by default).
+queue_capacity : int
+    Publications the queue holds (default 200000); beyond it the oldest are dropped and
+    counted in ``/diagnostics`` (``publications_dropped``).
+wait_subscribers : int
+    Before the first cycle, wait until every hot-path publisher has at least this many
+    matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
+    the recorder holds every step).
+spin_period_us : float
+    Lockstep: process services, parameters and timers at least this often (µs of wall
+    time, default 1000).
+spin_margin_us : float
+    Real time: stop publishing and processing callbacks this long before each deadline
+    (default 150), then busy-wait for it.
+
+The stepping mode, rate, duration, trace file and ``sched_priority`` are ``plant_sim``'s
+parameters, as in the distributed graph.
+"""
+
+from __future__ import annotations
+
+import collections
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from rclpy.parameter import Parameter
+
+from exo_msgs_py import convert, topics
+from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, warn_unknown_parameters
+from exo_ros.nodes.pid_controller import PIDControllerNode
+from exo_ros.nodes.plant_sim import PlantSimNode
+from exo_ros.nodes.trajectory import TrajectoryNode
+from exo_sim.errors import ConfigError
+
+HOST_NODE = "control_host"
+#: Cycles over which ``/diagnostics`` computes the cycle-time percentiles.
+CYCLE_WINDOW = 2000
+
+
+class PublicationQueue:
+    """Publications waiting to be sent: ``(publisher, serialized message)`` in order.
+
+    Parameters
+    ----------
+    capacity : int
+        Most publications held; beyond it the oldest is dropped (and counted).
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.items: collections.deque = collections.deque()
+        self.capacity = int(capacity)
+        self.enabled = True  # False: this cycle's publications are skipped (decimation)
+        self.dropped = 0
+        self.sent = 0
+        self.max_depth = 0
+
+    def put(self, pub: Any, data: Any) -> None:
+        """Queue one publication (called on the control path: an append)."""
+        if not self.enabled:
+            return
+        items = self.items
+        items.append((pub, data))
+        if len(items) > self.capacity:
+            items.popleft()
+            self.dropped += 1
+
+    def drain(self, until_ns: int | None = None) -> int:
+        """Publish in order, all of them or until ``time.monotonic_ns()`` reaches
+        ``until_ns``; return how many were sent."""
+        items = self.items
+        depth = len(items)
+        if depth > self.max_depth:
+            self.max_depth = depth
+        n = 0
+        while items:
+            if until_ns is not None and time.monotonic_ns() >= until_ns:
+                break
+            pub, data = items.popleft()
+            pub.publish(data)
+            n += 1
+        self.sent += n
+        return n
+
+
+class QueuedPublisher:
+    """Stands in for a node's hot-path publisher: ``publish`` queues, the rest delegates.
+
+    ``get_subscription_count`` is the real publisher's (a recorder that matches gets every
+    later sample, as with direct publication).
+    """
+
+    def __init__(self, pub: Any, queue: PublicationQueue | None) -> None:
+        self.pub = pub
+        self.queue = queue
+
+    def publish(self, data: Any) -> None:
+        """Queue ``data`` for :attr:`pub` (dropped if publications are off)."""
+        if self.queue is not None:
+            self.queue.put(self.pub, data)
+
+    def get_subscription_count(self) -> int:
+        """Matched subscriptions of the real publisher (0 when publications are off)."""
+        return 0 if self.queue is None else self.pub.get_subscription_count()
+
+    @property
+    def topic_name(self) -> str:
+        return self.pub.topic_name
+
+
+class ControlHostNode(ExoNode):
+    """The control host (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(HOST_NODE)
+        self.publish = bool(self.param("publish", True, "publish the hot-path topics"))
+        self.publish_every = int(self.param("publish_every", 1, "publish every n-th cycle"))
+        if self.publish_every < 1:
+            raise ConfigError("publish_every", f"= {self.publish_every} must be >= 1")
+        cap = int(self.param("queue_capacity", 200000, "publications the queue holds"))
+        if cap < 100:
+            raise ConfigError("queue_capacity", f"= {cap} must be >= 100")
+        self.wait_subscribers = int(
+            self.param("wait_subscribers", 0, "subscriptions every publisher waits for")
+        )
+        if not 0 <= self.wait_subscribers <= 100:
+            raise ConfigError("wait_subscribers", f"= {self.wait_subscribers} is outside [0, 100]")
+        self.spin_period_ns = int(
+            self.param_float("spin_period_us", 1000.0, 10.0, 1e6, "lockstep service period")
+            * 1e3
+        )
+        self.margin_ns = int(
+            self.param_float("spin_margin_us", 150.0, 0.0, 1e5, "real time: margin") * 1e3
+        )
+        self.queue = PublicationQueue(cap)
+
+        self.inner: list[ExoNode] = []
+        try:
+            self.build_nodes()
+        except Exception:
+            self.destroy_inner()
+            raise
+        self.cycle_ns = np.zeros(CYCLE_WINDOW, dtype=np.int64)
+        self.cycles = 0
+        self.start_diagnostics(self.make_status)
+        self.get_logger().info(
+            f"control host: {', '.join(n.get_name() for n in self.inner)} in one process, "
+            f"{self.plant.mode} at {self.plant.rate_hz:g} Hz, publications "
+            + ("off" if not self.publish else f"every {self.publish_every} cycle(s)")
+        )
+
+    # -- construction ---------------------------------------------------------------------
+    def build_nodes(self) -> None:
+        """The graph's nodes, hosted; their hot-path publishers behind the queue."""
+        self.plant = PlantSimNode(hosted=True)
+        self.inner.append(self.plant)
+        self.pids: list[tuple[int, PIDControllerNode]] = []
+        for j in self.plant.controlled:
+            name = topics.pid_node_name(j)
+            pid = PIDControllerNode(
+                name, hosted=True, parameter_overrides=[Parameter("joint", value=j)]
+            )
+            self.inner.append(pid)
+            self.check_same(pid, name)
+            pid.estop_hook = self.controller_estop
+            self.pids.append((self.plant.index[j], pid))
+        self.traj = TrajectoryNode(hosted=True)
+        self.inner.append(self.traj)
+        self.check_same(self.traj, self.traj.get_name())
+        q = self.queue if self.publish else None
+        self.plant.pub_state = QueuedPublisher(self.plant.pub_state, q)
+        if self.plant.pub_clock is not None:
+            self.plant.pub_clock = QueuedPublisher(self.plant.pub_clock, q)
+        self.traj.pub = QueuedPublisher(self.traj.pub, q)
+        for _, pid in self.pids:
+            pid.pub_cmd = QueuedPublisher(pid.pub_cmd, q)
+            pid.pub_state = QueuedPublisher(pid.pub_state, q)
+        self.hot_publishers = [self.plant.pub_state, self.traj.pub] + [
+            p for _, pid in self.pids for p in (pid.pub_cmd, pid.pub_state)
+        ]
+        if self.plant.pub_clock is not None:
+            self.hot_publishers.append(self.plant.pub_clock)
+        self.followed = self.plant.safety.state
+        self.u = np.zeros(len(self.plant.joints))
+
+    def check_same(self, node: ExoNode, name: str) -> None:
+        """A hosted node must run the plant's robot at the plant's rate (ConfigError)."""
+        for attr in ("robot", "rate_hz"):
+            mine, plant = getattr(node, attr), getattr(self.plant, attr)
+            if mine != plant:
+                raise ConfigError(
+                    f"{name}.{attr}", f"= {mine!r} differs from plant_sim.{attr} = {plant!r}"
+                )
+
+    def destroy_inner(self) -> None:
+        for node in self.inner:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - best effort
+                pass
+        self.inner = []
+
+    # -- the control path -----------------------------------------------------------------
+    def controller_estop(self, why: str) -> None:
+        """A hosted controller requests the e-stop: the supervisor's, at once (the
+        distributed graph calls ``/exo/estop`` for this)."""
+        plant = self.plant
+        with plant._safety_lock:
+            plant.safety.estop(f"controller: {why}", plant.k * plant.dt)
+            new = plant.safety.latch.take_new()
+        plant.publish_faults(new)
+        plant.publish_safety_state()
+
+    def cycle(self) -> bool:
+        """One control cycle (read, reference, clamp, PID, safety filter, write).
+
+        Returns False when the run is over (duration reached, or the trajectory failed).
+        """
+        plant = self.plant
+        state = plant.safety.state
+        if state is not self.followed:  # the controllers follow the supervisor's mode
+            self.followed = state
+            for _, pid in self.pids:
+                pid.modes.follow(state)
+        t_ns, y = plant.publish_state()  # 1. read the hardware
+        ys = y.tolist()
+        traj = self.traj
+        traj.on_state((t_ns, ys))  # 2. sample the reference (and publish it)
+        r = traj.reference_at(t_ns)
+        if r is None:  # the trajectory could not start (it logged why)
+            self.finish(traj.exit_code if traj.exit_code else EXIT_CONFIG)
+            return False
+        u = self.u
+        for i, pid in self.pids:  # 3. clamp the reference, 4. the PID update
+            u[i] = pid.host_step(t_ns, ys[i], r[i])
+        if plant.safety.watchdogs is not None:  # real time: the commands are fresh
+            now = time.monotonic()
+            for _, pid in self.pids:
+                plant.safety.on_command(pid.joint, now)
+        plant.advance(u.copy())  # 5. safety filter, 6. write to the hardware
+        self.cycles += 1
+        if plant.n_steps and plant.k >= plant.n_steps:
+            plant.end_run()
+            return False
+        return True
+
+    def decimate(self) -> None:
+        """Publications of the next cycle on or off (``publish_every``)."""
+        if self.publish_every > 1:
+            self.queue.enabled = self.plant.k % self.publish_every == 0
+
+    # -- running --------------------------------------------------------------------------
+    def spin(self, executor) -> None:
+        """Add the hosted nodes to the executor, then run the lockstep or real-time loop."""
+        for node in self.inner:
+            warn_unknown_parameters(node, sys.argv)
+            executor.add_node(node)
+        if not self.wait_for_subscribers(executor):
+            return
+        try:
+            if self.plant.mode == "lockstep":
+                self.lockstep_loop(executor)
+            else:
+                self.realtime_loop(executor)
+        finally:
+            self.flush()
+        if self.plant.done.done() and not self.done.done():
+            self.finish(self.plant.exit_code)
+
+    def running(self) -> bool:
+        return super().running() and not self.plant.done.done()
+
+    def wait_for_subscribers(self, executor) -> bool:
+        """``wait_subscribers``: wait until every hot-path publisher is matched that often."""
+        if self.wait_subscribers <= 0 or not self.publish:
+            return True
+        last_log = 0.0
+        while self.running():
+            short = [
+                p.topic_name
+                for p in self.hot_publishers
+                if p.get_subscription_count() < self.wait_subscribers
+            ]
+            if not short:
+                return True
+            now = time.monotonic()
+            if now - last_log >= self.plant.wait_log_period:
+                last_log = now
+                self.get_logger().info(
+                    f"waiting for {self.wait_subscribers} subscriber(s) on: " + ", ".join(short)
+                )
+            self.spin_until(executor, time.monotonic_ns() + 50_000_000)
+        return False
+
+    def lockstep_loop(self, executor) -> None:
+        """Cycle as fast as possible; publish after each cycle; serve the services and
+        timers every ``spin_period_us`` of wall time."""
+        queue = self.queue
+        period = self.spin_period_ns
+        next_spin = time.monotonic_ns() + period
+        ring, w = self.cycle_ns, CYCLE_WINDOW
+        while self.running():
+            self.decimate()
+            t0 = time.monotonic_ns()
+            more = self.cycle()
+            t1 = time.monotonic_ns()
+            ring[self.cycles % w] = t1 - t0
+            if queue.items:
+                queue.drain()
+            if not more:
+                break
+            if t1 >= next_spin:
+                executor.spin_until_future_complete(self.done, timeout_sec=0.0)
+                next_spin = time.monotonic_ns() + period
+
+    def realtime_loop(self, executor) -> None:
+        """Cycle on a monotonic clock; publish and serve callbacks in the slack."""
+        plant = self.plant
+        if plant.sched_priority > 0:
+            plant.set_fifo_priority(plant.sched_priority)
+        if not self.spin_until(executor, time.monotonic_ns() + 200_000_000):
+            return
+        dt_ns = plant.dt_ns
+        margin = self.margin_ns
+        wall = np.zeros(plant.n_steps or 600 * int(plant.rate_hz), dtype=np.int64)
+        plant._wall = wall
+        n_cap = len(wall)
+        queue = self.queue
+        ring, w = self.cycle_ns, CYCLE_WINDOW
+        plant._t0_ns = time.time_ns()
+        self.get_logger().info("real time: started")
+        start = time.monotonic_ns()
+        prev_now = start
+        i = 0
+        while self.running():
+            deadline = start + i * dt_ns
+            # the slack: publications first, then callbacks (services, parameters, timers)
+            if queue.items:
+                queue.drain(deadline - margin)
+            left = deadline - margin - time.monotonic_ns()
+            if left > 50_000:
+                executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
+            while time.monotonic_ns() < deadline:
+                pass
+            now = time.monotonic_ns()
+            if now - deadline > dt_ns:
+                plant.missed += 1
+            if i > 0:
+                plant.err_max_ns = max(plant.err_max_ns, abs(now - prev_now - dt_ns))
+            self.decimate()
+            more = self.cycle()
+            ring[self.cycles % w] = time.monotonic_ns() - now
+            if i < n_cap:
+                wall[i] = now - start
+            prev_now = now
+            i += 1
+            if not more:
+                break
+        if plant.done.done():
+            plant.log_info(plant.realtime_summary())
+
+    def flush(self, timeout_s: float = 5.0) -> None:
+        """Publish what is queued and wait (bounded) until reliable readers acknowledged it:
+        a writer that goes away takes unacknowledged samples with it."""
+        if not self.context.ok():
+            return
+        try:
+            self.queue.drain()
+            from rclpy.duration import Duration
+
+            for p in self.hot_publishers:
+                if p.get_subscription_count():
+                    p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        except Exception:  # noqa: BLE001 - stopping (context shut down by a signal)
+            if self.context.ok():
+                raise
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def foreign_command_publishers(self) -> dict[str, int]:
+        """Publishers on ``/exo/<joint>/command`` other than the host's own (issue #17):
+        their commands are ignored (the host's come in memory, it has no subscription)."""
+        out = {}
+        for _, pid in self.pids:
+            topic = topics.command_topic(pid.joint)
+            n = self.count_publishers(topic) - 1
+            if n > 0:
+                out[topic] = n
+        return out
+
+    def make_status(self):
+        """Diagnostics: cycles, cycle time, publication queue, foreign publishers."""
+        n = min(self.cycles, CYCLE_WINDOW)
+        ct = self.cycle_ns[:n] * 1e-6 if n else np.zeros(1)
+        values: dict[str, object] = {
+            "mode": self.plant.mode,
+            "nodes": ", ".join(node.get_name() for node in self.inner),
+            "cycles": self.cycles,
+            "cycle_time_p50_ms": f"{float(np.percentile(ct, 50)):.4f}",
+            "cycle_time_p99_ms": f"{float(np.percentile(ct, 99)):.4f}",
+            "cycle_time_max_ms": f"{float(ct.max()):.4f}",
+            "publish": self.publish,
+            "publish_every": self.publish_every,
+            "queue_depth": len(self.queue.items),
+            "queue_depth_max": self.queue.max_depth,
+            "publications_sent": self.queue.sent,
+            "publications_dropped": self.queue.dropped,
+        }
+        level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
+        foreign = self.foreign_command_publishers()
+        if foreign:
+            values["foreign_command_publishers"] = ", ".join(
+                f"{t} ({n})" for t, n in foreign.items()
+            )
+            level = convert.LEVEL_WARN
+            msg = "foreign publishers on the command topics (ignored): " + ", ".join(foreign)
+        if self.queue.dropped:
+            level = convert.LEVEL_WARN
+            msg = f"{self.queue.dropped} publications dropped (queue full)"
+        return [self.status(level, msg, values)]
+
+    def on_shutdown(self) -> None:
+        for node in self.inner:
+            try:
+                node.on_shutdown()
+            except Exception as exc:  # noqa: BLE001 - the others still shut down
+                print(f"[control_host] {node.get_name()}: {exc}", file=sys.stderr, flush=True)
+        self.destroy_inner()
+
+
+__all__ = ["ControlHostNode", "PublicationQueue", "QueuedPublisher"]
