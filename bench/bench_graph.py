@@ -1,33 +1,35 @@
-"""Benchmark of the ROS 2 node graph (plant_sim + 4 pid_controller + trajectory, LLE gait).
+"""Benchmark of the node graph, LLE gait: the composed control host against the distributed
+graph, in the same run on the same machine.
 
-Lockstep: control steps per wall second over a lockstep run (target: >= 1000, i.e. at
-least real time at 1 kHz). Real time at 500 Hz: achieved rate (target within 1 %), p99 of
-the period error (target <= 1 ms) and missed steps (target 0) over ``--duration`` s.
+- **distributed**: plant_sim + 4 pid_controller + trajectory, one process each over Fast DDS
+  (the baseline; the same working tree);
+- **composed**: the same node classes in one ``control_host`` process, the control path in
+  memory, every topic still published from a queue (``exo_ros.control_host``).
 
-Baseline: the previous implementation, run in the same invocation on the same machine
-just before ours: the repository at ``--baseline-rev`` (default ``ba45d24``, the graph
-with rclpy message objects and the real-time stepping thread), extracted with
-``git archive`` into a temporary directory. Both are started the same way
-(``python -P -m exo_ros.nodes.<node>`` with ``PYTHONPATH`` on the tree), so only the code
-differs. ``--no-baseline`` skips it.
+Figures (issue #12 targets):
 
-Every node runs in its own process over Fast DDS, on an isolated domain (localhost only).
-Figures come from the plant's trace: lockstep steps/s from the monotonic wall time of every
-published state; the real-time period error from the same times (taken after each
-state's publication, so it includes the publication's own jitter), and, as the plant's
-own summary, from the step instants. Each run also reports the load average and the
-hypervisor steal time (``/proc/stat``), which no scheduling inside the machine can avoid.
+- lockstep steps per wall second, every topic published and recorded (``--record``, the
+  default: a recorder process records every topic; target composed >= 3,000);
+- lockstep steps per wall second with the publications off (``control_host.publish =
+  false``; composed only, the distributed graph cannot run without its topics; target >=
+  20,000);
+- real time at ``--rate`` Hz (default 1000) for ``--duration`` s (default 60), recorder on:
+  achieved rate (within 0.1 %), p99 period error (<= 0.3 ms), stale commands (0), missed
+  steps (<= 0.1 %).
 
-    .venv/bin/python bench/bench_graph.py                 # both modes, 60 s real time
-    .venv/bin/python bench/bench_graph.py --duration 10   # shorter real-time run
-    .venv/bin/python bench/bench_graph.py --sched-priority 50   # plant at SCHED_FIFO 50
+Figures come from plant_sim's trace (the monotonic wall time of every step). Each run also
+reports the load average and the hypervisor steal time (``/proc/stat``), which no
+scheduling inside the machine can avoid. Every node runs on an isolated domain (localhost).
+
+    .venv/bin/python bench/bench_graph.py                     # both modes, 60 s real time
+    .venv/bin/python bench/bench_graph.py --mode realtime --duration 10
+    .venv/bin/python bench/bench_graph.py --sched-priority 50 # SCHED_FIFO 50 (CAP_SYS_NICE)
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -40,38 +42,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from graph_helpers import NodeGroup, isolated_env  # noqa: E402
+from graph_helpers import NodeGroup, isolated_env, write_params_file  # noqa: E402
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"
-BASELINE_REV = "ba45d24"
+DEPLOYMENTS = ("distributed", "composed")
 
 
-@dataclass(frozen=True)
-class Impl:
-    """One implementation of the graph: a source tree put first on ``PYTHONPATH``."""
-
-    label: str
-    tree: Path
-
-    def command(self, node: str) -> list[str]:
-        """``python -P -m exo_ros.nodes.<node>``: ``-P`` keeps the cwd off ``sys.path``."""
-        return [sys.executable, "-P", "-m", f"exo_ros.nodes.{node}"]
-
-    def env(self) -> dict:
-        env = isolated_env()
-        env["PYTHONPATH"] = os.pathsep.join([str(self.tree), env.get("PYTHONPATH", "")])
-        return env
-
-
-def extract(rev: str, dest: Path) -> Impl:
-    """The repository at ``rev`` (``git archive``) in ``dest``."""
-    dest.mkdir(parents=True)
-    archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True
-    ).stdout
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
-    return Impl(f"baseline ({rev})", dest)
+def command(node: str) -> list[str]:
+    """``python -P -m exo_ros.nodes.<node>``: ``-P`` keeps the cwd off ``sys.path``."""
+    return [sys.executable, "-P", "-m", f"exo_ros.nodes.{node}"]
 
 
 def steal_ticks() -> int:
@@ -96,36 +76,69 @@ class Run:
         return f"load {self.load[0]:.2f} -> {self.load[1]:.2f}, steal {self.steal_pct:.1f} %"
 
 
-def run_graph(impl: Impl, mode: str, rate_hz: float, duration: float, args, tmp: Path) -> Run:
-    """Run the LLE graph once with ``impl``; return the plant's trace."""
-    tag = f"{impl.label.split()[0]}_{mode}"
+def run_graph(
+    deployment: str,
+    mode: str,
+    rate_hz: float,
+    duration: float,
+    args,
+    tmp: Path,
+    *,
+    record: bool,
+    publish: bool = True,
+) -> Run:
+    """Run the LLE graph once, ``distributed`` or ``composed``; return the plant's trace."""
+    tag = f"{deployment}_{mode}_{'rec' if record else 'norec'}_{'pub' if publish else 'nopub'}"
     trace = tmp / f"trace_{tag}.npz"
     common = {"robot": "lle", "rate_hz": float(rate_hz)}
+    plant = {**common, "mode": mode, "duration": float(duration), "trace_file": str(trace)}
+    if mode == "realtime":
+        plant["sched_priority"] = args.sched_priority
     extra = ["--executor", args.executor]
     load0, steal0, t0 = os.getloadavg()[0], steal_ticks(), time.monotonic()
-    with NodeGroup(env=impl.env(), log_dir=tmp / f"logs_{tag}") as g:
-        for j in JOINTS:
+    with NodeGroup(env=isolated_env(), log_dir=tmp / f"logs_{tag}") as g:
+        if record:
             g.start(
-                "pid_controller",
-                {**common, "joint": j, "mode": mode},
-                name=f"pid_{j}",
-                params_files=[GAINS],
-                extra_args=extra,
-                cmd=impl.command("pid_controller"),
+                "recorder",
+                {"output_dir": str(tmp / "bags"), "bag_name": tag, "mode": mode},
+                cmd=command("recorder"),
             )
-        g.start(
-            "trajectory",
-            {**common, "mode": "gait"},
-            extra_args=extra,
-            cmd=impl.command("trajectory"),
-        )
-        plant = {**common, "mode": mode, "duration": float(duration), "trace_file": str(trace)}
-        if mode == "realtime":
-            plant["sched_priority"] = args.sched_priority
-        g.start("plant_sim", plant, extra_args=extra, cmd=impl.command("plant_sim"))
-        rc = g.wait_exit("plant_sim", timeout=duration * 20 + 300)
+            time.sleep(1.0)
+        if deployment == "composed":
+            sections = {
+                "plant_sim": plant,
+                "trajectory": {**common, "mode": "gait"},
+                "control_host": {"publish": publish, "wait_subscribers": 1 if record else 0},
+            }
+            for j in JOINTS:
+                sections[f"pid_{j}"] = {**common, "joint": j, "mode": mode}
+            params = write_params_file(tmp / f"host_{tag}.yaml", sections)
+            g.start(
+                "control_host",
+                params_files=[GAINS, params],
+                extra_args=extra,
+                cmd=command("control_host"),
+            )
+            main = "control_host"
+        else:
+            for j in JOINTS:
+                g.start(
+                    "pid_controller",
+                    {**common, "joint": j, "mode": mode},
+                    name=f"pid_{j}",
+                    params_files=[GAINS],
+                    extra_args=extra,
+                    cmd=command("pid_controller"),
+                )
+            g.start(
+                "trajectory", {**common, "mode": "gait"}, extra_args=extra,
+                cmd=command("trajectory"),
+            )  # fmt: skip
+            g.start("plant_sim", plant, extra_args=extra, cmd=command("plant_sim"))
+            main = "plant_sim"
+        rc = g.wait_exit(main, timeout=duration * 20 + 300)
         if rc != 0:
-            raise RuntimeError(f"{impl.label}: plant_sim exited {rc}:\n{g.logs()}")
+            raise RuntimeError(f"{deployment}: {main} exited {rc}:\n{g.logs()}")
     wall = time.monotonic() - t0
     steal = (steal_ticks() - steal0) / os.sysconf("SC_CLK_TCK") / (wall * os.cpu_count()) * 100
     with np.load(trace) as d:
@@ -143,25 +156,40 @@ def lockstep_rate(run: Run) -> tuple[float, float, float]:
     return rate, float(np.percentile(per_step, 50)), float(np.percentile(per_step, 99))
 
 
-def lockstep(args, impls: list[Impl], tmp: Path) -> bool:
-    """Steps per wall second in lockstep at 1 kHz, baseline then ours."""
+def lockstep(args, tmp: Path) -> bool:
+    """Steps per wall second in lockstep at 1 kHz: distributed then composed (recorder on
+    unless ``--no-record``), then composed with the publications off."""
+    rec = not args.no_record
     print(
-        f"lockstep LLE graph, {args.lockstep_duration:g} s sim at 1 kHz, executor {args.executor}"
+        f"lockstep LLE graph, {args.lockstep_duration:g} s sim at 1 kHz, every topic published"
+        + (" and recorded" if rec else "") + f", executor {args.executor}"
     )
-    rates = []
-    for impl in impls:
-        run = run_graph(impl, "lockstep", 1000.0, args.lockstep_duration, args, tmp)
+    rates = {}
+    for dep in DEPLOYMENTS:
+        run = run_graph(dep, "lockstep", 1000.0, args.lockstep_duration, args, tmp, record=rec)
         rate, p50, p99 = lockstep_rate(run)
-        rates.append(rate)
+        rates[dep] = rate
         print(
-            f"  {impl.label:22s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms, "
+            f"  {dep:28s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms, "
             f"p99 {p99:.3f} ms; {run.conditions()})"
         )
-    ours = rates[-1]
-    if len(rates) > 1:
-        print(f"  ratio ours / baseline: {ours / rates[0]:.2f}")
-    print(f"  target >= 1000 steps/s: {'PASS' if ours >= 1000 else 'FAIL'} ({ours:.0f})")
-    return ours >= 1000.0
+    print(f"  ratio composed / distributed: {rates['composed'] / rates['distributed']:.2f}")
+    run = run_graph(
+        "composed", "lockstep", 1000.0, args.quiet_duration, args, tmp, record=False,
+        publish=False,
+    )  # fmt: skip
+    quiet, p50, p99 = lockstep_rate(run)
+    print(
+        f"  {'composed, publications off':28s} {quiet:7.0f} steps/s   (step wall time p50 "
+        f"{p50 * 1e3:.1f} us, p99 {p99 * 1e3:.1f} us; {run.conditions()})"
+    )
+    ok_pub, ok_quiet = rates["composed"] >= 3000, quiet >= 20000
+    print(
+        f"  targets: published{' + recorded' if rec else ''} >= 3,000 steps/s "
+        f"{'PASS' if ok_pub else 'FAIL'} ({rates['composed']:.0f}); publications off >= "
+        f"20,000 steps/s {'PASS' if ok_quiet else 'FAIL'} ({quiet:.0f})"
+    )
+    return ok_pub and ok_quiet
 
 
 def realtime_figures(run: Run, rate_hz: float) -> dict[str, float]:
@@ -186,39 +214,43 @@ def realtime_figures(run: Run, rate_hz: float) -> dict[str, float]:
     }
 
 
-def realtime(args, impls: list[Impl], tmp: Path) -> bool:
-    """Achieved rate, p99 period error and missed steps at ``--rate`` Hz, baseline then ours."""
+def realtime(args, tmp: Path) -> bool:
+    """Achieved rate, period error, missed steps, stale commands at ``--rate`` Hz:
+    distributed then composed, recorder on unless ``--no-record``."""
     rate_hz = args.rate
+    rec = not args.no_record
     print(
         f"real time LLE graph at {rate_hz:g} Hz for {args.duration:g} s, executor "
-        f"{args.executor}, plant SCHED_FIFO {args.sched_priority or 'off'}"
+        f"{args.executor}, SCHED_FIFO {args.sched_priority or 'off'}, recorder "
+        f"{'on' if rec else 'off'}"
     )
-    figs = []
-    for impl in impls:
-        run = run_graph(impl, "realtime", rate_hz, args.duration, args, tmp)
+    figs = {}
+    for dep in DEPLOYMENTS:
+        run = run_graph(dep, "realtime", rate_hz, args.duration, args, tmp, record=rec)
         f = realtime_figures(run, rate_hz)
-        figs.append(f)
+        figs[dep] = f
         print(
-            f"  {impl.label:22s} rate {f['rate']:8.2f} Hz, period error p50 {f['p50']:.3f} / "
+            f"  {dep:12s} rate {f['rate']:8.2f} Hz, period error p50 {f['p50']:.3f} / "
             f"p99 {f['p99']:.3f} / max {f['max']:.3f} ms (step instants p99 "
-            f"{f['step_p99']:.3f} / max {f['step_max']:.3f} ms), missed {f['missed']}, stale "
-            f"commands {f['stale']} of {f['steps'] * len(JOINTS)}; {run.conditions()}"
+            f"{f['step_p99']:.3f} / max {f['step_max']:.3f} ms), missed {f['missed']} of "
+            f"{f['steps']}, stale commands {f['stale']} of {f['steps'] * len(JOINTS)}; "
+            f"{run.conditions()}"
         )
-    ours = figs[-1]
-    if len(figs) > 1:
-        base = figs[0]
-        print(
-            f"  ratio ours / baseline: rate error {abs(ours['rate'] - rate_hz) / rate_hz:.4f} vs "
-            f"{abs(base['rate'] - rate_hz) / rate_hz:.4f}, p99 {ours['p99'] / base['p99']:.3f}, "
-            f"missed {ours['missed']} vs {base['missed']}"
-        )
-    rate_ok = abs(ours["rate"] - rate_hz) <= 0.01 * rate_hz
-    p99_ok, missed_ok = ours["p99"] <= 1.0, ours["missed"] == 0
+    ours, base = figs["composed"], figs["distributed"]
     print(
-        f"  targets: rate within 1 % {'PASS' if rate_ok else 'FAIL'}, p99 <= 1 ms "
-        f"{'PASS' if p99_ok else 'FAIL'}, no missed step {'PASS' if missed_ok else 'FAIL'}"
+        f"  ratio composed / distributed: p99 {ours['p99'] / max(base['p99'], 1e-9):.3f}, "
+        f"missed {ours['missed']} vs {base['missed']}, stale {ours['stale']} vs {base['stale']}"
     )
-    return rate_ok and p99_ok and missed_ok
+    rate_ok = abs(ours["rate"] - rate_hz) <= 0.001 * rate_hz
+    p99_ok = ours["p99"] <= 0.3
+    stale_ok = ours["stale"] == 0
+    missed_ok = ours["missed"] <= 0.001 * ours["steps"]
+    print(
+        f"  targets (composed): rate within 0.1 % {'PASS' if rate_ok else 'FAIL'}, p99 <= "
+        f"0.3 ms {'PASS' if p99_ok else 'FAIL'}, 0 stale {'PASS' if stale_ok else 'FAIL'}, "
+        f"missed <= 0.1 % {'PASS' if missed_ok else 'FAIL'}"
+    )
+    return rate_ok and p99_ok and stale_ok and missed_ok
 
 
 def main(argv=None) -> int:
@@ -227,13 +259,16 @@ def main(argv=None) -> int:
     p.add_argument("--mode", choices=("lockstep", "realtime", "both"), default="both")
     p.add_argument("--duration", type=float, default=60.0, help="real-time run, wall s")
     p.add_argument("--lockstep-duration", type=float, default=5.0, help="lockstep run, sim s")
-    p.add_argument("--rate", type=float, default=500.0, help="real-time rate, Hz")
+    p.add_argument("--rate", type=float, default=1000.0, help="real-time rate, Hz")
+    p.add_argument(
+        "--quiet-duration", type=float, default=20.0,
+        help="lockstep run with the publications off, sim s",
+    )  # fmt: skip
+    p.add_argument("--no-record", action="store_true", help="no recorder process")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument(
-        "--sched-priority", type=int, default=0, help="real time: plant SCHED_FIFO (0 off)"
+        "--sched-priority", type=int, default=0, help="real time: SCHED_FIFO (0 off)"
     )
-    p.add_argument("--baseline-rev", default=BASELINE_REV, help="git revision of the baseline")
-    p.add_argument("--no-baseline", action="store_true", help="measure only the working tree")
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = p.parse_args(argv)
     t0 = time.monotonic()
@@ -241,12 +276,10 @@ def main(argv=None) -> int:
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as d:
         tmp = Path(d)
-        impls = [] if args.no_baseline else [extract(args.baseline_rev, tmp / "baseline")]
-        impls.append(Impl("ours (working tree)", ROOT))
         if args.mode in ("lockstep", "both"):
-            ok &= lockstep(args, impls, tmp)
+            ok &= lockstep(args, tmp)
         if args.mode in ("realtime", "both"):
-            ok &= realtime(args, impls, tmp)
+            ok &= realtime(args, tmp)
     print(f"(bench wall time {time.monotonic() - t0:.0f} s; machine load distorts these figures)")
     return 0 if ok or not args.strict else 1
 

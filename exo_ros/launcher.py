@@ -45,6 +45,7 @@ the bundled ``exo_ros/config`` directory.
 from __future__ import annotations
 
 import argparse
+import atexit
 import ctypes
 import ctypes.util
 import math
@@ -52,9 +53,11 @@ import os
 import re
 import selectors
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -92,7 +95,12 @@ NODE_EXECUTABLES: tuple[str, ...] = (
     "trajectory",
     "tuner",
     "recorder",
+    "control_host",
 )
+#: ``--composed``: the executables whose nodes run inside one ``control_host`` process.
+HOSTED_EXECUTABLES: tuple[str, ...] = ("plant_sim", "pid_controller", "trajectory")
+#: The executable (and node name) of the control host.
+HOST_EXECUTABLE = "control_host"
 #: The executable ``--record`` adds.
 RECORDER_EXECUTABLE = "recorder"
 #: Highest ``rate_hz`` a node accepts (``exo_ros.nodes.common``), checked before any start.
@@ -741,6 +749,75 @@ def graph_commands(
     return [(spec, node_command(spec, bin_dir)) for spec in specs]
 
 
+def composed_commands(
+    config: GraphConfig,
+    params_dir: str | os.PathLike[str],
+    bin_dir: str | os.PathLike[str] | None = None,
+    *,
+    record: bool = False,
+) -> list[tuple[NodeSpec, list[str]]]:
+    """:func:`graph_commands` for ``--composed``: the plant, PID and trajectory nodes in one
+    ``control_host`` process; every other node (tuner, recorder) its own process.
+
+    The hosted nodes keep their names and parameters: one params file (written to
+    ``params_dir``) holds a section per node with its flattened parameters (global ones
+    merged in), after the config's params files, so explicit parameters still win.
+
+    Raises
+    ------
+    ConfigError
+        A hosted node that the host cannot run as configured (a PID node not named
+        ``pid_<joint>``, a remapping, non-ROS arguments, two plants).
+    """
+    hosted = [s for s in config.nodes if s.executable in HOSTED_EXECUTABLES]
+    others = [s for s in config.nodes if s.executable not in HOSTED_EXECUTABLES]
+    if not any(s.executable == "plant_sim" for s in hosted):
+        raise ConfigError("nodes", "--composed needs a plant_sim node")
+    seen: set[str] = set()
+    for spec in hosted:
+        where = f"nodes.{spec.name}"
+        if spec.executable in ("plant_sim", "trajectory"):
+            if spec.executable in seen:
+                raise ConfigError(where, f"--composed hosts one {spec.executable} node")
+            seen.add(spec.executable)
+            if spec.name != spec.executable:
+                raise ConfigError(where, f"--composed needs this node named {spec.executable!r}")
+        else:
+            joint = spec.parameters.get("joint")
+            if spec.name != f"pid_{joint}":
+                raise ConfigError(
+                    where, f"--composed needs a PID node named pid_<joint> (joint = {joint!r})"
+                )
+        if spec.remappings:
+            raise ConfigError(f"{where}.remappings", "are not supported with --composed")
+        if spec.arguments:
+            raise ConfigError(f"{where}.arguments", "are not supported with --composed")
+    files: list[Path] = []
+    for spec in hosted:
+        files += [f for f in spec.params_files if f not in files]
+    host_params: dict[str, ParamValue] = {"wait_subscribers": 1} if record else {}
+    doc = {spec.name: {"ros__parameters": dict(spec.parameters)} for spec in hosted}
+    doc[HOST_EXECUTABLE] = {"ros__parameters": host_params}
+    path = Path(params_dir) / "control_host_params.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
+    host = NodeSpec(
+        name=HOST_EXECUTABLE,
+        executable=HOST_EXECUTABLE,
+        params_files=(*files, path),
+        required=any(s.required for s in hosted),
+        sigint_timeout=max(timeouts) if timeouts else None,
+    )
+    base = Path(bin_dir) if bin_dir is not None else Path(sys.executable).parent
+    cmd = [str(base / HOST_EXECUTABLE), "--ros-args"]  # no __node remap: it would rename all
+    for f in host.params_files:
+        cmd += ["--params-file", str(f)]
+    specs = list(others)
+    if record and not any(s.executable == RECORDER_EXECUTABLE for s in specs):
+        specs.insert(0, config.recorder)
+    return [(spec, node_command(spec, bin_dir)) for spec in specs] + [(host, cmd)]
+
+
 # --------------------------------------------------------------------------------------------
 # process half
 # --------------------------------------------------------------------------------------------
@@ -1181,6 +1258,13 @@ def _build_parser() -> argparse.ArgumentParser:
         help="also start the recorder node (the config's `recorder` section)",
     )
     parser.add_argument(
+        "--composed",
+        action="store_true",
+        help="run plant_sim, the pid_<joint> nodes and trajectory in one control_host "
+        "process (same node names, parameters, topics; the control path in memory); "
+        "other nodes (tuner, recorder) stay separate processes",
+    )
+    parser.add_argument(
         "--dry-run",
         action="store_true",
         help="validate the config, print the command of every node and exit",
@@ -1273,7 +1357,12 @@ def _main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"--{opt.replace('_', '-')} = {value} must be finite and {bound} s")
     try:
         config = load_config(args.config, args.overrides)
-        commands = graph_commands(config, args.bin_dir, record=args.record)
+        if args.composed:
+            params_dir = tempfile.mkdtemp(prefix="exo-launch-")
+            atexit.register(shutil.rmtree, params_dir, True)
+            commands = composed_commands(config, params_dir, args.bin_dir, record=args.record)
+        else:
+            commands = graph_commands(config, args.bin_dir, record=args.record)
     except ConfigError as exc:
         where = f" in {args.config}" if args.config else ""
         print(f"exo-launch: malformed config{where}: {exc}", file=sys.stderr)

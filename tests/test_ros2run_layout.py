@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = "exo_ros"
-EXECUTABLES = ("plant_sim", "pid_controller", "trajectory", "tuner", "recorder")
+EXECUTABLES = ("plant_sim", "pid_controller", "trajectory", "tuner", "recorder", "control_host")
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -71,5 +71,11 @@ class HardwareInterface(ABC):
         """The current joint state, stamped ``stamp_ns``."""
 
     @abstractmethod
-    def write(self, u: np.ndarray) -> None:
-        """Apply the input ``u`` (one value per joint, already safety-filtered)."""
+    def write(self, u: np.ndarray, stamp_ns: int = 0) -> None:
+        """Apply the input ``u`` (one value per joint, already safety-filtered), answering
+        the state stamped ``stamp_ns``."""
+
+    def take_faults(self) -> list:
+        """Faults the hardware detected since the last call (each once; the supervisor
+        latches them and holds the input at zero)."""
+        return []

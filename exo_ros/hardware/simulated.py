@@ -97,7 +97,11 @@ class SimulatedHardware(HardwareInterface):
             self.plant.efforts(self.x, self.u),
         )
 
-    def write(self, u: np.ndarray) -> None:
+    def take_faults(self) -> list:
+        """Faults of the hardware itself: none (the supervisor checks the state)."""
+        return []
+
+    def write(self, u: np.ndarray, stamp_ns: int = 0) -> None:
         """Integrate one period with input ``u`` (zero while not active)."""
         if not self.active:
             u = np.zeros(len(self.joint_names))

@@ -156,14 +156,36 @@ class PlantSimNode(ExoNode):
             self.param("noise_seed", 0, "noise seed"),
             self.param("encoder_resolution", 0.0, "position quantisation, rad (0 = off)"),
         )
-        # the hardware behind the supervisor: here the simulated plant (exo_ros.hardware)
-        self.hw = SimulatedHardware(
-            self.plant,
-            self.plant.initial_state(q0, dq0),
-            self.dt,
-            self.sensor,
-            self.plant_step,
+        # the hardware behind the supervisor (exo_ros.hardware): the simulated plant, or an
+        # external driver over two topics (docs/hardware.md)
+        self.hardware = self.param_choice(
+            "hardware", "simulated", ("simulated", "topic"), "what is behind the supervisor"
         )
+        if self.hardware == "topic":
+            if self.mode != "realtime":
+                raise ConfigError("hardware", "= 'topic' needs mode 'realtime'")
+            from exo_ros.hardware.topic import COMMAND_TOPIC, STATE_TOPIC, TopicHardware
+
+            self.hw = TopicHardware(
+                self,
+                self.joints,
+                self.plant.limits,
+                state_topic=self.param("hardware.state_topic", STATE_TOPIC, "driver state"),
+                command_topic=self.param(
+                    "hardware.command_topic", COMMAND_TOPIC, "driver command"
+                ),
+                state_timeout=self.param_float(
+                    "hardware.state_timeout", 0.02, 1e-4, 60.0, "s without a driver state"
+                ),
+            )
+        else:
+            self.hw = SimulatedHardware(
+                self.plant,
+                self.plant.initial_state(q0, dq0),
+                self.dt,
+                self.sensor,
+                self.plant_step,
+            )
         self.hw.activate()
         ctl = _list_param(self, "controlled_joints", str, "joints with a PID node (default all)")
         ctl = list(self.joints) if ctl is None else ctl
@@ -396,7 +418,10 @@ class PlantSimNode(ExoNode):
         """
         q = self.hw.positions()
         dq = self.hw.velocities()
+        hw_faults = self.hw.take_faults()
         with self._safety_lock:
+            if hw_faults:  # the hardware's own faults first: this input is already safe
+                self.safety.raise_faults(hw_faults)
             u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
             new = self.safety.latch.take_new()
         if new:
@@ -405,7 +430,7 @@ class PlantSimNode(ExoNode):
             self.publish_safety_state()
         if self.trace_file:
             self.trace_u.append(u_k.copy())
-        self.hw.write(u_k)
+        self.hw.write(u_k, self.stamp_ns())
         self.k += 1
 
     def lockstep_watchdog(self) -> None:
@@ -617,6 +642,13 @@ class PlantSimNode(ExoNode):
         if self.done.done():
             message = "finished"
         values["dropped_messages"] = sum(self.dropped.values())
+        values["hardware"] = self.hardware
+        hw_drops = getattr(self.hw, "drops", None)
+        if hw_drops is not None:
+            values["hardware_states"] = self.hw.n_states
+            values["hardware_dropped"] = sum(hw_drops.values())
+            for reason, n in hw_drops.items():
+                values[f"hardware_dropped.{reason}"] = n
         with self._safety_lock:
             values.update(self.safety.diagnostic_values(time.monotonic()))
             latched = self.safety.latch.active

@@ -32,6 +32,7 @@ class FaultReason(StrEnum):
     STATE_STALE = "state_stale"
     ESTOP = "estop"
     NON_FINITE = "non_finite"
+    INVALID_STATE = "invalid_state"  # a hardware driver's state that cannot be used
 
     def __str__(self) -> str:  # "hard_limit", not "FaultReason.HARD_LIMIT"
         return self.value

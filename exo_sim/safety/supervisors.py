@@ -69,6 +69,11 @@ class PlantSupervisor:
         if self.watchdogs is not None and joint in self.watchdogs.dogs:
             self.watchdogs.feed(joint, now)
 
+    def raise_faults(self, faults: Iterable[Fault]) -> None:
+        """Latch faults detected outside the supervisor (e.g. by the hardware interface);
+        an ERROR one puts the graph in ESTOP (``estop_on_fault``) before the next input."""
+        self._raise(faults)
+
     def _raise(self, faults: Iterable[Fault]) -> None:
         new = self.latch.extend(faults)
         self.counters.faults += len(new)
