@@ -272,16 +272,20 @@ class ControlHostNode(ExoNode):
         u = self.u
         for i, pid in self.pids:  # 3. clamp the reference, 4. the PID update
             u[i] = pid.host_step(t_ns, ys[i], r[i])
-        if plant.safety.watchdogs is not None:  # real time: the commands are fresh
-            now = time.monotonic()
-            for _, pid in self.pids:
-                plant.safety.on_command(pid.joint, now)
         plant.advance(u.copy())  # 5. safety filter, 6. write to the hardware
         self.cycles += 1
         if plant.n_steps and plant.k >= plant.n_steps:
             plant.end_run()
             return False
         return True
+
+    def warm_up(self) -> None:
+        """Run each PID kernel once before the first cycle (numba loads or compiles it on
+        the first call: on the clock that would be a stall of the first cycles). The
+        controller is reset at its first real step, so this leaves no trace."""
+        for _, pid in self.pids:
+            pid.ctrl.step_values(0.0, 0.0)
+            pid.ctrl.reset(0.0)
 
     def decimate(self) -> None:
         """Publications of the next cycle on or off (``publish_every``)."""
@@ -338,6 +342,7 @@ class ControlHostNode(ExoNode):
         period = self.spin_period_ns
         next_spin = time.monotonic_ns() + period
         ring, w = self.cycle_ns, CYCLE_WINDOW
+        self.warm_up()
         while self.running():
             self.decimate()
             t0 = time.monotonic_ns()
@@ -359,6 +364,14 @@ class ControlHostNode(ExoNode):
             plant.set_fifo_priority(plant.sched_priority)
         if not self.spin_until(executor, time.monotonic_ns() + 200_000_000):
             return
+        hw, last_log = plant.hw, 0.0
+        while getattr(hw, "last_rx", 0.0) is None:  # a driver: its first state first
+            if time.monotonic() - last_log >= plant.wait_log_period:
+                last_log = time.monotonic()
+                self.get_logger().info(f"waiting for the driver's state on {hw.state_topic}")
+            if not self.spin_until(executor, time.monotonic_ns() + 20_000_000):
+                return
+        self.warm_up()
         dt_ns = plant.dt_ns
         margin = self.margin_ns
         wall = np.zeros(plant.n_steps or 600 * int(plant.rate_hz), dtype=np.int64)

@@ -8,9 +8,11 @@ robot". A real driver does the same with its amplifier and encoders instead of t
   velocities rad/s, efforts N·m), stamped with the driver's own monotonic clock;
 - command in: ``sensor_msgs/JointState`` on ``/exo/hardware/command``, ``effort`` = the
   input per joint (V for the LLE), held until the next command (zero-order hold);
-- the plant is integrated one ``1 / rate_hz`` period per timer tick; a command that stops
-  coming leaves the last one applied (a real amplifier with no watchdog of its own: the
-  host's supervisor is the one that zeroes it, on the driver's state timeout or its own).
+- synchronous, as an EtherCAT-style drive cycled by its master: each command integrates the
+  plant one ``1 / rate_hz`` period (zero-order hold) and answers with the new state; until
+  the first command (and whenever none came for 0.1 s) a 10 Hz heartbeat publishes the
+  current state, so the host can start. A driver killed sends nothing: the host's state
+  timeout zeroes the input.
 
 Run: ``python -m exo_ros.hardware.fake_driver --ros-args -p robot:=lle -p rate_hz:=1000.0``
 
@@ -53,25 +55,32 @@ class FakeDriver(Node):
         self.k = 0
         self.sent_bad = 0
         self.pub = self.create_publisher(JointState, STATE_TOPIC, qos.DATA_QOS)
-        self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, qos.LATEST_QOS)
-        self.create_timer(1.0 / rate, self.tick)
+        self.create_subscription(JointState, COMMAND_TOPIC, self.on_command, qos.DATA_QOS)
+        self.last_command = -math.inf
+        self.create_timer(0.1, self.heartbeat)
         self.get_logger().info(f"fake driver: {robot} at {rate:g} Hz on {STATE_TOPIC}")
 
     def on_command(self, msg: JointState) -> None:
-        """Take the input (efforts by name); an unusable command is ignored."""
+        """Take the input (efforts by name; an unusable value is ignored), integrate one
+        period, answer with the state."""
         names = list(msg.name)
-        if len(msg.effort) != len(names):
-            return
-        for name, v in zip(names, msg.effort, strict=True):
-            if name in self.hw.joint_names and math.isfinite(v):
-                self.u[self.hw.joint_names.index(name)] = v
-
-    def tick(self) -> None:
-        """Integrate one period with the held input, publish the state."""
+        if len(msg.effort) == len(names):
+            for name, v in zip(names, msg.effort, strict=True):
+                if name in self.hw.joint_names and math.isfinite(v):
+                    self.u[self.hw.joint_names.index(name)] = v
+        self.last_command = time.monotonic()
         self.hw.write(self.u.copy())
+        self.k += 1
+        self.publish_state()
+
+    def heartbeat(self) -> None:
+        """The current state while no command comes (start-up)."""
+        if time.monotonic() - self.last_command > 0.1:
+            self.publish_state()
+
+    def publish_state(self) -> None:
         st = self.hw.read(time.monotonic_ns())
         names, q = list(self.hw.joint_names), st.position.copy()
-        self.k += 1
         if self.bad_after and self.k > self.bad_after and self.sent_bad < self.bad_count:
             self.sent_bad += 1
             if self.bad_kind == "nan":

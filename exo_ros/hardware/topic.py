@@ -26,7 +26,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 
 from exo_msgs_py import convert, qos
-from exo_msgs_py.validation import check_joint_state
+from exo_msgs_py.validation import DropReason, check_joint_state
 from exo_ros.hardware.base import HardwareInterface, HardwareState
 from exo_sim.errors import ConfigError
 from exo_sim.safety import Fault, FaultLatch, FaultLevel, FaultReason
@@ -80,6 +80,7 @@ class TopicHardware(HardwareInterface):
         self.latch = FaultLatch()
         self._pending: list[Fault] = []
         self._cmd = JointState(name=list(self.joint_names))
+        self.logger = node.get_logger()
         self.pub = node.create_publisher(JointState, command_topic, qos.DATA_QOS)
         self.sub = node.create_subscription(
             JointState, state_topic, self.on_state, qos.LATEST_QOS
@@ -93,14 +94,26 @@ class TopicHardware(HardwareInterface):
             self._pending.append(f)
 
     def _drop(self, reason: str, detail: str, fault: FaultReason) -> None:
+        first = reason not in self.drops
         self.drops[reason] = self.drops.get(reason, 0) + 1
+        if first:  # the first drop of each reason is logged, the rest counted
+            self.logger.warning(
+                f"dropped a state on {self.state_topic} ({reason}): {detail} (further drops"
+                " are counted in /diagnostics, hardware_dropped.<reason>)"
+            )
         self._fault(fault, math.nan, math.nan, f"{self.state_topic}: {detail} (dropped)")
 
     def on_state(self, msg: JointState) -> None:
         """A state from the driver: checked, then kept; a bad one is dropped (fault)."""
         verdict = check_joint_state(msg, self.known, self.joint_names)
         if not verdict:
-            self._drop(str(verdict.reason), verdict.detail, FaultReason.INVALID_STATE)
+            reason = str(verdict.reason)
+            fault = (
+                FaultReason.NON_FINITE
+                if reason == DropReason.NON_FINITE
+                else FaultReason.INVALID_STATE
+            )
+            self._drop(reason, verdict.detail, fault)
             return
         try:
             _, q, dq, tau = convert.joint_state_to_arrays(msg, self.joint_names)

@@ -315,7 +315,10 @@ class PlantSimNode(ExoNode):
         cfg = SafetyConfig.for_rate(
             self.rate_hz, ramp_time=ramp, estop_on_fault=estop_on_fault, **kw
         )
-        return PlantSupervisor(limits, cfg, watchdogs=self.mode == "realtime")
+        # the command watchdogs: real time, distributed (hosted, the commands come in memory in
+        # the same cycle: they cannot be stale; a stall of the host is a missed step)
+        watchdogs = self.mode == "realtime" and not self.hosted
+        return PlantSupervisor(limits, cfg, watchdogs=watchdogs)
 
     def publish_safety_state(self) -> None:
         """Publish ``/exo/safety_state`` when it changed."""
