@@ -46,7 +46,7 @@ wait_subscribers : int
     the recorder holds every step).
 spin_period_us : float
     Lockstep: process services, parameters and timers at least this often (µs of wall
-    time, default 1000).
+    time, default 20000: one executor pass costs 0.5-1 ms on a loaded 2-core machine).
 spin_margin_us : float
     Real time: stop publishing and processing callbacks this long before each deadline
     (default 150), then busy-wait for it.
@@ -75,6 +75,8 @@ from exo_sim.errors import ConfigError
 HOST_NODE = "control_host"
 #: Cycles over which ``/diagnostics`` computes the cycle-time percentiles.
 CYCLE_WINDOW = 2000
+#: Real time, running late: one executor pass (services, parameters) at least this often.
+LATE_SPIN_NS = 5_000_000
 
 
 class PublicationQueue:
@@ -103,6 +105,16 @@ class PublicationQueue:
         if len(items) > self.capacity:
             items.popleft()
             self.dropped += 1
+
+    def drain_n(self, n: int) -> int:
+        """Publish the ``n`` oldest (at least one cycle's worth when running late)."""
+        items = self.items
+        k = min(n, len(items))
+        for _ in range(k):
+            pub, data = items.popleft()
+            pub.publish(data)
+        self.sent += k
+        return k
 
     def drain(self, until_ns: int | None = None) -> int:
         """Publish in order, all of them or until ``time.monotonic_ns()`` reaches
@@ -165,7 +177,7 @@ class ControlHostNode(ExoNode):
         if not 0 <= self.wait_subscribers <= 100:
             raise ConfigError("wait_subscribers", f"= {self.wait_subscribers} is outside [0, 100]")
         self.spin_period_ns = int(
-            self.param_float("spin_period_us", 1000.0, 10.0, 1e6, "lockstep service period")
+            self.param_float("spin_period_us", 20000.0, 10.0, 1e6, "lockstep service period")
             * 1e3
         )
         self.margin_ns = int(
@@ -221,6 +233,8 @@ class ControlHostNode(ExoNode):
             self.hot_publishers.append(self.plant.pub_clock)
         self.followed = self.plant.safety.state
         self.u = np.zeros(len(self.plant.joints))
+        #: publications of one cycle (state, clock, 2 references, command + state per PID)
+        self.per_cycle = 4 + 2 * len(self.pids)
 
     def check_same(self, node: ExoNode, name: str) -> None:
         """A hosted node must run the plant's robot at the plant's rate (ConfigError)."""
@@ -384,14 +398,26 @@ class ControlHostNode(ExoNode):
         start = time.monotonic_ns()
         prev_now = start
         i = 0
+        last_spin = start
         while self.running():
             deadline = start + i * dt_ns
-            # the slack: publications first, then callbacks (services, parameters, timers)
+            # the slack: publications first, then callbacks (services, parameters, timers).
+            # Late (no slack): still this cycle's publications, and one executor pass every
+            # LATE_SPIN_NS, so that /exo/estop and the parameter services are served.
+            t = time.monotonic_ns()
             if queue.items:
-                queue.drain(deadline - margin)
-            left = deadline - margin - time.monotonic_ns()
+                if t < deadline - margin:
+                    queue.drain(deadline - margin)
+                else:
+                    queue.drain_n(self.per_cycle)
+            t = time.monotonic_ns()
+            left = deadline - margin - t
             if left > 50_000:
                 executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
+                last_spin = t
+            elif t - last_spin > LATE_SPIN_NS:
+                executor.spin_until_future_complete(self.done, timeout_sec=0.0)
+                last_spin = t
             while time.monotonic_ns() < deadline:
                 pass
             now = time.monotonic_ns()

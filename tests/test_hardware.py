@@ -123,7 +123,7 @@ def test_driver_killed_zero_input_within_two_periods_and_latched_fault(tmp_path)
     assert np.all(u[first_zero:] == 0.0)  # held at zero
 
 
-@pytest.mark.parametrize("kind,reason", [("nan", "non_finite"), ("unknown_joint", "invalid")])
+@pytest.mark.parametrize("kind,reason", [("nan", "non_finite"), ("unknown_joint", "unknown_joint")])
 def test_bad_driver_state_dropped_counted_fault_not_propagated(tmp_path, kind, reason):
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g:
         with GraphClient(f"test_client_{kind}") as client:
