@@ -1374,6 +1374,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
             flag = "" if spec.required else " (not required)"
             print(f"# {spec.name}{flag}")
             print(shlex.join(cmd))
+        if args.composed:  # the generated file goes away with the launcher: show it
+            path = Path(commands[-1][1][-1])
+            print(f"# {path} (written at launch):")
+            for line in path.read_text().splitlines():
+                print(f"#   {line}")
         return 0
     missing = [cmd[0] for _, cmd in commands if not os.access(cmd[0], os.X_OK)]
     if missing:

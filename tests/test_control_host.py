@@ -188,3 +188,34 @@ def test_bag_recorded_from_the_composed_host_holds_every_step(tmp_path):
     # the trajectory publishes each step once, one step ahead (so the last one too)
     assert sorted(set(stamps[topics.REFERENCE])) == [*every, steps * 1_000_000]
     assert "/diagnostics" in stamps and "/exo/safety_state" in stamps
+
+
+def test_launcher_composed_puts_the_control_nodes_in_one_host(tmp_path):
+    """``exo-launch --composed``: one control_host command, each hosted node's parameters
+    in its own section (global ones merged in, the config's params file first), the
+    recorder separate; a PID node not named pid_<joint> is refused with its field."""
+    import yaml
+
+    from exo_ros.launcher import composed_commands, load_config
+    from exo_sim.errors import ConfigError
+
+    cfg = load_config("lle_gait", ["global.mode=realtime"])
+    cmds = composed_commands(cfg, tmp_path, "/bin", record=True)
+    names = [spec.name for spec, _ in cmds]
+    assert names == ["recorder", "control_host"]
+    host = cmds[-1][1]
+    assert host[0] == "/bin/control_host" and "__node" not in " ".join(host)
+    files = [host[i + 1] for i, a in enumerate(host) if a == "--params-file"]
+    assert files[0].endswith("lle_abbo_gains.yaml")
+    doc = yaml.safe_load(Path(files[-1]).read_text())
+    assert set(doc) == {
+        "plant_sim", "trajectory", "control_host",
+        "pid_left_hip", "pid_left_knee", "pid_right_hip", "pid_right_knee",
+    }  # fmt: skip
+    assert doc["plant_sim"]["ros__parameters"]["mode"] == "realtime"
+    assert doc["trajectory"]["ros__parameters"]["mode"] == "gait"  # its own wins
+    assert doc["pid_left_knee"]["ros__parameters"]["joint"] == "left_knee"
+    assert doc["control_host"]["ros__parameters"] == {"wait_subscribers": 1}
+    bad = load_config("lle_gait", ["nodes.pid_left_hip.parameters.joint=right_hip"])
+    with pytest.raises(ConfigError, match="nodes.pid_left_hip"):
+        composed_commands(bad, tmp_path)
