@@ -113,7 +113,8 @@ def test_composed_rax1_abduction_equals_simulate_and_the_distributed_graph(tmp_p
 
 def test_gain_push_reaches_the_hosted_pid_and_shows_in_its_next_steps(tmp_path):
     """SetParametersAtomically on /pid_left_hip (the tuner's call): accepted, and the
-    controller_state published after it shows the new Kp; an unstable set is refused."""
+    controller_state stream switches once to the new Kp; a gain outside its bounds is
+    refused and changes nothing (the tuner's rollback relies on that)."""
     params = host_params(tmp_path, "lle", {"duration": 0.0}, {"mode": "gait"})
     topic = topics.controller_state_topic("left_hip")
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g:
@@ -126,28 +127,39 @@ def test_gain_push_reaches_the_hosted_pid_and_shows_in_its_next_steps(tmp_path):
                 "pid_left_hip", {"gains.left_hip.kp": kp_new}, timeout=60.0
             )
             assert res.successful, res.reason
-            n_at_push = len(client.messages(topic))
-            client.wait_for(
-                lambda: len(client.messages(topic)) > n_at_push + 200, TIMEOUT, "more steps"
-            )
+
+            def new_gain_seen() -> bool:
+                return any(_kp(m) == pytest.approx(kp_new, rel=1e-9) for m in
+                           client.messages(topic)[-500:])  # fmt: skip
+
+            client.wait_for(new_gain_seen, TIMEOUT, "a controller_state with the new Kp")
             bad = client.set_parameters_atomically(
                 "pid_left_hip", {"gains.left_hip.kp": -5.0}, timeout=60.0
             )
             assert not bad.successful and "gains.left_hip" in bad.reason
             got = client.get_parameters("pid_left_hip", ["gains.left_hip.kp"])
+            n = len(client.messages(topic))
+            client.wait_for(lambda: len(client.messages(topic)) > n + 100, TIMEOUT, "more")
             msgs = client.messages(topic)
         g.check_alive()
     assert got["gains.left_hip.kp"] == kp_new  # the refused update changed nothing
-    # controller_state = (t, r, y, e, p, i, d, u, sat); p = Kp (b r - y), b = 1
-    def kp_of(m) -> float:
-        t, r, y, e, p = m.data[:5]
-        return p / (r - y) if abs(r - y) > 1e-6 else float("nan")
+    # the stream switches once, from the old Kp to the new one, and stays there
+    kps = np.array([_kp(m) for m in msgs])
+    known = np.isfinite(kps)
+    old = np.isclose(kps, 0.633, rtol=1e-9) & known
+    new = np.isclose(kps, kp_new, rtol=1e-9) & known
+    assert np.all(old | new | ~known)
+    first_new = int(np.flatnonzero(new)[0])
+    assert old[:first_new].sum() > 50 and not new[:first_new].any()
+    assert not old[first_new:].any() and new[first_new:].sum() > 50
+    times = np.array([m.data[0] for m in msgs])
+    assert np.all(np.diff(times) > 0)  # in step order, nothing repeated
 
-    before = [kp_of(m) for m in msgs[:100]]
-    after = [kp_of(m) for m in msgs[-100:]]
-    kp_old = float(np.nanmedian(before))
-    assert kp_old == pytest.approx(0.633, rel=1e-9)
-    assert np.nanmedian(after) == pytest.approx(kp_new, rel=1e-9)
+
+def _kp(m) -> float:
+    """Kp seen in a controller_state (t, r, y, e, p, i, d, u, sat): p = Kp (b r - y), b = 1."""
+    _, r, y, _, p = m.data[:5]
+    return p / (r - y) if abs(r - y) > 1e-6 else float("nan")
 
 
 def test_bag_recorded_from_the_composed_host_holds_every_step(tmp_path):

@@ -62,6 +62,7 @@ from collections.abc import Sequence
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -229,8 +230,19 @@ class PlantSimNode(ExoNode):
         self.state_bytes = b""
         self.clock_bytes = b""
         self.pub_state = self.create_publisher(JointState, topics.JOINT_STATES, qos.DATA_QOS)
+        # hosted, lockstep runs several times faster than over DDS: a /clock writer history
+        # of 100 is overwritten before a recorder's acknowledgements come back (samples
+        # lost); the data topics' depth keeps every one (same reliability, compatible)
+        clock_qos = qos.CLOCK_QOS
+        if hosted:
+            clock_qos = QoSProfile(
+                history=clock_qos.history,
+                depth=qos.DATA_DEPTH,
+                reliability=clock_qos.reliability,
+                durability=clock_qos.durability,
+            )
         self.pub_clock = (
-            self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK_QOS)
+            self.create_publisher(ClockMsg, topics.CLOCK, clock_qos)
             if self.mode == "lockstep"
             else None
         )
