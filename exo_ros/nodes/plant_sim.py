@@ -34,6 +34,15 @@ spin_margin_us : float
 sched_priority : int
     Real time: run the node's threads (stepping loop, DDS threads) at this ``SCHED_FIFO``
     priority (1..99; needs CAP_SYS_NICE; 0 = normal scheduling, the default).
+hardware : str
+    What is behind the safety supervisor (``exo_ros.hardware``, docs/hardware.md):
+    ``simulated`` (default: the exo_sim plant) or ``topic`` (an external driver over
+    ``sensor_msgs/JointState``; real time only).
+hardware.state_topic, hardware.command_topic : str
+    ``topic``: the driver's topics (default ``/exo/hardware/state``, ``/exo/hardware/command``).
+hardware.state_timeout : float
+    ``topic``: s without a valid driver state before a latched ``state_stale`` fault (zero
+    input; default 0.02).
 safety.hard_margin : float
     rad beyond the ROM before a ``hard_limit`` fault (default 0.05).
 safety.velocity_fault_factor : float
