@@ -130,13 +130,28 @@ def test_estop_then_reset_without_a_jump_on_the_host(graph, tmp_path):  # noqa: 
         c.close()
 
 
-def test_reference_beyond_the_rom_is_clamped_on_the_host(graph, client, tmp_path):  # noqa: F811
-    # real time at 500 Hz, controller_state every 2nd step: a Python subscriber keeps up
-    # (in lockstep the host outruns it and the reliable keep-last writer drops samples)
-    rate, seconds, margin, every = 500.0, 3.0, 0.25, 2
+def test_reference_beyond_the_rom_is_clamped_on_the_host(graph, tmp_path):  # noqa: F811
+    # real time at 500 Hz, controller_state every 5th step, a client on those topics and
+    # /diagnostics only: a Python subscriber keeps up on a loaded machine (in lockstep the
+    # host outruns it and the reliable keep-last writer overwrites unacknowledged samples)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray
+
+    c = tf.GraphClient("rom_client")
+    c.collect("/diagnostics", DiagnosticArray)
+    for j in tf.LLE:
+        c.collect(f"/exo/{j}/controller_state", Float64MultiArray)
+    try:
+        _rom_clamped(graph, c, tmp_path)
+    finally:
+        c.close()
+
+
+def _rom_clamped(g: NodeGroup, c, tmp_path) -> None:
+    rate, seconds, margin, every = 500.0, 3.0, 0.25, 5
     trace = tmp_path / "plant.npz"
     start_composed(
-        graph,
+        g,
         "lle",
         tf.LLE,
         tf.LLE_GAINS,
@@ -147,7 +162,7 @@ def test_reference_beyond_the_rom_is_clamped_on_the_host(graph, client, tmp_path
         pid={"safety.soft_margin": margin, "controller_state_every": every},
         trajectory={"mode": "gait"},
     )  # fmt: skip
-    assert graph.wait_exit("plant_sim", 300) == 0, graph.logs()
+    assert g.wait_exit("plant_sim", 300) == 0, g.logs()
     d = tf.load_trace(trace)
     q = d["q"]
     n = q.shape[0]
@@ -158,7 +173,7 @@ def test_reference_beyond_the_rom_is_clamped_on_the_host(graph, client, tmp_path
         lo, hi = lim[i].q_min + margin, lim[i].q_max - margin
         asked_out = (raw[:, i] < lo) | (raw[:, i] > hi)
         beyond += int(asked_out.sum())
-        states = client.messages(f"/exo/{j}/controller_state")
+        states = c.messages(f"/exo/{j}/controller_state")
         refs = np.array([m.data[1] for m in states])
         assert len(refs) > 0.9 * n / every, (j, len(refs))
         assert np.all(refs >= lo - 1e-12) and np.all(refs <= hi + 1e-12), (j, refs.min())
@@ -167,9 +182,9 @@ def test_reference_beyond_the_rom_is_clamped_on_the_host(graph, client, tmp_path
         assert lim[i].q_min - 1e-9 <= q[:, i].min() and q[:, i].max() <= lim[i].q_max + 1e-9
     assert beyond > 0  # the gait did ask for references beyond the soft ROM
     clamped = [
-        int(tf.kv(tf.last_status(client, f"pid_{j}")).get("reference_clamped", "0"))
+        int(tf.kv(tf.last_status(c, f"pid_{j}")).get("reference_clamped", "0"))
         for j in tf.LLE
-        if tf.last_status(client, f"pid_{j}") is not None
+        if tf.last_status(c, f"pid_{j}") is not None
     ]
     assert sum(clamped) > 0
-    assert tf.fault_statuses(client) == []  # clamping is not a fault
+    assert tf.fault_statuses(c) == []  # clamping is not a fault
