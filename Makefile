@@ -14,7 +14,7 @@ STAMP := $(VENV)/.installed
 TEST_TIMEOUT ?= 80m
 INSTALL_DEPS := pyproject.toml setup.py ros/package.xml ros/resource/exo_ros \
 	$(wildcard ros/lib/exo_ros/*) $(wildcard exo_ros/config/*.yaml) \
-	$(wildcard exo_ros/launch/*.launch.py)
+	$(wildcard exo_ros/launch/*.launch.py) $(wildcard exo_ros/urdf/*.urdf)
 
 .PHONY: demo test lint bench clean venv
 

@@ -59,6 +59,14 @@ SAFETY_STATE_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
+#: ``/robot_description`` (as ``robot_state_publisher``: ``QoS(1).transient_local()``).
+ROBOT_DESCRIPTION_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
 #: Human-readable summary used by the README table.
 QOS_SUMMARY: dict[str, str] = {
     "data": f"reliable, keep_last {DATA_DEPTH}, volatile",
@@ -66,4 +74,5 @@ QOS_SUMMARY: dict[str, str] = {
     "clock": "reliable, keep_last 100, volatile",
     "diagnostics": "reliable, keep_last 10, volatile",
     "safety_state": "reliable, keep_last 1, transient_local",
+    "robot_description": "reliable, keep_last 1, transient_local",
 }

@@ -16,6 +16,12 @@ REFERENCE = "/exo/reference"
 DIAGNOSTICS = "/diagnostics"
 #: ``std_msgs/String`` RUNNING | ESTOP | RAMP_IN, latched (docs/safety.md).
 SAFETY_STATE = "/exo/safety_state"
+#: ``std_msgs/String`` URDF, transient local (as ``robot_state_publisher``); plant_sim.
+ROBOT_DESCRIPTION = "/robot_description"
+#: ``tf2_msgs/TFMessage``: derived in the bags from ``/joint_states`` (``exo_ros.bag.tf``);
+#: tf2_msgs has no PyPI wheel, so no node publishes them.
+TF = "/tf"
+TF_STATIC = "/tf_static"
 
 # --- services -----------------------------------------------------------------------------
 ESTOP = "/exo/estop"

@@ -49,7 +49,8 @@ safety.estop_on_fault : bool
 
 Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety state is
 published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
-``docs/safety.md``.
+``docs/safety.md``. The robot's URDF is published once on ``/robot_description``
+(:mod:`exo_ros.robot_description`).
 """
 
 from __future__ import annotations
@@ -70,6 +71,7 @@ from std_srvs.srv import Trigger
 from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
+from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
@@ -249,6 +251,7 @@ class PlantSimNode(ExoNode):
                 qos.DATA_QOS,
             )
         self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
+        self.pub_description = publish_robot_description(self, self.robot)
         self._published_state = ""
         self.publish_safety_state()
         self.create_service(Trigger, topics.ESTOP, self.on_estop)

@@ -1,0 +1,316 @@
+"""Forward kinematics of a URDF: the transforms ``robot_state_publisher`` would publish.
+
+Pure functions over a parsed URDF (no ROS). :func:`parse_urdf` reads the joints' tree;
+:func:`joint_transforms` gives, for joint positions, one ``(parent, child, translation,
+rotation)`` per joint, the transform of the child link's frame in the parent link's frame
+(what a ``geometry_msgs/TransformStamped`` with ``header.frame_id = parent`` and
+``child_frame_id = child`` holds); :func:`link_poses` chains them into each link's pose in
+the root frame.
+
+URDF joint semantics (``urdf`` / ``kdl_parser``): the child frame is the joint frame,
+``T = Trans(origin.xyz) · Rot(origin.rpy) · M(q)``, with ``Rot(rpy) = Rz(y) Ry(p) Rx(r)``
+(fixed axes roll, pitch, yaw) and ``M(q)`` a rotation of ``q`` rad about the unit ``axis``
+(revolute, continuous), a translation of ``q`` m along it (prismatic), or the identity
+(fixed). Quaternions are ``(x, y, z, w)`` as in ``geometry_msgs/Quaternion``.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from exo_sim.errors import ConfigError
+
+__all__ = [
+    "Joint",
+    "KinematicTree",
+    "joint_transforms",
+    "link_poses",
+    "parse_urdf",
+    "quaternion_matrix",
+]
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+JOINT_TYPES = (*MOVABLE, "fixed")
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One URDF joint.
+
+    Attributes
+    ----------
+    name, type, parent, child : str
+    xyz : tuple of float
+        Origin translation, m.
+    rpy : tuple of float
+        Origin rotation (roll, pitch, yaw), rad.
+    axis : tuple of float
+        Unit joint axis in the joint frame.
+    lower, upper : float
+        Position limits (rad or m); ``-inf, inf`` when the URDF gives none.
+    velocity, effort : float
+        Speed (rad/s or m/s) and effort (N·m or N) limits; ``inf`` when not given.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    lower: float = -np.inf
+    upper: float = np.inf
+    velocity: float = np.inf
+    effort: float = np.inf
+
+
+@dataclass(frozen=True)
+class KinematicTree:
+    """The joints of a URDF, parents before children.
+
+    Attributes
+    ----------
+    name : str
+        ``<robot name>``.
+    root : str
+        The link that is no joint's child.
+    joints : tuple of Joint
+        In an order where every joint's parent link is the root or an earlier joint's child.
+    """
+
+    name: str
+    root: str
+    joints: tuple[Joint, ...]
+
+    @property
+    def movable(self) -> tuple[Joint, ...]:
+        """Joints with a position (revolute, continuous, prismatic)."""
+        return tuple(j for j in self.joints if j.type in MOVABLE)
+
+    @property
+    def fixed(self) -> tuple[Joint, ...]:
+        """Fixed joints (``robot_state_publisher`` sends these on ``/tf_static``)."""
+        return tuple(j for j in self.joints if j.type == "fixed")
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the movable joints."""
+        return tuple(j.name for j in self.movable)
+
+    def joint(self, name: str) -> Joint:
+        """The joint called ``name``."""
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise ConfigError("joint", f"= {name!r} is not a joint of {self.name!r}; joints: "
+                          + ", ".join(j.name for j in self.joints))
+
+
+def _floats(field: str, text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
+    if text is None:
+        return default
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError as exc:
+        raise ConfigError(field, f"= {text!r} is not {len(default)} numbers") from exc
+    if len(values) != len(default) or not all(np.isfinite(values)):
+        raise ConfigError(field, f"= {text!r} must be {len(default)} finite numbers")
+    return values
+
+
+def _limit(field: str, el: ET.Element | None, key: str, default: float) -> float:
+    if el is None or el.get(key) is None:
+        return default
+    try:
+        value = float(el.get(key))
+    except ValueError as exc:
+        raise ConfigError(field, f"= {el.get(key)!r} is not a number") from exc
+    if np.isnan(value):
+        raise ConfigError(field, "is NaN")
+    return value
+
+
+def parse_urdf(text: str) -> KinematicTree:
+    """Parse the joint tree of a URDF document.
+
+    Parameters
+    ----------
+    text : str
+        URDF XML.
+
+    Returns
+    -------
+    KinematicTree
+
+    Raises
+    ------
+    ConfigError
+        Naming the element or attribute: not XML, no ``<robot>``, a joint without parent or
+        child, an unknown joint type, a zero axis, a link with two parents, no single root.
+    """
+    try:
+        robot = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ConfigError("robot_description", f"is not XML: {exc}") from exc
+    if robot.tag != "robot":
+        raise ConfigError("robot_description", f"has root element <{robot.tag}>, not <robot>")
+    name = robot.get("name", "")
+    links = [link.get("name", "") for link in robot.findall("link")]
+    joints: list[Joint] = []
+    for el in robot.findall("joint"):
+        jname = el.get("name", "")
+        where = f"joint[{jname}]"
+        jtype = el.get("type", "")
+        if jtype not in JOINT_TYPES:
+            raise ConfigError(f"{where}.type", f"= {jtype!r} is not one of "
+                              + ", ".join(JOINT_TYPES))
+        parent, child = el.find("parent"), el.find("child")
+        if parent is None or child is None or not parent.get("link") or not child.get("link"):
+            raise ConfigError(where, "needs <parent link=...> and <child link=...>")
+        origin = el.find("origin")
+        xyz = _floats(f"{where}.origin.xyz", None if origin is None else origin.get("xyz"),
+                      (0.0, 0.0, 0.0))
+        rpy = _floats(f"{where}.origin.rpy", None if origin is None else origin.get("rpy"),
+                      (0.0, 0.0, 0.0))
+        axis_el = el.find("axis")
+        axis = np.array(_floats(f"{where}.axis.xyz",
+                                None if axis_el is None else axis_el.get("xyz"),
+                                (1.0, 0.0, 0.0)))
+        norm = float(np.linalg.norm(axis))
+        if jtype != "fixed" and norm == 0.0:
+            raise ConfigError(f"{where}.axis.xyz", "must not be zero")
+        axis = axis / norm if norm > 0 else axis
+        lim = el.find("limit")
+        joints.append(Joint(
+            jname, jtype, parent.get("link"), child.get("link"), xyz, rpy,
+            (float(axis[0]), float(axis[1]), float(axis[2])),
+            _limit(f"{where}.limit.lower", lim, "lower", -np.inf),
+            _limit(f"{where}.limit.upper", lim, "upper", np.inf),
+            _limit(f"{where}.limit.velocity", lim, "velocity", np.inf),
+            _limit(f"{where}.limit.effort", lim, "effort", np.inf),
+        ))
+    children = [j.child for j in joints]
+    for c in set(children):
+        if children.count(c) > 1:
+            raise ConfigError("robot_description", f"link {c!r} is the child of several joints")
+    roots = [link for link in links if link not in children]
+    if len(roots) != 1:
+        raise ConfigError("robot_description", f"must have exactly one root link, has {roots}")
+    ordered: list[Joint] = []
+    known = {roots[0]}
+    pending = list(joints)
+    while pending:
+        ready = [j for j in pending if j.parent in known]
+        if not ready:
+            raise ConfigError("robot_description", "joints "
+                              + ", ".join(j.name for j in pending)
+                              + " do not hang from the root link " + repr(roots[0]))
+        for j in ready:
+            ordered.append(j)
+            known.add(j.child)
+            pending.remove(j)
+    return KinematicTree(name, roots[0], tuple(ordered))
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions ``(x, y, z, w)``."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+def _quat_rpy(rpy) -> np.ndarray:
+    """Quaternion of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = (0.5 * float(v) for v in rpy)
+    qx = np.array([np.sin(r), 0.0, 0.0, np.cos(r)])
+    qy = np.array([0.0, np.sin(p), 0.0, np.cos(p)])
+    qz = np.array([0.0, 0.0, np.sin(y), np.cos(y)])
+    return _quat_mul(qz, _quat_mul(qy, qx))
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    """3×3 rotation matrix of a unit quaternion ``(x, y, z, w)``."""
+    x, y, z, w = np.asarray(q, dtype=float)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _joint_transform(joint: Joint, q: float) -> tuple[np.ndarray, np.ndarray]:
+    t = np.array(joint.xyz, dtype=float)
+    rot = _quat_rpy(joint.rpy)
+    axis = np.array(joint.axis)
+    if joint.type in ("revolute", "continuous"):
+        h = 0.5 * q
+        rot = _quat_mul(rot, np.array([*(np.sin(h) * axis), np.cos(h)]))
+    elif joint.type == "prismatic":
+        t = t + quaternion_matrix(rot) @ (axis * q)
+    return t, rot
+
+
+def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
+                     include_fixed: bool = False) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+    """Transform of each joint's child frame in its parent frame.
+
+    Parameters
+    ----------
+    tree : KinematicTree
+    positions : mapping of str to float
+        Position of every movable joint (rad or m). Extra names are ignored.
+    include_fixed : bool
+        Also the fixed joints (``/tf_static``), after the movable ones.
+
+    Returns
+    -------
+    list of (parent, child, translation (3,), rotation (4,))
+        Movable joints in tree order; translations in m, rotations as unit quaternions
+        ``(x, y, z, w)``.
+
+    Raises
+    ------
+    ConfigError
+        If a movable joint has no position or a non-finite one.
+    """
+    out = []
+    for joint in tree.movable:
+        if joint.name not in positions:
+            raise ConfigError("positions", f"has no value for joint {joint.name!r}")
+        q = float(positions[joint.name])
+        if not np.isfinite(q):
+            raise ConfigError(f"positions.{joint.name}", f"= {q} is not finite")
+        out.append((joint.parent, joint.child, *_joint_transform(joint, q)))
+    if include_fixed:
+        out.extend((j.parent, j.child, *_joint_transform(j, 0.0)) for j in tree.fixed)
+    return out
+
+
+def link_poses(tree: KinematicTree, positions: Mapping[str, float]) -> dict[str, np.ndarray]:
+    """Pose of every link in the root link's frame.
+
+    Returns
+    -------
+    dict of str to ndarray (4, 4)
+        Homogeneous transforms (m), the root's being the identity.
+    """
+    poses = {tree.root: np.eye(4)}
+    local = {child: (parent, t, r) for parent, child, t, r
+             in joint_transforms(tree, positions, include_fixed=True)}
+    for joint in tree.joints:
+        parent, t, r = local[joint.child]
+        m = np.eye(4)
+        m[:3, :3] = quaternion_matrix(r)
+        m[:3, 3] = t
+        poses[joint.child] = poses[parent] @ m
+    return poses
