@@ -16,9 +16,11 @@ URDF joint semantics (``urdf`` / ``kdl_parser``): the child frame is the joint f
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -101,6 +103,12 @@ class KinematicTree:
     def joint_names(self) -> tuple[str, ...]:
         """Names of the movable joints."""
         return tuple(j.name for j in self.movable)
+
+    @cached_property
+    def _constants(self) -> tuple[tuple[Joint, tuple, tuple], ...]:
+        """Per joint: the joint, its origin translation and its origin rotation quaternion
+        (computed once: :func:`joint_transforms` runs for every recorded joint state)."""
+        return tuple((j, tuple(float(v) for v in j.xyz), _quat_rpy(j.rpy)) for j in self.joints)
 
     def joint(self, name: str) -> Joint:
         """The joint called ``name``."""
@@ -204,38 +212,49 @@ def parse_urdf(text: str) -> KinematicTree:
     ordered: list[Joint] = []
     known = {roots[0]}
     pending = list(joints)
-    while pending:
-        ready = [j for j in pending if j.parent in known]
-        if not ready:
+    while pending:  # document order wherever a joint's parent is already placed
+        placed = False
+        for j in list(pending):
+            if j.parent in known:
+                ordered.append(j)
+                known.add(j.child)
+                pending.remove(j)
+                placed = True
+        if not placed:
             raise ConfigError("robot_description", "joints "
                               + ", ".join(j.name for j in pending)
                               + " do not hang from the root link " + repr(roots[0]))
-        for j in ready:
-            ordered.append(j)
-            known.add(j.child)
-            pending.remove(j)
     return KinematicTree(name, roots[0], tuple(ordered))
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternions ``(x, y, z, w)``."""
+def _quat_mul(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product of quaternions ``(x, y, z, w)`` (plain floats: this runs once per
+    joint per recorded joint state, where numpy's per-call overhead dominates)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ])
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
 
 
-def _quat_rpy(rpy) -> np.ndarray:
+def _quat_rpy(rpy) -> tuple[float, float, float, float]:
     """Quaternion of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
     r, p, y = (0.5 * float(v) for v in rpy)
-    qx = np.array([np.sin(r), 0.0, 0.0, np.cos(r)])
-    qy = np.array([0.0, np.sin(p), 0.0, np.cos(p)])
-    qz = np.array([0.0, 0.0, np.sin(y), np.cos(y)])
+    qx = (math.sin(r), 0.0, 0.0, math.cos(r))
+    qy = (0.0, math.sin(p), 0.0, math.cos(p))
+    qz = (0.0, 0.0, math.sin(y), math.cos(y))
     return _quat_mul(qz, _quat_mul(qy, qx))
+
+
+def _rotate(q, v) -> tuple[float, float, float]:
+    """``v`` rotated by the unit quaternion ``q``."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    # t = 2 q_vec × v; v' = v + w t + q_vec × t
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx)
 
 
 def quaternion_matrix(q) -> np.ndarray:
@@ -248,20 +267,22 @@ def quaternion_matrix(q) -> np.ndarray:
     ])
 
 
-def _joint_transform(joint: Joint, q: float) -> tuple[np.ndarray, np.ndarray]:
-    t = np.array(joint.xyz, dtype=float)
-    rot = _quat_rpy(joint.rpy)
-    axis = np.array(joint.axis)
-    if joint.type in ("revolute", "continuous"):
-        h = 0.5 * q
-        rot = _quat_mul(rot, np.array([*(np.sin(h) * axis), np.cos(h)]))
-    elif joint.type == "prismatic":
-        t = t + quaternion_matrix(rot) @ (axis * q)
+def _joint_transform(joint: Joint, t: tuple, rot: tuple,
+                     q: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Child frame in the parent frame: origin ``t``, ``rot`` (quaternion), then ``M(q)``."""
+    kind = joint.type
+    if kind == "revolute" or kind == "continuous":
+        s, c = math.sin(0.5 * q), math.cos(0.5 * q)
+        ax, ay, az = joint.axis
+        return t, _quat_mul(rot, (ax * s, ay * s, az * s, c))
+    if kind == "prismatic":
+        dx, dy, dz = _rotate(rot, tuple(a * q for a in joint.axis))
+        return (t[0] + dx, t[1] + dy, t[2] + dz), rot
     return t, rot
 
 
 def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
-                     include_fixed: bool = False) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+                     include_fixed: bool = False) -> list[tuple[str, str, tuple, tuple]]:
     """Transform of each joint's child frame in its parent frame.
 
     Parameters
@@ -274,9 +295,9 @@ def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
 
     Returns
     -------
-    list of (parent, child, translation (3,), rotation (4,))
-        Movable joints in tree order; translations in m, rotations as unit quaternions
-        ``(x, y, z, w)``.
+    list of (parent, child, translation, rotation)
+        Movable joints in tree order; translations ``(x, y, z)`` in m, rotations as unit
+        quaternions ``(x, y, z, w)``.
 
     Raises
     ------
@@ -284,16 +305,20 @@ def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
         If a movable joint has no position or a non-finite one.
     """
     out = []
-    for joint in tree.movable:
-        if joint.name not in positions:
-            raise ConfigError("positions", f"has no value for joint {joint.name!r}")
-        q = float(positions[joint.name])
-        if not np.isfinite(q):
+    fixed = []
+    for joint, t, rot in tree._constants:  # noqa: SLF001 - the tree's own cache
+        if joint.type == "fixed":
+            if include_fixed:
+                fixed.append((joint.parent, joint.child, t, rot))
+            continue
+        try:
+            q = float(positions[joint.name])
+        except KeyError:
+            raise ConfigError("positions", f"has no value for joint {joint.name!r}") from None
+        if not math.isfinite(q):
             raise ConfigError(f"positions.{joint.name}", f"= {q} is not finite")
-        out.append((joint.parent, joint.child, *_joint_transform(joint, q)))
-    if include_fixed:
-        out.extend((j.parent, j.child, *_joint_transform(j, 0.0)) for j in tree.fixed)
-    return out
+        out.append((joint.parent, joint.child, *_joint_transform(joint, t, rot, q)))
+    return out + fixed
 
 
 def link_poses(tree: KinematicTree, positions: Mapping[str, float]) -> dict[str, np.ndarray]:

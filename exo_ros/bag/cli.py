@@ -7,6 +7,7 @@ Commands::
     exo-bag metrics BAG [--json]              RMSE, IAE, ME, AE, overshoot, settling per joint
     exo-bag report BAG -o DIR [--format md|html]
     exo-bag reindex BAG                       repair a bag whose recorder was SIGKILLed
+    exo-bag add-tf BAG [-o OUT]               add /tf, /tf_static derived from /joint_states
 
 ``BAG`` is a bag directory (with ``metadata.yaml``) or one ``.mcap`` file. Errors with the
 input (missing, foreign, truncated, corrupt) print one ``exo-bag: error: ...`` line and
@@ -155,6 +156,17 @@ def cmd_reindex(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_add_tf(args: argparse.Namespace) -> int:
+    from exo_ros.bag.tf import add_tf
+
+    path, deriver = add_tf(args.bag, args.output, keep_original=not args.no_backup,
+                           force=args.force)
+    print(f"{path}: {deriver.derived} /tf messages from /joint_states"
+          + (f", {deriver.skipped} joint states skipped ({deriver.last_error})"
+             if deriver.skipped else ""))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``exo-bag``."""
     ap = argparse.ArgumentParser(prog="exo-bag", description=__doc__.splitlines()[0])
@@ -185,6 +197,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-backup", action="store_true",
                    help="do not keep the original of a rewritten file as <file>.orig")
     p.set_defaults(func=cmd_reindex)
+    p = sub.add_parser(
+        "add-tf", help="add /tf and /tf_static derived from /joint_states (old bags)",
+        description="Rewrite a bag with a /tf channel (tf2_msgs/msg/TFMessage, one message per "
+                    "/joint_states message, its stamp, the URDF's forward kinematics) and "
+                    "/tf_static (the fixed joints), as the recorder writes them. The URDF is "
+                    "the bag's /robot_description, else the packaged one of the robot whose "
+                    "joint names the states carry. In place by default: the original moves "
+                    "to BAG.orig.")
+    p.add_argument("bag")
+    p.add_argument("-o", "--output", default=None,
+                   help="write the new bag to this new directory instead (BAG untouched)")
+    p.add_argument("--no-backup", action="store_true",
+                   help="in place: delete the original instead of keeping BAG.orig")
+    p.add_argument("--force", action="store_true",
+                   help="replace /tf and /tf_static channels the bag already has")
+    p.set_defaults(func=cmd_add_tf)
     return ap
 
 

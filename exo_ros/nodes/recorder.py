@@ -31,6 +31,10 @@ Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHM
 ``discovery_period_s`` (0.2), ``drain_period_s`` (0.002), ``time_source``
 (auto|sim|wall), ``topics`` (only these; empty = all), ``exclude_topics``,
 ``max_duration_s`` (0 = until stopped).
+
+Derived channels: every ``/joint_states`` message is followed in the bag by its ``/tf``
+(``tf2_msgs/msg/TFMessage`` from the URDF's forward kinematics, the joint state's stamp),
+and the first one by ``/tf_static`` (:mod:`exo_ros.bag.tf`).
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from exo_ros.bag.schema import schema_text
+from exo_ros.bag.tf import TfBagWriter
 from exo_ros.bag.threaded import QueuedBagWriter
 from exo_ros.bag.writer import BagWriteError, BagWriter, qos_profiles_yaml
 
@@ -192,7 +197,7 @@ class Recorder(Node):
             split_duration=split_s if split_s > 0 else None,
             custom_data={"recorder": "exo_ros.nodes.recorder"},
         )
-        self.out = QueuedBagWriter(writer)
+        self.out = QueuedBagWriter(TfBagWriter(writer))  # + /tf derived from /joint_states
         graph_mode = p("mode", "")  # the launcher's global ``mode`` (lockstep|realtime)
         self.sim_time = time_source == "sim" or (
             time_source == "auto"
