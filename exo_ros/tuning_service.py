@@ -202,6 +202,12 @@ def _check_str(name: str, value: Any) -> str:
     return value
 
 
+def _check_gait_file(name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(name, f"= {value!r} must be a path (or '' when unused)")
+    return value
+
+
 #: Every tuner parameter (name -> spec). Ranges are the allowed ranges quoted in errors.
 SETTINGS: dict[str, SettingSpec] = {
     "algorithm": SettingSpec("pso", "optimiser: abc, pso, abbo, abbo[blend], ga, bbo, ...",
@@ -209,7 +215,11 @@ SETTINGS: dict[str, SettingSpec] = {
     "objective": SettingSpec("iae", "cost of the tuned joint: ise, iae, itse, itae, rmse",
                              _choice(_objective_names)),
     "reference": SettingSpec("step", "reference of the objective: step, exercise (RAX-1), "
-                             "gait (LLE)", _choice(lambda: REFERENCES)),
+                             "gait, gait_data (LLE)", _choice(lambda: REFERENCES)),
+    "gait_file": SettingSpec("", "gait_data: .gcd or .csv gait curves ('normal' = gaitutils' "
+                             "normal data)", _check_gait_file),
+    "stride_time": SettingSpec(2.0, "gait_data: stride period, s [0.2, 60]",
+                               _float_in(0.2, 60.0)),
     "joints": SettingSpec([""], "joints to tune ([''] or [] = every joint with a PID node)",
                           _check_joints_param),
     "population": SettingSpec(20, "population size [2, 1000]", _int_in(2, 1000)),
@@ -237,6 +247,8 @@ class TunerSettings:
     algorithm: str
     objective: str
     reference: str
+    gait_file: str
+    stride_time: float
     joints: tuple[str, ...]
     population: int
     iterations: int
@@ -378,12 +390,12 @@ def check_joints(settings: TunerSettings, info: PlantInfo) -> tuple[str, ...]:
         if j not in info.controlled:
             raise ConfigError("joints", f"holds {j!r}, which plant_sim does not control "
                               f"(controlled_joints = {list(info.controlled)})")
-    if settings.reference == "gait" and info.robot != "lle":
-        raise ConfigError("reference", f"= 'gait' needs the LLE; plant_sim runs {info.robot!r} "
-                          "(use step or exercise)")
+    if settings.reference in ("gait", "gait_data") and info.robot != "lle":
+        raise ConfigError("reference", f"= {settings.reference!r} needs the LLE; plant_sim runs "
+                          f"{info.robot!r} (use step or exercise)")
     if settings.reference == "exercise" and info.robot == "lle":
         raise ConfigError("reference", "= 'exercise' is a RAX-1 shoulder exercise; plant_sim "
-                          "runs 'lle' (use step or gait)")
+                          "runs 'lle' (use step, gait or gait_data)")
     return tuple(joints)
 
 
@@ -488,6 +500,8 @@ def build_problem(settings: TunerSettings, info: PlantInfo, joint: str,
         kw["step"] = settings.step
     if robot == "lle":
         kw["inductance"] = info.inductance
+    if settings.reference == "gait_data":
+        kw.update(gait_file=settings.gait_file, stride_time=settings.stride_time)
     prob = make_problem(robot, joint, settings.objective, **kw)
     if tuple(prob.plant.joint_names) != names:  # the contract of problem_joints
         raise ConfigError("joint", f"= {joint!r}: problem plant joints "
@@ -515,6 +529,15 @@ def _apply_initial_state(prob, info: PlantInfo) -> None:
                                repetitions=1, joint=prob.joint)
         ref = ExerciseReference(exo, tuple(q0), prob.plant.joint_names)
         prob.r = np.ascontiguousarray(ref.sample(prob.t)[0])
+    elif prob.reference == "gait_data":  # the blend starts where the legs are
+        from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
+
+        q_legs = np.zeros(4)
+        q_legs[[0, 1] if prob.plant.joint_names[0].startswith("left") else [2, 3]] = q0
+        ref = GaitDataReference(gait_data_curves(prob.settings["gait_file"]),
+                                prob.settings["stride_time"], q_start=tuple(q_legs))
+        cols = [ref.joint_names.index(j) for j in prob.plant.joint_names]
+        prob.r = np.ascontiguousarray(ref.sample(prob.t)[0][:, cols])
     # gait: the reference does not depend on the start
 
 

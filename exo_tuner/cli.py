@@ -80,7 +80,13 @@ def _problem_args(p: argparse.ArgumentParser, objective: bool = True) -> None:
                    help="j1, j2 (rax1); left_hip, left_knee, right_hip, right_knee (lle)")
     if objective:
         p.add_argument("--objective", default="iae", choices=OBJECTIVES)
-        p.add_argument("--reference", default="step", choices=REFERENCES)
+        p.add_argument("--reference", default="step", choices=REFERENCES,
+                       help="gait_data (LLE): measured gait from --gait-file")
+        p.add_argument("--gait-file", default=None,
+                       help="gait_data: .gcd (Vicon normal data) or .csv of hip and knee "
+                            "flexion over the cycle; 'normal' = gaitutils' normal data")
+        p.add_argument("--stride-time", type=float, default=2.0,
+                       help="gait_data: stride period, s (default 2)")
         p.add_argument("--ms-max", type=float, default=None,
                        help="constraint Ms <= MS_MAX on the linearised loop")
     p.add_argument("--model", default=None, help="rax1: linear (default) or nonlinear")
@@ -126,6 +132,8 @@ def _make_problem(args):
     kw = dict(model=args.model, dt=args.dt, t_final=args.t_final, inductance=args.inductance)
     if hasattr(args, "objective"):
         kw.update(reference=args.reference, ms_max=args.ms_max)
+        if args.reference == "gait_data":
+            kw.update(gait_file=args.gait_file, stride_time=args.stride_time)
         return make_problem(args.robot, args.joint, args.objective, **kw)
     return make_problem(args.robot, args.joint, "iae", **kw)
 

@@ -31,7 +31,7 @@ from exo_sim.errors import ConfigError, check_choice, check_range
 
 ROBOTS = ("lle", "rax1")
 OBJECTIVES = ("ise", "iae", "itse", "itae", "rmse")
-REFERENCES = ("step", "exercise", "gait")
+REFERENCES = ("step", "exercise", "gait", "gait_data")
 RAX1_JOINTS = ("j1", "j2")
 LLE_JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 
@@ -273,7 +273,8 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
                  model: str | None = None, bounds=None, ms_max: float | None = None,
                  dt: float = 1e-3, t_final: float | None = None, step: float | None = None,
                  hold_gains=None, inductance: str = "mH", exercise: str | None = None,
-                 form: str = "sine") -> TuningProblem:
+                 form: str = "sine", gait_file: str | None = None,
+                 stride_time: float = 2.0) -> TuningProblem:
     """Build a tuning problem.
 
     Parameters
@@ -289,6 +290,9 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         (LLE 3 s, RAX-1 2 s). ``exercise`` (RAX-1): one repetition of ``000_…`` §5.3's
         0°…90° 0.25 Hz session (``exercise`` default rotation on j1, abduction on j2).
         ``gait`` (LLE): eqs. 41–44 on both joints of the leg, one 2 s stride by default.
+        ``gait_data`` (LLE): measured gait curves from ``gait_file``
+        (:class:`exo_sim.references.gait_data.GaitDataReference`, from rest at q = 0),
+        by default over the start blend and one stride.
     model : str, optional
         RAX-1: ``'linear'`` (default, eq. 9) or ``'nonlinear'``; LLE: ``'nonlinear'``.
     bounds : array (D, 2), optional
@@ -303,6 +307,10 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         LLE armature inductance reading (MODELS.md §1).
     form : {'ramp', 'sine', 'pulse'}
         Exercise form.
+    gait_file : str, optional
+        ``gait_data``: ``.gcd`` / ``.csv`` file, or ``'normal'`` (gaitutils' normal data).
+    stride_time : float
+        ``gait_data``: stride period, s.
 
     Returns
     -------
@@ -314,6 +322,16 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
     objective = check_choice("objective", objective, OBJECTIVES)
     reference = check_choice("reference", reference, REFERENCES)
     dt = float(check_range("dt", dt, 1e-5, 0.1))
+    gait_data = None
+    if reference == "gait_data":
+        if robot != "lle":
+            raise ConfigError("reference", "= 'gait_data' is an LLE gait; RAX-1 takes one of "
+                              "step, exercise")
+        from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
+
+        gait_data = GaitDataReference(gait_data_curves(gait_file or ""), stride_time)
+        if t_final is None:
+            t_final = gait_data.blend_time + gait_data.stride_time
     t_final = DEFAULTS[robot]["t_final"] if t_final is None else t_final
     t_final = float(check_range("t_final", t_final, 10 * dt, 600.0))
     if ms_max is not None:
@@ -324,7 +342,7 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         model = check_choice("model", model or "nonlinear", ("nonlinear",))
         if reference == "exercise":
             raise ConfigError("reference", "= 'exercise' is a RAX-1 shoulder exercise; the LLE "
-                              "takes one of step, gait")
+                              "takes one of step, gait, gait_data")
         side, kind = joint.split("_")
         plant = make_plant("lle_leg", side=side, inductance=inductance)
         default_bounds = LLE_BOUNDS
@@ -384,6 +402,11 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         pos, _ = gait_reference(t)
         cols = [LLE_JOINTS.index(name) for name in plant.joint_names]
         r = np.ascontiguousarray(pos[:, cols])
+    elif reference == "gait_data":
+        pos, _ = gait_data.sample(t)
+        cols = [LLE_JOINTS.index(name) for name in plant.joint_names]
+        r = np.ascontiguousarray(pos[:, cols])
+        settings.update(gait_file=gait_data.curves.source, stride_time=gait_data.stride_time)
     else:
         from exo_sim.references import ExerciseReference, ShoulderExercise
 

@@ -1,7 +1,8 @@
 """``trajectory``: publishes the joint reference on ``/exo/reference``.
 
 A thin ROS layer over :mod:`exo_sim.references` (the same functions the offline simulation
-samples): the LLE gait of ``001_…`` eqs. 41–44 or a RAX-1 shoulder exercise.
+samples): the LLE gait of ``001_…`` eqs. 41–44, an LLE gait from measured gait data
+(:mod:`exo_sim.references.gait_data`) or a RAX-1 shoulder exercise.
 
 The node is driven by ``/joint_states``: the first state gives ``q_start`` (the exercise
 starts from the joint's current position) and the time origin; each state stamped t_k is
@@ -18,7 +19,8 @@ robot : str
 rate_hz : float
     Control rate, must equal the plant's (default 1000).
 mode : str
-    ``gait`` (LLE; default for ``lle``) or ``exercise`` (RAX-1; default otherwise).
+    ``gait`` (LLE; default for ``lle``), ``gait_data`` (LLE, measured gait from
+    ``gait_file``) or ``exercise`` (RAX-1; default otherwise).
 exercise, form : str
     ``abduction`` | ``rotation`` | ``flexion``; ``ramp`` | ``sine`` | ``pulse``.
 range_deg : float[2]
@@ -33,10 +35,18 @@ exercise_joint : str
     RAX-1 joint of the exercise ('' = default: rotation on j1, abduction/flexion on j2).
 gait_freq : float
     Gait angular frequency f, rad/s (default π: stride period 2 s).
+gait_file : str
+    ``gait_data``: a ``.gcd`` (Vicon normal data) or ``.csv`` file with hip and knee flexion
+    over the gait cycle; ``normal`` = the normal data of the optional ``gaitutils`` package.
+stride_time : float
+    ``gait_data``: stride period, s (default 2). The reference starts from the first joint
+    state's positions (a blend) and is clamped to the ROM; a stride too short for the speed
+    limit, a missing curve, NaN or a non-monotonic cycle stop the node (exit 2) naming it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,9 +64,10 @@ from exo_sim.references import (
     GaitReference,
     ShoulderExercise,
 )
+from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
 from exo_sim.rom import EXERCISES
 
-TRAJECTORY_MODES = ("exercise", "gait")
+TRAJECTORY_MODES = ("exercise", "gait", "gait_data")
 #: The joints ``exercise_joint`` may name (RAX-1's; '' = the exercise's own joint).
 EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
@@ -122,10 +133,19 @@ class TrajectoryNode(ExoNode):
             "exercise_joint", "", ("", *EXERCISE_JOINTS), "RAX-1 joint ('' = exercise default)"
         )
         gait_freq = self.param("gait_freq", float(np.pi), "gait angular frequency, rad/s")
+        gait_file = self.param("gait_file", "", "gait_data: .gcd or .csv file ('normal' = "
+                               "gaitutils' normal data)")
+        stride_time = self.param("stride_time", 2.0, "gait_data: stride period, s")
 
         self.exercise: ShoulderExercise | None = None
         self.gait: GaitReference | None = None
-        if self.mode == "gait":
+        self.gait_data: GaitDataReference | None = None
+        if self.mode == "gait_data":
+            if self.robot != "lle":
+                raise ConfigError("mode", f"= 'gait_data' needs robot 'lle', got {self.robot!r}")
+            # checked now (file, curves, stride vs speed limit); rebuilt at the first state
+            self.gait_data = GaitDataReference(gait_data_curves(gait_file), float(stride_time))
+        elif self.mode == "gait":
             if self.robot != "lle":
                 raise ConfigError("mode", f"= 'gait' needs robot 'lle', got {self.robot!r}")
             self.gait = GaitReference(f=float(gait_freq))
@@ -164,6 +184,9 @@ class TrajectoryNode(ExoNode):
         what = (
             f"gait f = {gait_freq:g} rad/s"
             if self.gait
+            else f"gait data {self.gait_data.curves.source}, stride "
+            f"{self.gait_data.stride_time:g} s"
+            if self.gait_data
             else f"{self.exercise.exercise} {self.exercise.form} {self.exercise.range_deg} deg "
             f"at {self.exercise.freq_hz:g} Hz on {self.exercise.joint}"
         )
@@ -194,6 +217,15 @@ class TrajectoryNode(ExoNode):
                     )
                 except ConfigError as exc:
                     self.get_logger().error(f"cannot start the exercise: {exc}")
+                    self.finish(EXIT_CONFIG)
+                    return
+                self.block = ReferenceBlock(self.reference, self.dt)
+            elif self.gait_data is not None:  # start from where the legs are
+                try:
+                    self.reference = dataclasses.replace(
+                        self.gait_data, q_start=tuple(self.q_start.tolist()))
+                except ConfigError as exc:
+                    self.get_logger().error(f"cannot start the gait: {exc}")
                     self.finish(EXIT_CONFIG)
                     return
                 self.block = ReferenceBlock(self.reference, self.dt)
