@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from exo_sim.errors import ConfigError, check_choice, check_range
+from exo_tuner.problems import REFERENCES  # step, exercise, gait, gait_data
 
 #: Gain vector layout (``docs/architecture.md``).
 GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
@@ -48,7 +49,6 @@ ROBOT_JOINTS: dict[str, tuple[str, ...]] = {
     "rax1_linear": ("j1", "j2"),
 }
 ALL_JOINTS: tuple[str, ...] = ("left_hip", "left_knee", "right_hip", "right_knee", "j1", "j2")
-REFERENCES: tuple[str, ...] = ("step", "exercise", "gait")
 #: Parameters read from ``plant_sim`` (unset ones come back as None).
 PLANT_PARAMS: tuple[str, ...] = ("robot", "rate_hz", "mode", "initial_positions",
                                  "initial_velocities", "controlled_joints", "inductance")
