@@ -56,6 +56,8 @@ PARAM_U_MIN = "u_min"
 PARAM_U_MAX = "u_max"
 PARAM_ANTI_WINDUP = "anti_windup"
 MODES: tuple[str, ...] = ("lockstep", "realtime")
+#: The ``trajectory`` node's ``mode`` (its reference kind, not the stepping mode).
+TRAJECTORY_MODES: tuple[str, ...] = ("exercise", "gait", "gait_data")
 DEFAULT_RATE_HZ = 1000.0
 
 

@@ -203,6 +203,9 @@ class Plan:
     rate_hz: float | None
     timeout: float
     overrides: list[str] = field(default_factory=list)
+    gait_file: str | None = None   # LLE: measured gait (trajectory mode gait_data)
+    stride_time: float = 2.0
+    band_k: float = 1.0            # the report's measured band: mean ± band_k·SD
 
     def config(self):
         """The bundled graph config with ``--set`` overrides (and ``--rate-hz``)."""
@@ -261,6 +264,8 @@ def tune_commands(plan: Plan, results_dir: Path) -> list[tuple[NodeSpec, list[st
             "iterations": plan.iterations, "seed": plan.seed,
             "t_final": float(plan.session_s), "push": True,
             "results_dir": str(results_dir), "service_timeout": 30.0,
+            **({"gait_file": plan.gait_file, "stride_time": float(plan.stride_time)}
+               if plan.gait_file else {}),
         })
     out.append((tuner, node_command(tuner)))
     return out
@@ -650,16 +655,31 @@ def write_demo_report(plan: Plan, before_bag: Path, after_bag: Path, summary: di
     for name, (session, metrics) in sessions.items():
         pages[name] = write_report(session, metrics, out / name, f"{plan.run_dir.name}/{name}")
     before_s, after_s = sessions["before"][0], sessions["after"][0]
+    gait = None
+    if plan.gait_file:  # the measured band behind the tracked gait
+        from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
+
+        gait = GaitDataReference(gait_data_curves(plan.gait_file), plan.stride_time)
     compared = {}
     for joint, s in before_s.joints.items():
         if joint in after_s.joints:
+            band = None
+            if gait is not None and joint in gait.joint_names:
+                lo, hi = gait.band(s.t, plan.band_k)
+                i = gait.joint_names.index(joint)
+                band = (s.t, lo[:, i], hi[:, i], f"measured mean ± {plan.band_k:g} SD")
             compared[joint] = plot_comparison(
                 {"before (papers' gains)": s, "after (tuned)": after_s.joints[joint]},
-                out / f"compare_{joint}.png", f"{joint}: before / after tuning ({plan.robot})")
+                out / f"compare_{joint}.png", f"{joint}: before / after tuning ({plan.robot})",
+                band=band)
     lines = [f"# exo-demo: {plan.robot}, {plan.setup.config}", "",
              f"- session: {plan.session_s:g} s sim, lockstep; bags `{before_bag}` and "
              f"`{after_bag}`",
              f"- before: {plan.setup.gains_source}",
+             *([f"- reference: measured gait `{gait.curves.source}`, stride "
+                f"{plan.stride_time:g} s (from rest: blend {gait.blend_time:.2f} s), the band "
+                f"behind the plots is the measured mean ± {plan.band_k:g} SD"]
+               if gait is not None else []),
              f"- tuning: {budget_text}; status `{summary.get('status')}`: "
              f"{summary.get('message')}",
              f"- tuner results: `{summary.get('results', {}).get('dir')}`", "",
@@ -771,6 +791,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--domain-id", type=int, metavar="ID", help="ROS_DOMAIN_ID for the run")
     p.add_argument("--timeout", type=float, default=900.0, metavar="S",
                    help="give up a step (session or tuning) after S wall seconds (default 900)")
+    p.add_argument("--gait-file", metavar="FILE",
+                   help="LLE: follow measured gait instead of eqs. 41-44 (trajectory mode "
+                        "gait_data, tuner reference gait_data): a .gcd (Vicon normal data) or "
+                        ".csv of hip and knee flexion, or 'normal' (gaitutils' normal data); "
+                        "the report plots the measured mean ± SD band behind the tracked gait")
+    p.add_argument("--stride-time", type=float, default=2.0, metavar="S",
+                   help="with --gait-file: stride period, s (default 2)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override an entry of the graph config, as exo-launch --set "
                         "(e.g. with --robot rax1: nodes.trajectory.parameters.form=ramp; a "
@@ -789,8 +816,27 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
         parser.error(f"--population = {pop} is outside the allowed range [2, 1000]")
     if not 1 <= its <= 100000:
         parser.error(f"--iterations = {its} is outside the allowed range [1, 100000]")
+    overrides = list(args.overrides)
+    gait_file = None
+    gait_session = None
+    if args.gait_file:
+        if args.robot != "lle":
+            parser.error("--gait-file is an LLE gait; use it with --robot lle")
+        from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
+
+        gait_file = args.gait_file if args.gait_file == "normal" else str(
+            Path(args.gait_file).resolve())
+        try:
+            ref = GaitDataReference(gait_data_curves(gait_file), args.stride_time)
+        except ConfigError as exc:
+            parser.error(f"--gait-file / --stride-time: {exc}")
+        setup = dataclasses.replace(setup, reference="gait_data")
+        overrides += ["nodes.trajectory.parameters.mode=gait_data",
+                      f"nodes.trajectory.parameters.gait_file={json.dumps(gait_file)}",
+                      f"nodes.trajectory.parameters.stride_time={args.stride_time!r}"]
+        gait_session = math.ceil(10.0 * (ref.blend_time + ref.stride_time)) / 10.0
     session = args.session if args.session is not None else (
-        setup.quick_session_s if args.quick else setup.session_s)
+        setup.quick_session_s if args.quick else gait_session or setup.session_s)
     if not (math.isfinite(session) and 0.01 <= session <= 600):
         parser.error(f"--session = {session} is outside the allowed range [0.01, 600] s")
     if args.rate_hz is not None and not (math.isfinite(args.rate_hz) and 0 < args.rate_hz <= 2e4):
@@ -800,7 +846,7 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
         parser.error(f"--domain-id = {args.domain_id} is outside the allowed range [0, 232]")
     try:
-        cfg = load_config(setup.config, args.overrides)
+        cfg = load_config(setup.config, overrides)
     except ConfigError as exc:
         parser.error(f"bad --set: {exc}")
     robot_model = str(cfg.global_parameters.get("robot", args.robot))
@@ -829,7 +875,7 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
     return Plan(robot=args.robot, setup=setup, run_dir=run_dir.resolve(), session_s=session,
                 population=pop, iterations=its, algorithm=algorithm, joints=joints,
                 seed=args.seed, rate_hz=args.rate_hz, timeout=args.timeout,
-                overrides=list(args.overrides))
+                overrides=overrides, gait_file=gait_file, stride_time=args.stride_time)
 
 
 def start_tuner_warm_up(plan: Plan, log: IO[str], env: dict[str, str]) -> subprocess.Popen:

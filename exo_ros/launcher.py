@@ -63,7 +63,7 @@ from typing import IO, Any
 
 import yaml
 
-from exo_msgs_py.topics import MODES, NODE_ROBOTS, ROBOT_JOINTS
+from exo_msgs_py.topics import MODES, NODE_ROBOTS, ROBOT_JOINTS, TRAJECTORY_MODES
 from exo_sim.errors import ConfigError
 
 __all__ = [
@@ -115,7 +115,7 @@ _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _PARAM_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 _TOPIC_RE = re.compile(r"^~?/?[A-Za-z_][A-Za-z0-9_/]*$")
 #: Executables whose ``mode`` parameter is not the stepping mode (lockstep | realtime).
-_MODE_CHOICES: dict[str, tuple[str, ...]] = {"trajectory": ("exercise", "gait")}
+_MODE_CHOICES: dict[str, tuple[str, ...]] = {"trajectory": TRAJECTORY_MODES}
 _MODE_MEANING = {"trajectory": "its reference kind"}
 
 ParamValue = bool | int | float | str | list[bool] | list[int] | list[float] | list[str]

@@ -296,3 +296,29 @@ def test_trajectory_node_refuses_a_bad_gait_file(tmp_path):
                    timeout=120)
     assert res.returncode == 2
     assert "HipFlexExt has a non-finite value" in res.stdout + res.stderr
+
+
+def test_demo_plan_with_measured_gait(tmp_path):
+    """exo-demo --gait-file: the session graph's trajectory and the tuner use gait_data."""
+    from exo_ros.demo import build_parser, make_plan, session_commands, tune_commands
+
+    gcd = write_gcd(tmp_path / "n.gcd")
+    parser = build_parser()
+    plan = make_plan(parser.parse_args(["--gait-file", str(gcd), "--stride-time", "1.5",
+                                        "--output-dir", str(tmp_path)]), parser)
+    ref = GaitDataReference(load_gcd(gcd), 1.5)
+    assert plan.setup.reference == "gait_data"
+    assert plan.session_s >= ref.blend_time + 1.5  # the blend and one whole stride
+    traj = [spec for spec, _ in session_commands(plan, tmp_path / "b", tmp_path / "gate")
+            if spec.executable == "trajectory"]
+    assert traj[0].parameters["mode"] == "gait_data"
+    assert traj[0].parameters["gait_file"] == str(gcd.resolve())
+    assert traj[0].parameters["stride_time"] == 1.5
+    tuner = [spec for spec, _ in tune_commands(plan, tmp_path / "t")
+             if spec.executable == "tuner"][0]
+    assert tuner.parameters["reference"] == "gait_data"
+    assert tuner.parameters["gait_file"] == str(gcd.resolve())
+    with pytest.raises(SystemExit):
+        make_plan(parser.parse_args(["--gait-file", str(gcd), "--stride-time", "0.3"]), parser)
+    with pytest.raises(SystemExit):
+        make_plan(parser.parse_args(["--robot", "rax1", "--gait-file", str(gcd)]), parser)

@@ -64,11 +64,14 @@ def plot_joint(s: JointSeries, path: Path) -> Path:
     return path
 
 
-def plot_comparison(series: dict[str, JointSeries], path: Path, title: str) -> Path:
+def plot_comparison(series: dict[str, JointSeries], path: Path, title: str,
+                    band: tuple | None = None) -> Path:
     """One joint in several sessions (e.g. before/after tuning) on one PNG.
 
     Top: the reference (of the first session) and each session's position, deg. Bottom:
     each session's tracking error, deg. ``series``: ``{session label: JointSeries}``.
+    ``band``: ``(t s, low rad, high rad, label)`` drawn behind the top panel (e.g. the
+    measured gait's mean ± k·SD); NaN where there is no band.
     """
     import matplotlib
 
@@ -78,6 +81,10 @@ def plot_comparison(series: dict[str, JointSeries], path: Path, title: str) -> P
     deg = 180.0 / math.pi
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     first = next(iter(series.values()))
+    if band is not None:
+        bt, lo, hi, blabel = band
+        axes[0].fill_between(bt, np.asarray(lo) * deg, np.asarray(hi) * deg, color="tab:gray",
+                             alpha=0.3, lw=0, label=blabel, zorder=0)
     axes[0].plot(first.t, first.reference * deg, color="k", ls="--", lw=1.2,
                  label="reference")
     for label, s in series.items():

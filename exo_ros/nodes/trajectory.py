@@ -67,7 +67,7 @@ from exo_sim.references import (
 from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
 from exo_sim.rom import EXERCISES
 
-TRAJECTORY_MODES = ("exercise", "gait", "gait_data")
+TRAJECTORY_MODES = topics.TRAJECTORY_MODES
 #: The joints ``exercise_joint`` may name (RAX-1's; '' = the exercise's own joint).
 EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
