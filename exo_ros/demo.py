@@ -891,8 +891,10 @@ def start_tuner_warm_up(plan: Plan, log: IO[str], env: dict[str, str]) -> subpro
     rate = float(cfg.global_parameters.get("rate_hz", 1000.0))
     pid = next((s for s in cfg.nodes if s.executable == "pid_controller"), None)
     files = [str(f) for f in (pid.params_files if pid is not None else ())]
+    # gait_data runs the very kernels of gait (the reference is only an array): warm those
+    reference = "gait" if plan.setup.reference == "gait_data" else plan.setup.reference
     cmd = [sys.executable, "-m", "exo_ros.demo_gate", "--warm-tuner", robot, plan.algorithm,
-           plan.setup.reference, plan.joints[0], repr(rate), *files]
+           reference, plan.joints[0], repr(rate), *files]
     parent = os.getpid()
 
     def setup() -> None:  # pragma: no cover - runs in the child
