@@ -249,6 +249,9 @@ def test_noneditable_install_has_the_layout(fresh_prefix: Path) -> None:
     assert {p.stem for p in (fresh_prefix / "share" / "exo_ros" / "config").glob("*.yaml")} >= {
         "lle_gait", "rax1_rotation", "rax1_abduction", "rax1_flexion", "lle_abbo_gains",
     }  # fmt: skip
+    for robot in ("lle", "rax1"):  # for `ros2 run robot_state_publisher ...` (issue 15)
+        urdf = fresh_prefix / "share" / "exo_ros" / "urdf" / f"{robot}.urdf"
+        assert urdf.read_bytes() == (REPO / "exo_ros" / "urdf" / f"{robot}.urdf").read_bytes()
     for name in EXECUTABLES:
         wrapper = fresh_prefix / "lib" / "exo_ros" / name
         assert os.access(wrapper, os.X_OK)

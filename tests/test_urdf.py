@@ -4,6 +4,8 @@ independent planar computation from the link lengths."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -146,3 +148,15 @@ def test_parse_urdf_refuses_bad_input_naming_the_field():
         joint_transforms(tree, {"j1": 0.0})
     with pytest.raises(ConfigError, match=r"positions\.j1"):
         joint_transforms(tree, {"j1": float("nan"), "j2": 0.0})
+
+
+def test_urdf_files_are_installed_in_the_package_share_directory():
+    """``<prefix>/share/exo_ros/urdf/*.urdf`` (data-files), found through the ament index as
+    ``ros2 pkg prefix exo_ros`` finds it; the same bytes as the packaged files."""
+    from ament_index_python import get_package_share_directory
+
+    share = Path(get_package_share_directory("exo_ros")) / "urdf"
+    for robot in URDF_ROBOTS:
+        installed = share / f"{robot}.urdf"
+        assert installed.read_bytes() == urdf_path(robot).read_bytes(), (
+            f"{installed} is stale: run `make venv`")
