@@ -235,6 +235,8 @@ def test_sim_time_gives_identical_streams_and_splits(tmp_path):
                 assert raw.log_time == step_of(msg) * 1_000_000  # log time = sim time
             # compare content, not bytes: CDR padding bytes are not initialised by rclpy
             stream.setdefault(raw.topic, []).append((raw.log_time, repr(msg)))
+        derived = {t: len(stream.pop(t, [])) for t in ("/tf", "/tf_static")}  # exo_ros.bag.tf
+        assert derived == {"/tf": len(stream["/joint_states"]), "/tf_static": 1}
         assert {t: len(v) for t, v in stream.items()} == result["sent"]
         streams.append(stream)
     a, b = streams
