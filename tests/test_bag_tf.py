@@ -283,3 +283,15 @@ def test_add_tf_help():
     r = subprocess.run([sys.executable, "-m", "exo_ros.bag.cli", "add-tf", "--help"],
                        capture_output=True, text=True, check=True)
     assert "/tf" in r.stdout and "--force" in r.stdout
+
+
+def test_derivation_can_be_turned_off(tmp_path):
+    """The recorder with ``exclude_topics: [/tf]`` wraps its writer with enabled=False."""
+    w = TfBagWriter(BagWriter(tmp_path / "b"), enabled=False)
+    js = w.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState")
+    enc = JointStateEncoder(RAX1)
+    for k in range(3):
+        w.write(js, k, enc.encode(k, [0.0, 0.1], [0.0, 0.0], [0.0, 0.0]))
+    w.close()
+    s = Bag(tmp_path / "b").summary()
+    assert set(s.topics) == {topics.JOINT_STATES}

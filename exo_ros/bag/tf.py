@@ -299,9 +299,12 @@ class TfBagWriter:
     ----------
     writer : BagWriter
     deriver : TfDeriver, optional
+    enabled : bool
+        False writes the messages only (e.g. the recorder told to leave ``/tf`` out).
     """
 
-    def __init__(self, writer: Any, deriver: TfDeriver | None = None) -> None:
+    def __init__(self, writer: Any, deriver: TfDeriver | None = None,
+                 enabled: bool = True) -> None:
         self.writer = writer
         self.deriver = deriver or TfDeriver()
         self._ids: list[int] = []  # outer topic id -> inner topic id
@@ -310,7 +313,7 @@ class TfBagWriter:
         self._description: int | None = None
         self._tf: int | None = None
         self._tf_static: int | None = None
-        self.enabled = True
+        self.enabled = enabled
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.writer, name)

@@ -34,7 +34,8 @@ Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHM
 
 Derived channels: every ``/joint_states`` message is followed in the bag by its ``/tf``
 (``tf2_msgs/msg/TFMessage`` from the URDF's forward kinematics, the joint state's stamp),
-and the first one by ``/tf_static`` (:mod:`exo_ros.bag.tf`).
+and the first one by ``/tf_static`` (:mod:`exo_ros.bag.tf`); not when ``exclude_topics``
+names ``/tf``, or ``topics`` is set without it.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from exo_msgs_py import topics
 from exo_ros.bag.schema import schema_text
 from exo_ros.bag.tf import TfBagWriter
 from exo_ros.bag.threaded import QueuedBagWriter
@@ -197,7 +199,8 @@ class Recorder(Node):
             split_duration=split_s if split_s > 0 else None,
             custom_data={"recorder": "exo_ros.nodes.recorder"},
         )
-        self.out = QueuedBagWriter(TfBagWriter(writer))  # + /tf derived from /joint_states
+        derive_tf = topics.TF not in self.exclude and (not self.only or topics.TF in self.only)
+        self.out = QueuedBagWriter(TfBagWriter(writer, enabled=derive_tf))  # + derived /tf
         graph_mode = p("mode", "")  # the launcher's global ``mode`` (lockstep|realtime)
         self.sim_time = time_source == "sim" or (
             time_source == "auto"
