@@ -295,3 +295,19 @@ def test_derivation_can_be_turned_off(tmp_path):
     w.close()
     s = Bag(tmp_path / "b").summary()
     assert set(s.topics) == {topics.JOINT_STATES}
+
+
+def test_a_failing_derivation_never_stops_the_recording(tmp_path, monkeypatch):
+    w = TfBagWriter(BagWriter(tmp_path / "b"))
+    js = w.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState")
+    enc = JointStateEncoder(RAX1)
+
+    def boom(data):
+        raise RuntimeError("bug")
+
+    monkeypatch.setattr(w.deriver, "derive", boom)
+    for k in range(3):
+        w.write(js, k, enc.encode(k, [0.0, 0.1], [0.0, 0.0], [0.0, 0.0]))
+    w.close()
+    assert Bag(tmp_path / "b").summary().topics[topics.JOINT_STATES].count == 3
+    assert w.deriver.skipped == 3 and "bug" in w.deriver.last_error

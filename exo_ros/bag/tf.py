@@ -354,7 +354,12 @@ class TfBagWriter:
         if not self.enabled:
             return
         if topic_id == self._joint_states:
-            tf, static = self.deriver.derive(data)
+            try:
+                tf, static = self.deriver.derive(data)
+            except Exception as exc:  # noqa: BLE001 - a derived channel never stops a recording
+                self.deriver.skipped += 1
+                self.deriver.last_error = f"unexpected {exc!r}"
+                return
             if static is not None:
                 self.writer.write(self._tf_topic(True), log_time, static, publish_time)
             if tf is not None:
