@@ -133,6 +133,9 @@ def _make_problem(args):
     if hasattr(args, "objective"):
         kw.update(reference=args.reference, ms_max=args.ms_max)
         if args.reference == "gait_data":
+            if not args.gait_file:
+                raise ConfigError("--gait-file", "is required with --reference gait_data (a "
+                                  ".gcd or .csv file, or 'normal')")
             kw.update(gait_file=args.gait_file, stride_time=args.stride_time)
         return make_problem(args.robot, args.joint, args.objective, **kw)
     return make_problem(args.robot, args.joint, "iae", **kw)

@@ -322,3 +322,22 @@ def test_demo_plan_with_measured_gait(tmp_path):
         make_plan(parser.parse_args(["--gait-file", str(gcd), "--stride-time", "0.3"]), parser)
     with pytest.raises(SystemExit):
         make_plan(parser.parse_args(["--robot", "rax1", "--gait-file", str(gcd)]), parser)
+
+
+def test_exo_tune_against_gait_data(tmp_path, capsys):
+    from exo_tuner.cli import main as exo_tune
+
+    gcd = str(write_gcd(tmp_path / "n.gcd"))
+    base = ["run", "--robot", "lle", "--joint", "left_knee", "--reference", "gait_data"]
+    assert exo_tune(base) == 2
+    assert "--gait-file is required with --reference gait_data" in capsys.readouterr().err
+    assert exo_tune(base + ["--gait-file", gcd, "--stride-time", "0.3"]) == 2
+    assert "stride_time = 0.3 s" in capsys.readouterr().err
+    out = tmp_path / "out"
+    assert exo_tune(base + ["--gait-file", gcd, "--stride-time", "1.5", "--t-final", "0.3",
+                            "--population", "4", "--iterations", "2", "--no-plots", "--quiet",
+                            "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["problem"]["reference"] == "gait_data"
+    assert result["problem"]["stride_time"] == 1.5
+    assert result["problem"]["gait_file"] == gcd
