@@ -32,7 +32,8 @@ Safety, as every reference: positions are clamped to the joint's range of motion
 plant's limits), with zero velocity where clamped; a stride so short that the curve's peak
 speed exceeds ``v_max`` is refused naming ``stride_time`` and the shortest allowed. The
 reference starts where the joints are (``q_start``): a raised-cosine blend of all joints
-together, at peak speed ``blend_v_max``, to the cycle's 0 % posture; the cycles follow.
+together, at peak speed ``blend_v_max``, to the cycle's 0 % posture; the cycles follow. The
+blend ends at rest, so the velocity steps there to the cycle's (the position is continuous).
 
 Refused with :class:`~exo_sim.errors.ConfigError` naming the field: a missing file, a
 missing hip or knee curve, NaN or inf values, a negative SD, a cycle that is not strictly
