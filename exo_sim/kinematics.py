@@ -29,7 +29,9 @@ from exo_sim.errors import ConfigError
 __all__ = [
     "Joint",
     "KinematicTree",
+    "fixed_transforms",
     "joint_transforms",
+    "joint_transforms_batch",
     "link_poses",
     "parse_urdf",
     "quaternion_matrix",
@@ -267,18 +269,64 @@ def quaternion_matrix(q) -> np.ndarray:
     ])
 
 
-def _joint_transform(joint: Joint, t: tuple, rot: tuple,
-                     q: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """Child frame in the parent frame: origin ``t``, ``rot`` (quaternion), then ``M(q)``."""
-    kind = joint.type
-    if kind == "revolute" or kind == "continuous":
-        s, c = math.sin(0.5 * q), math.cos(0.5 * q)
-        ax, ay, az = joint.axis
-        return t, _quat_mul(rot, (ax * s, ay * s, az * s, c))
-    if kind == "prismatic":
-        dx, dy, dz = _rotate(rot, tuple(a * q for a in joint.axis))
-        return (t[0] + dx, t[1] + dy, t[2] + dz), rot
-    return t, rot
+def _quat_mul_rows(a, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of one quaternion ``a`` (4,) with rows ``b`` (n, 4), ``(x, y, z, w)``."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=1)
+
+
+def joint_transforms_batch(tree: KinematicTree, names, q) -> list[tuple[str, str, np.ndarray,
+                                                                         np.ndarray]]:
+    """:func:`joint_transforms` of the movable joints for ``n`` joint-position samples at once.
+
+    Parameters
+    ----------
+    tree : KinematicTree
+    names : sequence of str
+        Joint name of each column of ``q`` (extra names are ignored).
+    q : array_like (n, len(names))
+        Positions, rad or m.
+
+    Returns
+    -------
+    list of (parent, child, translation (n, 3), rotation (n, 4))
+        Movable joints in tree order; rotations as unit quaternions ``(x, y, z, w)``.
+
+    Raises
+    ------
+    ConfigError
+        If a movable joint has no column, or a non-finite position.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != len(names):
+        raise ConfigError("positions", f"has shape {q.shape}, expected (n, {len(names)})")
+    col = {name: i for i, name in enumerate(names)}
+    n = q.shape[0]
+    out = []
+    for joint, t, rot in tree._constants:  # noqa: SLF001 - the tree's own cache
+        if joint.type == "fixed":
+            continue
+        if joint.name not in col:
+            raise ConfigError("positions", f"has no value for joint {joint.name!r}")
+        qj = q[:, col[joint.name]]
+        if not np.all(np.isfinite(qj)):
+            bad = qj[~np.isfinite(qj)][0]
+            raise ConfigError(f"positions.{joint.name}", f"= {bad} is not finite")
+        axis = np.asarray(joint.axis)
+        trans = np.broadcast_to(np.asarray(t), (n, 3))
+        rots = np.broadcast_to(np.asarray(rot), (n, 4))
+        if joint.type in ("revolute", "continuous"):
+            half = 0.5 * qj
+            b = np.concatenate([np.sin(half)[:, None] * axis, np.cos(half)[:, None]], axis=1)
+            rots = _quat_mul_rows(rot, b)
+        elif joint.type == "prismatic":
+            trans = trans + (qj[:, None] * np.asarray(_rotate(rot, tuple(axis))))
+        out.append((joint.parent, joint.child, trans, rots))
+    return out
 
 
 def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
@@ -304,21 +352,20 @@ def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
     ConfigError
         If a movable joint has no position or a non-finite one.
     """
-    out = []
-    fixed = []
-    for joint, t, rot in tree._constants:  # noqa: SLF001 - the tree's own cache
-        if joint.type == "fixed":
-            if include_fixed:
-                fixed.append((joint.parent, joint.child, t, rot))
-            continue
-        try:
-            q = float(positions[joint.name])
-        except KeyError:
-            raise ConfigError("positions", f"has no value for joint {joint.name!r}") from None
-        if not math.isfinite(q):
-            raise ConfigError(f"positions.{joint.name}", f"= {q} is not finite")
-        out.append((joint.parent, joint.child, *_joint_transform(joint, t, rot, q)))
-    return out + fixed
+    names = [j.name for j in tree.movable if j.name in positions]
+    try:
+        row = [[float(positions[k]) for k in names]]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError("positions", f"= {dict(positions)!r} must be numbers") from exc
+    out = [(p, c, tuple(t[0].tolist()), tuple(r[0].tolist()))
+           for p, c, t, r in joint_transforms_batch(tree, names, row)]
+    return out + fixed_transforms(tree) if include_fixed else out
+
+
+def fixed_transforms(tree: KinematicTree) -> list[tuple[str, str, tuple, tuple]]:
+    """``(parent, child, translation, rotation)`` of every fixed joint (``/tf_static``)."""
+    return [(j.parent, j.child, t, rot) for j, t, rot in tree._constants  # noqa: SLF001
+            if j.type == "fixed"]
 
 
 def link_poses(tree: KinematicTree, positions: Mapping[str, float]) -> dict[str, np.ndarray]:

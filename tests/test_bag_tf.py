@@ -305,7 +305,7 @@ def test_a_failing_derivation_never_stops_the_recording(tmp_path, monkeypatch):
     def boom(data):
         raise RuntimeError("bug")
 
-    monkeypatch.setattr(w.deriver, "derive", boom)
+    monkeypatch.setattr(w.deriver, "derive_many", boom)
     for k in range(3):
         w.write(js, k, enc.encode(k, [0.0, 0.1], [0.0, 0.0], [0.0, 0.0]))
     w.close()

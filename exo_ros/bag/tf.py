@@ -34,10 +34,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from exo_msgs_py import topics
 from exo_ros.bag.schema import SEPARATOR, schema_text
 from exo_sim.errors import ConfigError
-from exo_sim.kinematics import KinematicTree, joint_transforms, parse_urdf
+from exo_sim.kinematics import (
+    KinematicTree,
+    fixed_transforms,
+    joint_transforms_batch,
+    parse_urdf,
+)
 
 __all__ = [
     "TF_TYPE",
@@ -68,6 +75,9 @@ TF_QOS = {"history": "keep_last", "depth": 100, "reliability": "reliable",
 #: Offered QoS recorded for ``/tf_static`` (``StaticTransformBroadcaster``: transient local,
 #: depth 1).
 TF_STATIC_QOS = dict(TF_QOS, depth=1, durability="transient_local")
+
+#: Joint states whose ``/tf`` is derived and written together (:class:`TfBagWriter`).
+TF_BATCH = 64
 
 _ENCAP = b"\x00\x01\x00\x00"
 _U32 = struct.Struct("<I")
@@ -138,6 +148,25 @@ class TfLayout:
             w.buf += _POSE.pack(*(0.0,) * 7)
         self.frames = tuple(frames)
         self.template = bytes(w.buf)
+
+    def encode_many(self, stamps_ns: np.ndarray, poses: np.ndarray) -> list[bytes]:
+        """CDR of ``n`` messages at once: ``stamps_ns`` (n,) int, ``poses`` (n, frames, 7)
+        finite (translation xyz, rotation xyzw per frame)."""
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        sec, nsec = np.divmod(stamps_ns, _NS)
+        if stamps_ns.size and (sec.min() < 0 or sec.max() >= 2**31):
+            raise ConfigError("stamp", "is outside [0, 2^31) s")
+        n = len(stamps_ns)
+        buf = np.tile(np.frombuffer(self.template, dtype=np.uint8), (n, 1))
+        stamp = np.empty((n, 2), dtype="<u4")
+        stamp[:, 0] = sec.astype("<i4").view("<u4")
+        stamp[:, 1] = nsec
+        stamp_bytes = stamp.view(np.uint8)
+        pose_bytes = np.ascontiguousarray(poses, dtype="<f8").view(np.uint8).reshape(n, -1, 56)
+        for k, (off_s, off_p) in enumerate(zip(self.stamps, self.poses, strict=True)):
+            buf[:, off_s:off_s + 8] = stamp_bytes
+            buf[:, off_p:off_p + 56] = pose_bytes[:, k]
+        return [row.tobytes() for row in buf]
 
     def encode(self, stamp_ns: int, poses: Sequence[Sequence[float]]) -> bytes:
         """CDR with every transform stamped ``stamp_ns``; ``poses`` are 7 finite numbers
@@ -239,6 +268,13 @@ class TfDeriver:
             self._codec = JointStateEncoder(js.name, bool(js.velocity), bool(js.effort))
         return js.header.stamp.sec * _NS + js.header.stamp.nanosec, js.name, js.position
 
+    def _read(self, data: bytes) -> tuple[int, Sequence[str], Sequence[float]]:
+        """Stamp, names, positions of one joint state (fast path: the previous layout)."""
+        fast = self._codec.match(data) if self._codec is not None else None
+        if fast is not None:  # the layout of the previous state (plant_sim's): no parse
+            return fast[0], self._codec.names, fast[1]
+        return self._parse(data)
+
     def derive(self, joint_state: bytes) -> tuple[bytes | None, bytes | None]:
         """``(tf, tf_static)`` CDR for one serialized ``sensor_msgs/JointState``.
 
@@ -246,37 +282,60 @@ class TfDeriver:
         ``tf_static`` is the fixed joints' message with the first state that has ``tf``,
         else None.
         """
-        try:
-            fast = self._codec.match(joint_state) if self._codec is not None else None
-            if fast is not None:  # the layout of the previous state (plant_sim's): no parse
-                stamp_ns, position = fast[0], fast[1]
-                names = self._codec.names
-            else:
-                stamp_ns, names, position = self._parse(joint_state)
-            if self.tree is None:
-                self.tree = _packaged_tree(names)
+        return self.derive_many([joint_state])[0]
+
+    def derive_many(self, joint_states: Sequence[bytes]) -> list[tuple[bytes | None,
+                                                                       bytes | None]]:
+        """:meth:`derive` of several joint states, the forward kinematics and the CDR
+        vectorised over the states that share one layout (the recorder's batches)."""
+        out: list[tuple[bytes | None, bytes | None]] = [(None, None)] * len(joint_states)
+        groups: dict[tuple[str, ...], list[tuple[int, int, Sequence[float]]]] = {}
+        for i, data in enumerate(joint_states):
+            try:
+                stamp_ns, names, position = self._read(data)
                 if self.tree is None:
-                    raise ConfigError("joint_states.name", f"= {list(names)} matches no "
-                                      "robot with a URDF (lle, rax1)")
-            positions = dict(zip(names, position, strict=True))
-            first = not self.static_sent
-            found = joint_transforms(self.tree, positions, include_fixed=first)
-            n_moving = len(found) - (len(self.tree.fixed) if first else 0)
+                    self.tree = _packaged_tree(names)
+                    if self.tree is None:
+                        raise ConfigError("joint_states.name", f"= {list(names)} matches no "
+                                          "robot with a URDF (lle, rax1)")
+                bad = [k for k, v in enumerate(position) if not math.isfinite(v)]
+                if bad:
+                    raise ConfigError(f"joint_states.position.{names[bad[0]]}",
+                                      f"= {position[bad[0]]} is not finite")
+                if not 0 <= stamp_ns < 2**31 * _NS:
+                    raise ConfigError("joint_states.header.stamp",
+                                      f"= {stamp_ns} ns is outside [0, 2^31) s")
+            except ConfigError as exc:
+                self.skipped += 1
+                self.last_error = str(exc)
+                continue
+            groups.setdefault(tuple(names), []).append((i, stamp_ns, position))
+        for names, rows in groups.items():
+            try:
+                found = joint_transforms_batch(self.tree, names, [r[2] for r in rows])
+            except ConfigError as exc:  # e.g. a URDF joint the states do not carry
+                self.skipped += len(rows)
+                self.last_error = str(exc)
+                continue
             if self._layout is None or self._layout_tree is not self.tree:
-                self._layout = TfLayout([(p, c) for p, c, _, _ in found[:n_moving]])
+                self._layout = TfLayout([(p, c) for p, c, _, _ in found])
                 self._layout_tree = self.tree
-            tf = self._layout.encode(stamp_ns, [(*t, *r) for _, _, t, r in found[:n_moving]])
-            pieces = [Transform(stamp_ns, p, c, t, r) for p, c, t, r in found[n_moving:]]
-        except ConfigError as exc:
-            self.skipped += 1
-            self.last_error = str(exc)
-            return None, None
-        self.derived += 1
-        static = None
-        if first:
-            self.static_sent = True
-            static = encode_tf_message(pieces) if pieces else None
-        return tf, static
+            poses = np.stack([np.concatenate([t, r], axis=1) for _, _, t, r in found], axis=1)
+            stamps = np.array([r[1] for r in rows], dtype=np.int64)
+            for (i, _, _), tf in zip(rows, self._layout.encode_many(stamps, poses),
+                                     strict=True):
+                out[i] = (tf, None)
+            self.derived += len(rows)
+        if not self.static_sent:
+            first = next((i for i, (tf, _) in enumerate(out) if tf is not None), None)
+            if first is not None:
+                self.static_sent = True
+                stamp_ns = self._read(joint_states[first])[0]
+                fixed = [Transform(stamp_ns, p, c, t, r)
+                         for p, c, t, r in fixed_transforms(self.tree)]
+                if fixed:
+                    out[first] = (out[first][0], encode_tf_message(fixed))
+        return out
 
 
 def _qos_yaml(profile: dict[str, Any]) -> str:
@@ -313,6 +372,7 @@ class TfBagWriter:
         self._description: int | None = None
         self._tf: int | None = None
         self._tf_static: int | None = None
+        self._pending: list[tuple[int, int | None, bytes]] = []
         self.enabled = enabled
 
     def __getattr__(self, name: str) -> Any:
@@ -349,23 +409,51 @@ class TfBagWriter:
 
     def write(self, topic_id: int, log_time: int, data: bytes,
               publish_time: int | None = None, sequence: int = 0) -> None:
-        """Write one message; after a joint state, its ``/tf`` (and ``/tf_static``)."""
+        """Write one message. A joint state's ``/tf`` (and the first one's ``/tf_static``)
+        follows with the same log and publish time once :data:`TF_BATCH` states wait, or at
+        the next :meth:`tick`, :meth:`flush` or :meth:`close` (the derivation is vectorised
+        over the batch: it costs the recorder's writer thread a few µs per state)."""
         self.writer.write(self._ids[topic_id], log_time, data, publish_time, sequence)
         if not self.enabled:
             return
         if topic_id == self._joint_states:
-            try:
-                tf, static = self.deriver.derive(data)
-            except Exception as exc:  # noqa: BLE001 - a derived channel never stops a recording
-                self.deriver.skipped += 1
-                self.deriver.last_error = f"unexpected {exc!r}"
-                return
+            self._pending.append((log_time, publish_time, data))
+            if len(self._pending) >= TF_BATCH:
+                self._write_tf()
+        elif topic_id == self._description:
+            self._write_tf()  # the states before it keep the URDF they were recorded with
+            self.deriver.set_description(data)
+
+    def _write_tf(self) -> None:
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        try:
+            derived = self.deriver.derive_many([d for _, _, d in pending])
+        except Exception as exc:  # noqa: BLE001 - a derived channel never stops a recording
+            self.deriver.skipped += len(pending)
+            self.deriver.last_error = f"unexpected {exc!r}"
+            return
+        for (log_time, publish_time, _), (tf, static) in zip(pending, derived, strict=True):
             if static is not None:
                 self.writer.write(self._tf_topic(True), log_time, static, publish_time)
             if tf is not None:
                 self.writer.write(self._tf_topic(False), log_time, tf, publish_time)
-        elif topic_id == self._description:
-            self.deriver.set_description(data)
+
+    def tick(self) -> None:
+        """Write the waiting ``/tf``, then the writer's :meth:`~BagWriter.tick`."""
+        self._write_tf()
+        self.writer.tick()
+
+    def flush(self) -> None:
+        """Write the waiting ``/tf``, then close the open chunk."""
+        self._write_tf()
+        self.writer.flush()
+
+    def close(self) -> Path:
+        """Write the waiting ``/tf``, then finish the bag (see :meth:`BagWriter.close`)."""
+        self._write_tf()
+        return self.writer.close()
 
     def topic_id(self, name: str) -> int | None:
         """This wrapper's id of a registered topic, or None."""
