@@ -18,8 +18,12 @@ one ``TFMessage`` on ``/tf_static`` with the fixed joints. This is what
   other channel: ``tf2_msgs/msg/TFMessage.msg`` (ros2/geometry2) followed by the installed
   ``geometry_msgs`` definitions (:mod:`exo_ros.bag.schema`). The CDR is written here.
 
-The recorder wraps its :class:`~exo_ros.bag.writer.BagWriter` in :class:`TfBagWriter`;
-``exo-bag add-tf BAG`` (:func:`add_tf`) rewrites a bag recorded before.
+The recorder wraps its :class:`~exo_ros.bag.writer.BagWriter` in :class:`TfBagWriter`
+(in its writer thread, never on the take path); the forward kinematics and the CDR run
+vectorised over batches of up to :data:`TF_BATCH` joint states, written when the batch is
+full or the writer is idle, so a SIGKILL can lose at most that many ``/tf`` messages
+(``exo-bag add-tf --force`` rebuilds them). ``exo-bag add-tf BAG`` (:func:`add_tf`)
+rewrites a bag recorded before.
 """
 
 from __future__ import annotations
