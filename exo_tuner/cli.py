@@ -7,13 +7,24 @@ Examples::
     exo-tune run --robot rax1 --joint j2 --algorithm abc --objective iae --ms-max 2.0
     exo-tune compare --robot lle --joint left_knee --algorithms abbo,bbo_c,bbo_c_alpha \\
         --runs 10 --out out/knee_cmp
+    exo-tune compare --robot lle --joint left_hip --algorithms abbo,pso --runs 10 \\
+        --executor dask --workers 2
+    exo-tune sweep sweep.yaml --out out/sweep --executor dask --scheduler tcp://10.0.0.5:8786
     exo-tune zn --robot rax1 --joint j1
 
 ``run`` writes ``result.json``, ``gains.yaml`` (ROS 2 parameters for ``pid_<joint>``),
 ``convergence.png`` and ``response.png`` into ``--out``; ``compare`` writes
-``compare.json``, ``convergence.png`` and ``response.png``; ``zn`` writes ``zn.json`` (and
-``gains.yaml`` when Ku exists). Progress goes to stderr. Bad options exit with status 2
-and a message naming the option.
+``compare.json``, ``convergence.png`` and ``response.png``; ``sweep`` writes a JSON per task
+under ``tasks/``, ``summary.md``, ``summary.csv``, ``anova.csv``, ``summary.json`` and
+``convergence/*.png`` (run it again with the same ``--out`` to run only the missing tasks);
+``zn`` writes ``zn.json`` (and ``gains.yaml`` when Ku exists). Progress goes to stderr.
+Bad options exit with status 2 and a message naming the option.
+
+Executors (``compare``, ``sweep``): ``serial`` runs every task in this process; ``dask`` on a
+Dask.distributed LocalCluster (one single-threaded worker process per core, on 127.0.0.1)
+or, with ``--scheduler tcp://host:port``, on a running cluster; ``auto`` (default) is
+``dask`` from 8 tasks on a machine with more than one core, else ``serial``. Results do not
+depend on the executor (every task has its own seed).
 """
 
 from __future__ import annotations
@@ -92,6 +103,32 @@ def _problem_args(p: argparse.ArgumentParser, objective: bool = True) -> None:
     p.add_argument("--no-plots", action="store_true")
 
 
+def _executor_args(p: argparse.ArgumentParser) -> None:
+    from .sweep.executors import AUTO_DASK_MIN_TASKS
+
+    p.add_argument("--executor", default="auto", choices=("auto", "serial", "dask"),
+                   help="where the tasks run: serial (this process), dask (a LocalCluster, or "
+                   f"--scheduler); auto: dask from {AUTO_DASK_MIN_TASKS} tasks on a "
+                   "multi-core machine (default)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="Dask scheduler address of a running cluster, tcp://host:port "
+                   "(implies --executor dask)")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--no-dashboard", action="store_true",
+                   help="LocalCluster without the Dask dashboard")
+
+
+def _make_executor(args, n_tasks: int):
+    from .sweep.executors import make_executor
+
+    name = args.executor
+    if args.scheduler and name == "auto":
+        name = "dask"
+    return make_executor(name, workers=args.workers, scheduler=args.scheduler,
+                         n_tasks=n_tasks, dashboard=not args.no_dashboard)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``exo-tune`` argument parser."""
     ap = argparse.ArgumentParser(prog="exo-tune", description=__doc__.split("\n\n")[0])
@@ -112,6 +149,19 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--seed", type=_seed, default=0)
     cmp_.add_argument("--iterations", type=_positive_int, default=None)
     cmp_.add_argument("--population", type=_positive_int, default=None)
+    _executor_args(cmp_)
+    sw = sub.add_parser("sweep", help="a sweep file: algorithms x objectives x joints x runs "
+                        "x budgets, resumable, serial or on Dask",
+                        description="Run every task of SWEEP (a YAML file: robot, joints, "
+                        "algorithms, objectives, reference, runs, seed, budgets; see "
+                        "docs/tuning.md) and write one results folder. Run it again with the "
+                        "same --out to run only the tasks not finished yet.")
+    sw.add_argument("sweep_file", type=Path, metavar="SWEEP", help="sweep YAML file")
+    sw.add_argument("--out", type=Path, default=None,
+                    help="results folder (default: <SWEEP name>_results)")
+    sw.add_argument("--quiet", action="store_true", help="no progress on stderr (CI)")
+    sw.add_argument("--no-plots", action="store_true")
+    _executor_args(sw)
     zn = sub.add_parser("zn", help="Ziegler-Nichols: Ku, Tu by simulation, classic gains")
     _problem_args(zn, objective=False)
     zn.add_argument("--k-min", type=float, default=1e-3)
@@ -178,9 +228,11 @@ def _cmd_compare(args) -> int:
                                   args.quiet)
         bars[key](info)
 
-    res = compare(prob, algos, runs=args.runs, seed=args.seed, iterations=args.iterations,
-                  population=args.population, progress=progress)
-    if not args.quiet:
+    with _make_executor(args, len(algos) * args.runs) as executor:
+        res = compare(prob, algos, runs=args.runs, seed=args.seed,
+                      iterations=args.iterations, population=args.population,
+                      progress=progress, executor=executor, quiet=args.quiet)
+    if not args.quiet and executor.name == "serial":
         sys.stderr.write("\n")
     out = args.out
     io.write_json(out / "compare.json", res)
@@ -196,6 +248,42 @@ def _cmd_compare(args) -> int:
                                 title=f"{prob.robot} {prob.joint}: best run of each")
     print(format_table(res))
     print(f"wrote {out / 'compare.json'}")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .sweep.report import write_report
+    from .sweep.runner import run_tasks
+    from .sweep.spec import load_sweep
+    from .sweep.store import write_json_atomic
+
+    spec = load_sweep(args.sweep_file)  # every field checked before any task starts
+    tasks = spec.tasks()
+    out = args.out or Path(f"{args.sweep_file.stem}_results")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "sweep.json", dict(file=str(args.sweep_file),
+                                               sweep=spec.as_dict()))
+    executor = _make_executor(args, len(tasks))
+    try:
+        with executor:
+            run = run_tasks(tasks, executor, out_dir=out, quiet=args.quiet)
+    except KeyboardInterrupt:
+        from .sweep.store import ResultStore
+
+        n = len(ResultStore(out).load(tasks)[0])
+        print(f"exo-tune sweep: interrupted; {n} of {len(tasks)} tasks finished are kept in "
+              f"{out / 'tasks'}: run the same command again to run the rest", file=sys.stderr)
+        return 130
+    write_report(spec, run, out, plots=not args.no_plots)
+    print(f"{len(tasks)} tasks ({run.skipped} skipped: finished earlier, {run.ran} run on "
+          f"{run.executor}), {len(run.failed)} failed, {run.nfev:,} evaluations in "
+          f"{run.wall_time:.1f} s")
+    print(f"wrote {out / 'summary.md'}, summary.csv, anova.csv, summary.json, "
+          f"convergence/, tasks/")
+    if run.failed:
+        print(f"{len(run.failed)} tasks failed: settings and tracebacks in "
+              f"{out / 'summary.md'}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -232,7 +320,8 @@ def main(argv=None) -> int:
         if getattr(args, "t_final", None) is not None and not args.t_final > 0:
             raise ConfigError("--t-final", f"= {args.t_final} is outside the allowed range "
                               "(0, 600]")
-        return {"run": _cmd_run, "compare": _cmd_compare, "zn": _cmd_zn}[args.command](args)
+        return {"run": _cmd_run, "compare": _cmd_compare, "sweep": _cmd_sweep,
+                "zn": _cmd_zn}[args.command](args)
     except ConfigError as exc:
         print(f"exo-tune {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -19,7 +19,7 @@ from exo_sim.errors import ConfigError
 
 from .api import minimise, parse_algorithm
 from .optimisers.base import check_int
-from .stats import anova_p, convergence_iteration, summary
+from .stats import anova_p, summary
 
 #: Columns of 000_ Table 8 (smaller is better) used by the normalised average.
 TABLE8_COLUMNS = ("cost", "overshoot", "rise_time", "settling_time", "disturbance_overshoot",
@@ -84,13 +84,13 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
             iterations: int | None = None, population: int | None = None,
             max_nfev: int | None = None, metrics: bool = True,
             progress: Callable[[str, int, object], object] | None = None,
-            settings: dict | None = None) -> CompareResult:
+            settings: dict | None = None, executor=None, quiet: bool = True) -> CompareResult:
     """Run every algorithm ``runs`` times on ``problem``.
 
     Parameters
     ----------
-    problem : TuningProblem or object with ``objective``, ``bounds`` (and optionally
-        ``gains``, ``metrics``, ``describe``)
+    problem : TuningProblem, :class:`exo_tuner.sweep.ProblemSpec` or object with
+        ``objective``, ``bounds`` (and optionally ``gains``, ``metrics``, ``describe``)
     algorithms : sequence of str
         Names from :data:`exo_tuner.ALGORITHM_NAMES`.
     runs : int
@@ -103,14 +103,30 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
         Compute ``problem.metrics`` of each run's best x.
     progress : callable, optional
         ``progress(algorithm, run, IntermediateResult)`` after every iteration; return
-        ``True`` to stop that run.
+        ``True`` to stop that run. Serial executor only (on Dask the iterations run on the
+        workers; the sweep's task progress is printed instead unless ``quiet``).
     settings : dict, optional
         ``{algorithm: {setting: value}}`` passed to the optimisers.
+    executor : SerialExecutor or DaskExecutor, optional
+        Where the runs execute (:mod:`exo_tuner.sweep`); default serial, in this process.
+        Every run is an independent task with its own seed, so the result does not depend
+        on the executor.
+    quiet : bool
+        No task progress lines (the Dask executor).
 
     Returns
     -------
     CompareResult
+
+    Raises
+    ------
+    RuntimeError
+        If a run raised (its settings and traceback in the message).
     """
+    from .sweep.executors import SerialExecutor
+    from .sweep.runner import run_tasks
+    from .sweep.tasks import Task
+
     runs = check_int("runs", runs, 1, 10_000)
     seed = check_int("seed", seed, 0)
     if not algorithms:
@@ -118,34 +134,67 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
     for a in algorithms:
         parse_algorithm(a)
     settings = settings or {}
-    out = []
     t0 = time.perf_counter()
-    for algo in algorithms:
-        records = []
-        for r in range(runs):
-            cb = None if progress is None else (lambda info, a=algo, r=r: progress(a, r, info))
-            res = minimise(problem.objective, problem.bounds, algo, iterations=iterations,
-                           population=population, seed=seed + r, max_nfev=max_nfev,
-                           callback=cb, verify=getattr(problem, "is_stable", None),
-                           **dict(settings.get(algo, {})))
-            conv = (convergence_iteration(res.history)
-                    if np.isfinite(res.history).any() else None)
-            gains = problem.gains(res.x) if hasattr(problem, "gains") else None
-            met = problem.metrics(res.x) if metrics and hasattr(problem, "metrics") else {}
-            records.append(RunRecord(algo, seed + r, res.x, res.cost, gains, res.history,
-                                     res.nfev, res.wall_time, conv, met))
-        hist = np.array([rec.history for rec in records], dtype=float)
-        met_names = sorted({k for rec in records for k, v in rec.metrics.items()
+    tasks = [Task(problem, algo, seed + r, iterations, population, max_nfev,
+                  tuple(sorted(dict(settings.get(algo, {})).items())), metrics)
+             for algo in algorithms for r in range(runs)]
+    on_it = None
+    if progress is not None:
+        def on_it(i, info):
+            return progress(tasks[i].algorithm, tasks[i].seed - seed, info)
+    executor = executor or SerialExecutor()
+    sweep = run_tasks(tasks, executor, quiet=quiet or executor.name == "serial",
+                      on_iteration=on_it, label="compare")
+    if sweep.failed:
+        bad = sweep.failed[0]
+        raise RuntimeError(f"{len(sweep.failed)} of {len(tasks)} runs failed; the first: "
+                           f"{bad.task}\n{bad.error}")
+    records = {algo: [record_of(r) for r in sweep.results if r.task["algorithm"] == algo]
+               for algo in algorithms}
+    prob = problem.build() if hasattr(problem, "build") else problem
+    desc = prob.describe() if hasattr(prob, "describe") else {}
+    return summarise(desc, records, dict(runs=runs, seed=seed, iterations=iterations,
+                                         population=population, max_nfev=max_nfev,
+                                         executor=executor.name,
+                                         wall_time=time.perf_counter() - t0))
+
+
+def record_of(res) -> RunRecord:
+    """The :class:`RunRecord` of a finished :class:`exo_tuner.sweep.TaskResult`."""
+    return RunRecord(res.task["algorithm"], int(res.task["seed"]), res.x, res.cost, res.gains,
+                     res.history, res.nfev, res.wall_time, res.convergence_iteration,
+                     dict(res.metrics))
+
+
+def summarise(problem: dict, records: dict[str, list[RunRecord]],
+              settings: dict) -> CompareResult:
+    """Statistics of the runs of each algorithm on one problem (the ``compare`` protocol).
+
+    Parameters
+    ----------
+    problem : dict
+        Description of the problem.
+    records : dict
+        ``{algorithm: [RunRecord, ...]}``, in the order of the table.
+    settings : dict
+        Recorded as :attr:`CompareResult.settings`.
+    """
+    out = []
+    for algo, recs in records.items():
+        hist = [np.asarray(rec.history, dtype=float) for rec in recs]
+        same = len({h.shape for h in hist}) == 1
+        hist = np.array(hist, dtype=float) if hist and same else np.zeros((0, 0))
+        met_names = sorted({k for rec in recs for k, v in rec.metrics.items()
                             if isinstance(v, float)})
         out.append(AlgorithmSummary(
-            algorithm=algo, runs=records, cost=summary([rec.cost for rec in records]),
+            algorithm=algo, runs=recs, cost=summary([rec.cost for rec in recs]),
             convergence_iteration=summary([np.nan if rec.convergence_iteration is None
                                            else rec.convergence_iteration
-                                           for rec in records]),
-            metrics={m: summary([rec.metrics.get(m, np.nan) for rec in records])
+                                           for rec in recs]),
+            metrics={m: summary([rec.metrics.get(m, np.nan) for rec in recs])
                      for m in met_names},
             mean_curve=np.mean(np.where(np.isfinite(hist), hist, np.nan), axis=0)
-            if hist.ndim == 2 else np.array([])))
+            if hist.ndim == 2 and hist.size else np.array([])))
     p_cost = anova_p([[rec.cost for rec in s.runs] for s in out])
     common = set.intersection(*(set(s.metrics) for s in out)) if out else set()
     p_met = {m: anova_p([[rec.metrics[m] for rec in s.runs] for s in out])
@@ -153,12 +202,8 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
     rows = {s.algorithm: {"cost": s.cost["mean"],
                           **{m: v["mean"] for m, v in s.metrics.items()}} for s in out}
     norm = normalised_averages(rows)
-    desc = problem.describe() if hasattr(problem, "describe") else {}
-    return CompareResult(problem=desc, algorithms=out, anova_p_cost=p_cost, anova_p=p_met,
-                         normalised_average=norm,
-                         settings=dict(runs=runs, seed=seed, iterations=iterations,
-                                       population=population, max_nfev=max_nfev,
-                                       wall_time=time.perf_counter() - t0))
+    return CompareResult(problem=problem, algorithms=out, anova_p_cost=p_cost, anova_p=p_met,
+                         normalised_average=norm, settings=settings)
 
 
 def format_table(res: CompareResult) -> str:
