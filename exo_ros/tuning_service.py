@@ -26,6 +26,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from uuid import uuid4
 
 import numpy as np
 
@@ -196,6 +197,21 @@ def _check_bool(name: str, value: Any) -> bool:
     return value
 
 
+def _check_scheduler(name: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(name, f"= {value!r} must be '' (in-process) or a Dask scheduler "
+                          "address tcp://host:port")
+    v = value.strip()
+    if not v:
+        return ""
+    rest = v.split("://", 1)[1] if "://" in v else v
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(name, f"= {value!r} is not a Dask scheduler address: expected '' "
+                          "(in-process) or tcp://host:port with port in [1, 65535]")
+    return v if "://" in v else f"tcp://{v}"
+
+
 def _check_str(name: str, value: Any) -> str:
     if not isinstance(value, str) or not value.strip():
         raise ConfigError(name, f"= {value!r} must be a non-empty path")
@@ -227,6 +243,8 @@ SETTINGS: dict[str, SettingSpec] = {
                                _check_str),
     "service_timeout": SettingSpec(5.0, "timeout of every call to another node, s [0.1, 120]",
                                    _float_in(0.1, 120.0)),
+    "scheduler": SettingSpec("", "Dask scheduler tcp://host:port that runs the per-joint "
+                             "searches ('' = in this process)", _check_scheduler),
 }
 
 
@@ -247,6 +265,7 @@ class TunerSettings:
     step: float
     results_dir: str
     service_timeout: float
+    scheduler: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-friendly copy."""
@@ -683,6 +702,45 @@ class TuningOutcome:
 ProgressFn = Callable[[dict[str, Any]], None]
 
 
+def search_joint(settings: TunerSettings, info: PlantInfo, joint: str,
+                 current: Mapping[str, np.ndarray], tuned_before: Sequence[str],
+                 callback: Callable | None = None) -> tuple[Any, dict]:
+    """The search of one joint: its problem held at ``current``, the hard constraint of
+    :func:`constrained_objective` over ``tuned_before`` and ``joint``; returns
+    ``(OptimiseResult with gains, problem description)``. A plain function of its
+    arguments, so that it runs the same in this process or on a Dask worker."""
+    import exo_tuner
+
+    prob = build_problem(settings, info, joint, current)
+    desc = prob.describe()
+    constrained = constrained_objective(prob, settings.ms_max, [*tuned_before, joint])
+    if constrained is None:
+        res = exo_tuner.tune(prob, settings.algorithm, iterations=settings.iterations,
+                             population=settings.population, seed=settings.seed,
+                             callback=callback)
+    else:
+        prob.ms_max = None  # the constraint is in `constrained`
+        res = exo_tuner.minimise(constrained, prob.bounds, settings.algorithm,
+                                 iterations=settings.iterations,
+                                 population=settings.population, seed=settings.seed,
+                                 callback=callback)
+        res.gains = prob.gains(res.x)
+    return res, desc
+
+
+def _search_after(settings: TunerSettings, info: PlantInfo, joint: str,
+                  gains_in_use: Mapping[str, np.ndarray], before: list) -> tuple[Any, dict]:
+    """:func:`search_joint` after the joints of the same plant tuned before it (``before``:
+    their ``(joint, (result, description))``, Dask futures resolved by the scheduler)."""
+    current = {k: np.asarray(v, dtype=float) for k, v in gains_in_use.items()}
+    tuned = []
+    for j, (res, _desc) in before:
+        if res.success:
+            current[j] = np.asarray(res.gains, dtype=float)
+            tuned.append(j)
+    return search_joint(settings, info, joint, current, tuned)
+
+
 def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
                gains_in_use: Mapping[str, np.ndarray], *,
                on_progress: ProgressFn | None = None,
@@ -700,9 +758,11 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
     ``should_stop`` is polled after every iteration; ``True`` stops the run (``cancelled``).
     ``pid_params``: ``{joint: {u_min, u_max, anti_windup, tt}}`` read from the PID nodes; the
     final evaluation simulates those limits (see :func:`pid_configs_for`).
-    """
-    import exo_tuner
 
+    With ``settings.scheduler`` set, the searches run on that Dask cluster instead
+    (:func:`run_searches_remote`: the same results; progress once per joint and every
+    second); the final evaluation stays here.
+    """
     t0 = time.monotonic()
     current = {k: np.asarray(v, dtype=float) for k, v in gains_in_use.items()}
     results: dict[str, JointResult] = {}
@@ -710,12 +770,15 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
     done_nfev = 0
     cancelled = False
     stop = should_stop or (lambda: False)
+    remote = None
+    if settings.scheduler and not stop():
+        remote = run_searches_remote(settings, info, joints, gains_in_use,
+                                     on_progress=on_progress, should_stop=stop, t0=t0)
+        cancelled = remote is None
     for ji, joint in enumerate(joints):
-        if stop():
+        if cancelled or stop():
             cancelled = True
             break
-        prob = build_problem(settings, info, joint, current)
-        problems[joint] = prob.describe()
 
         def callback(it, _joint=joint, _ji=ji, _base=done_nfev) -> bool:
             if on_progress is not None:
@@ -727,18 +790,11 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
             return bool(stop())
 
         tuned_before = [j for j in joints[:ji] if results.get(j) and results[j].gains is not None]
-        constrained = constrained_objective(prob, settings.ms_max, [*tuned_before, joint])
-        if constrained is None:
-            res = exo_tuner.tune(prob, settings.algorithm, iterations=settings.iterations,
-                                 population=settings.population, seed=settings.seed,
-                                 callback=callback)
+        if remote is not None:
+            res, problems[joint] = remote[joint]
         else:
-            prob.ms_max = None  # the constraint is in `constrained`
-            res = exo_tuner.minimise(constrained, prob.bounds, settings.algorithm,
-                                     iterations=settings.iterations,
-                                     population=settings.population, seed=settings.seed,
-                                     callback=callback)
-            res.gains = prob.gains(res.x)
+            res, problems[joint] = search_joint(settings, info, joint, current, tuned_before,
+                                                callback)
         done_nfev += int(res.nfev)
         jr = JointResult(joint=joint, gains=None, gains_in_use=current[joint].copy(),
                          nfev=int(res.nfev), nit=int(res.nit), wall_time=float(res.wall_time),
@@ -768,6 +824,92 @@ def run_tuning(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
     return TuningOutcome(joints=results, cancelled=cancelled,
                          wall_time=time.monotonic() - t0, problems=problems,
                          warnings=warnings)
+
+
+def run_searches_remote(settings: TunerSettings, info: PlantInfo, joints: Sequence[str],
+                        gains_in_use: Mapping[str, np.ndarray], *,
+                        on_progress: ProgressFn | None = None,
+                        should_stop: Callable[[], bool] | None = None,
+                        t0: float | None = None, poll_s: float = 1.0
+                        ) -> dict[str, tuple[Any, dict]] | None:
+    """Run the search of every joint on the Dask cluster of ``settings.scheduler``.
+
+    A joint's search depends on the joints of the same plant before it (their new gains are
+    held, and its constraint checks them), so those form a chain of Dask tasks; joints of
+    different plants (the LLE's two legs) run side by side. Each search is
+    :func:`search_joint` with the same arguments as in-process, so the gains are the same.
+    ``on_progress`` gets a message when a joint finishes and every ``poll_s`` seconds;
+    ``should_stop`` is polled as often and cancels the searches not finished (returns None).
+
+    Raises
+    ------
+    ConfigError
+        ``scheduler`` unreachable (within ``service_timeout``), or a search failed on the
+        cluster (its error).
+    """
+    from exo_tuner.sweep import DaskExecutor
+
+    stop = should_stop or (lambda: False)
+    t0 = time.monotonic() if t0 is None else t0
+    ex = DaskExecutor(scheduler=settings.scheduler, dashboard=False,
+                      timeout=max(settings.service_timeout, 5.0))
+    try:
+        try:
+            ex.start()
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError("scheduler", f"= {settings.scheduler!r}: no Dask scheduler "
+                              f"with workers answers ({exc})") from exc
+        client = ex.client
+        futures: dict[str, Any] = {}
+        for joint in joints:
+            plant = problem_joints(info.robot, joint)
+            before = [(j, futures[j]) for j in joints[:joints.index(joint)] if j in plant]
+            futures[joint] = client.submit(_search_after, settings, info, joint,
+                                           dict(gains_in_use), before, pure=False,
+                                           key=f"exo-tuner-{joint}-{uuid4().hex[:8]}")
+        out: dict[str, tuple[Any, dict]] = {}
+        while len(out) < len(futures):
+            if stop():
+                for f in futures.values():
+                    f.cancel()
+                return None
+            for ji, (joint, f) in enumerate(futures.items()):
+                if joint in out or not f.done():
+                    continue
+                try:
+                    out[joint] = f.result()
+                except Exception as exc:  # noqa: BLE001 - reported as the call's error
+                    raise ConfigError("scheduler", f"= {settings.scheduler!r}: the search of "
+                                      f"{joint} failed on the cluster: "
+                                      f"{type(exc).__name__}: {exc}") from exc
+                res = out[joint][0]
+                if on_progress is not None:
+                    on_progress(dict(state="running", joint=joint, joint_index=ji,
+                                     n_joints=len(joints), iteration=int(res.nit),
+                                     iterations=settings.iterations,
+                                     best_cost=float(res.cost),
+                                     evaluations=sum(int(r.nfev) for r, _ in out.values()),
+                                     elapsed=time.monotonic() - t0,
+                                     scheduler=settings.scheduler))
+            if len(out) < len(futures):
+                if on_progress is not None:
+                    on_progress(dict(state="running", joints_done=len(out),
+                                     n_joints=len(joints), iterations=settings.iterations,
+                                     elapsed=time.monotonic() - t0,
+                                     scheduler=settings.scheduler))
+                _wait_any([f for j, f in futures.items() if j not in out], poll_s)
+        return out
+    finally:
+        ex.close()
+
+
+def _wait_any(futures: list, timeout: float) -> None:
+    from distributed import wait
+
+    try:
+        wait(futures, timeout=timeout, return_when="FIRST_COMPLETED")
+    except TimeoutError:
+        pass
 
 
 # --------------------------------------------------------------------------- checks

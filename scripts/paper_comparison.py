@@ -6,8 +6,14 @@ figures (``docs/figures/pc_*.png``)::
     .venv/bin/python scripts/paper_comparison.py            # published settings
     .venv/bin/python scripts/paper_comparison.py --quick    # tiny budgets, smoke test
     .venv/bin/python scripts/paper_comparison.py --render-only   # page + figures from the JSON
+    .venv/bin/python scripts/paper_comparison.py --executor dask --workers 2   # on Dask
+    .venv/bin/python scripts/paper_comparison.py --executor dask --scheduler tcp://host:8786
 
-Everything is computed with the project's APIs (``exo_tuner.tune``, ``make_problem``,
+Every tuning run (RAX-1 tables, LLE Tables 5 and 7) is an independent task with its own seed
+(:mod:`exo_tuner.sweep`), so ``--executor dask`` gives the same numbers as the default
+``serial``, only sooner; the evaluations of the tuned gains run in this process.
+
+Everything is computed with the project's APIs (``exo_tuner.sweep`` tasks, ``make_problem``,
 ``exo_tuner.compare.compare``, ``exo_tuner.zn.ziegler_nichols``, the metrics of
 ``TuningProblem.metrics``); the published numbers come from ``scripts/_paper_tables.py``.
 
@@ -40,11 +46,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _paper_tables as P  # noqa: E402
 
-import exo_tuner  # noqa: E402
 from exo_sim.plants.rax1 import RAX1_U_MAX_LINEAR, RAX1Linear  # noqa: E402
 from exo_tuner.compare import TABLE8_COLUMNS, compare, normalised_averages  # noqa: E402
 from exo_tuner.problems import RAX1_N, lle_gains, make_problem  # noqa: E402
 from exo_tuner.stats import anova_p  # noqa: E402
+from exo_tuner.sweep import Task, make_executor, run_tasks  # noqa: E402
 from exo_tuner.zn import ziegler_nichols  # noqa: E402
 
 OBJECTIVES = ("ise", "iae", "itse", "itae")
@@ -141,6 +147,18 @@ def _metrics(m: Mapping[str, Any]) -> dict[str, float]:
 # --------------------------------------------------------------------------- RAX-1
 
 
+def _run(cfg: argparse.Namespace, tasks: list, label: str) -> list:
+    """Run independent tuning tasks on the chosen executor; their results in task order
+    (each with ``x``, ``cost``, ``history``, ``nfev``, ``wall_time``, ``success``)."""
+    run = run_tasks(tasks, cfg.executor_obj, quiet=cfg.executor_obj.name == "serial",
+                    label=label)
+    if run.failed:
+        bad = run.failed[0]
+        raise RuntimeError(f"{label}: {len(run.failed)} runs failed; the first: {bad.task}\n"
+                           f"{bad.error}")
+    return run.results
+
+
 def run_rax1(cfg: argparse.Namespace) -> dict:
     """RAX-1 Tables 6–8 on the eq. 9 linear model, and Ziegler-Nichols."""
     out: dict = {}
@@ -164,17 +182,18 @@ def run_rax1(cfg: argparse.Namespace) -> dict:
         log(f"RAX-1 {j}: ZN {ku_txt}: "
             f"{zn.ultimate.message}")
         ours: dict[str, dict] = {}
-        for obj in OBJECTIVES:
-            for algo in RAX1_ALGOS:
-                res = exo_tuner.tune(tune_p[obj], algo, iterations=cfg.rax_iterations,
-                                     population=cfg.rax_population, seed=cfg.seed)
-                m = evaluate(res.x, obj) if res.success else {}
-                ours[f"{algo}/{obj}"] = dict(x=res.x.tolist(), cost=res.cost, metrics=m,
-                                             nfev=res.nfev, wall_time=res.wall_time,
-                                             success=res.success)
-                log(f"RAX-1 {j} {LABELS[algo]}/{obj.upper()}: cost {res.cost:.4g}, "
-                    f"OS {m.get('overshoot', float('nan')):.3g} %, {res.nfev} evals, "
-                    f"{res.wall_time:.1f} s")
+        cells = [(obj, algo) for obj in OBJECTIVES for algo in RAX1_ALGOS]
+        done = _run(cfg, [Task(tune_p[obj], algo, cfg.seed, cfg.rax_iterations,
+                               cfg.rax_population, metrics=False) for obj, algo in cells],
+                    f"RAX-1 {j}")
+        for (obj, algo), res in zip(cells, done, strict=True):
+            m = evaluate(res.x, obj) if res.success else {}
+            ours[f"{algo}/{obj}"] = dict(x=res.x.tolist(), cost=res.cost, metrics=m,
+                                         nfev=res.nfev, wall_time=res.wall_time,
+                                         success=res.success)
+            log(f"RAX-1 {j} {LABELS[algo]}/{obj.upper()}: cost {res.cost:.4g}, "
+                f"OS {m.get('overshoot', float('nan')):.3g} %, {res.nfev} evals, "
+                f"{res.wall_time:.1f} s")
         norm = normalised_averages({k: v["metrics"] for k, v in ours.items()},
                                    TABLE8_COLUMNS)
         for k, v in ours.items():
@@ -243,24 +262,26 @@ def lle_eval(x: Sequence[float], side: str, joint: str, inductance: str = "mH",
 def run_table5(cfg: argparse.Namespace) -> dict:
     """``001_…`` Table 5: GA, PSO, ABBO (both variants) tuned on the step (RMSE)."""
     out: dict = {}
-    for joint in LLE_JOINTS:
-        prob = make_problem("lle", f"left_{joint}", "rmse")
-        out[joint] = {}
-        for algo in TABLE5_ALGOS:
-            s = {}
-            if algo == "pso":     # 001_ Table 4: inertia 1.2 (constant), c1 = c2 = 2
-                s = dict(w_max=P.LLE_TABLE4["pso"]["inertia"],
-                         w_min=P.LLE_TABLE4["pso"]["inertia"])
-            res = exo_tuner.tune(prob, algo, iterations=cfg.table5_iterations,
-                                 population=cfg.lle_population, seed=cfg.seed, **s)
-            m = _metrics(prob.metrics(res.x)) if res.success else {}
-            out[joint][algo] = dict(x=res.x.tolist(), cost=res.cost, metrics=m,
-                                    history=res.history, nfev=res.nfev,
-                                    wall_time=res.wall_time, settings=s)
-            log(f"LLE Table 5 {joint} {LABELS[algo]}: RMSE {res.cost:.4g}, OS "
-                f"{m.get('overshoot', float('nan')):.3g} %, ts "
-                f"{m.get('settling_time', float('nan')):.3g} s, {res.nfev} evals, "
-                f"{res.wall_time:.1f} s")
+    probs = {joint: make_problem("lle", f"left_{joint}", "rmse") for joint in LLE_JOINTS}
+    # 001_ Table 4: PSO inertia 1.2 (constant), c1 = c2 = 2
+    pso = dict(w_max=P.LLE_TABLE4["pso"]["inertia"], w_min=P.LLE_TABLE4["pso"]["inertia"])
+    cells = [(joint, algo) for joint in LLE_JOINTS for algo in TABLE5_ALGOS]
+    done = _run(cfg, [Task(probs[joint], algo, cfg.seed, cfg.table5_iterations,
+                           cfg.lle_population,
+                           settings=tuple(sorted(pso.items())) if algo == "pso" else (),
+                           metrics=False) for joint, algo in cells], "LLE Table 5")
+    for (joint, algo), res in zip(cells, done, strict=True):
+        prob = probs[joint]
+        out.setdefault(joint, {})
+        s = pso if algo == "pso" else {}
+        m = _metrics(prob.metrics(res.x)) if res.success else {}
+        out[joint][algo] = dict(x=res.x.tolist(), cost=res.cost, metrics=m,
+                                history=res.history, nfev=res.nfev,
+                                wall_time=res.wall_time, settings=s)
+        log(f"LLE Table 5 {joint} {LABELS[algo]}: RMSE {res.cost:.4g}, OS "
+            f"{m.get('overshoot', float('nan')):.3g} %, ts "
+            f"{m.get('settling_time', float('nan')):.3g} s, {res.nfev} evals, "
+            f"{res.wall_time:.1f} s")
     return out
 
 
@@ -279,7 +300,7 @@ def run_table7(cfg: argparse.Namespace) -> dict:
 
         res = compare(prob, list(cfg.table7_algorithms), runs=cfg.runs, seed=cfg.seed,
                       iterations=cfg.lle_iterations, population=cfg.lle_population,
-                      progress=progress)
+                      progress=progress, executor=cfg.executor_obj, quiet=False)
         algos = {}
         for s in res.algorithms:
             algos[s.algorithm] = dict(
@@ -1256,7 +1277,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     "rax1,table5,table7,table8")
     ap.add_argument("--reduction-reason", default="",
                     help="sentence for the page explaining a reduced budget")
+    ap.add_argument("--executor", default="serial", choices=("serial", "dask"),
+                    help="where the tuning runs execute: serial (this process, default) or "
+                    "dask (a LocalCluster, one worker per core, or --scheduler); the numbers "
+                    "are the same")
+    ap.add_argument("--scheduler", default=None, metavar="ADDR",
+                    help="Dask scheduler of a running cluster, tcp://host:port (implies "
+                    "--executor dask)")
+    ap.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="LocalCluster worker processes (default: one per core)")
     a = ap.parse_args(argv)
+    if a.scheduler:
+        a.executor = "dask"
     if a.quick:
         a.runs, a.lle_iterations, a.lle_population = 2, 2, 6
         a.rax_iterations, a.rax_population, a.zn_t_final = 2, 4, 2.0
@@ -1313,11 +1345,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         skip_map = {"rax1": "rax1", "lle_table5": "table5", "lle_table7": "table7",
                     "lle_table8": "table8"}
-        for key, fn in steps:
-            if skip_map[key] in cfg.skip:
-                continue
-            log(f"--- {key}")
-            data[key] = jsonable(fn())
+        with make_executor(cfg.executor, workers=cfg.workers,
+                           scheduler=cfg.scheduler) as cfg.executor_obj:
+            for key, fn in steps:
+                if skip_map[key] in cfg.skip:
+                    continue
+                log(f"--- {key}")
+                data[key] = jsonable(fn())
         data["nfev"] = _count_nfev(data)
         data["wall_time"] = time.perf_counter() - _T0
         text = json.dumps(jsonable(data), indent=1, allow_nan=False)

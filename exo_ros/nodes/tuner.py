@@ -17,8 +17,11 @@ Interfaces
 
 Parameters: the settings of :data:`exo_ros.tuning_service.SETTINGS` (``algorithm``,
 ``objective``, ``reference``, ``joints``, ``population``, ``iterations``, ``seed``,
-``ms_max``, ``push``, ``t_final``, ``step``, ``results_dir``, ``service_timeout``), validated
-on every set (a bad value is rejected with the field and the allowed range).
+``ms_max``, ``push``, ``t_final``, ``step``, ``results_dir``, ``service_timeout``,
+``scheduler``), validated on every set (a bad value is rejected with the field and the allowed
+range). ``scheduler`` (``tcp://host:port``; empty = in this process) sends the per-joint
+searches to a Dask cluster (progress then once per joint and every second); reading the
+model and gains, the checks and the push stay here.
 
 Model and rate are read at each call from ``plant_sim``'s parameters (GetParameters), the
 gains in use from the PID nodes' parameters; the push uses ``SetParameters`` on every
