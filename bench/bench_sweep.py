@@ -43,7 +43,7 @@ from exo_tuner.sweep import DaskExecutor, ProblemSpec, SerialExecutor, Task, run
 FULL_ALGORITHMS = ("ga", "pso", "abbo", "bbo", "bbo_c", "bbo_c_alpha")
 FULL_RUNS, FULL_OBJECTIVES, FULL_JOINTS = 10, 5, 4
 FULL_BUDGET = (40, 400)  # population, iterations
-PROJECT_N = (1, 8, 64, 512)
+PROJECT_N = (1, 8, 64, 256, 512, 1200, 2400)
 
 
 def steal_ticks() -> int:
@@ -57,17 +57,22 @@ def steal_ticks() -> int:
 
 
 class Phase:
-    """Wall time, load average and steal over a ``with`` block."""
+    """Wall time, CPU time, load average and steal over a ``with`` block.
 
-    def __init__(self, name: str) -> None:
-        self.name = name
+    ``cpu``: cumulative CPU seconds of the processes doing the work (default: this process,
+    every thread); the CPU time is the load-independent cost."""
+
+    def __init__(self, name: str, cpu=time.process_time) -> None:
+        self.name, self.cpu_fn = name, cpu
 
     def __enter__(self) -> Phase:
         self.load0, self.steal0, self.t0 = os.getloadavg()[0], steal_ticks(), time.monotonic()
+        self.cpu0 = self.cpu_fn()
         return self
 
     def __exit__(self, *exc) -> None:
         self.wall = time.monotonic() - self.t0
+        self.cpu = self.cpu_fn() - self.cpu0
         ticks = steal_ticks() - self.steal0
         self.steal = 100.0 * ticks / os.sysconf("SC_CLK_TCK") / (self.wall * os.cpu_count())
         self.load1 = os.getloadavg()[0]
@@ -113,6 +118,25 @@ def project(task_s: list[float], overhead_s: float, n_workers: int,
                 efficiency=ideal / wall, busy_workers=min(n_workers, len(task_s)))
 
 
+def print_model(m: dict) -> None:
+    """The projection table of the full paper sweep from the model inputs ``m``."""
+    task_s = [n * m["eval_s_pop40_1thread"] for n in m["nfev_per_task"].values()
+              for _ in range(FULL_RUNS * FULL_OBJECTIVES * FULL_JOINTS)]
+    proj = [project(task_s, m["overhead_s"], n, m["scheduler_s"]) for n in PROJECT_N]
+    print(f"  per evaluation {1e3 * m['eval_s_pop40_1thread']:.3f} ms (population 40, one "
+          f"core), overhead {1e3 * m['overhead_s']:.1f} ms per task, scheduler "
+          f"{1e3 * m['scheduler_s']:.1f} ms per task")
+    print(f"  {'N':>5s} {'wall h:mm:ss':>12s} {'efficiency':>10s} {'busy':>5s} {'rounds':>6s}")
+    for p in proj:
+        rounds = math.ceil(len(task_s) / p["workers"])
+        w = int(round(p["wall_s"]))
+        print(f"  {p['workers']:5d} {w // 3600:6d}:{w % 3600 // 60:02d}:{w % 60:02d} "
+              f"{100 * p['efficiency']:9.1f}% {p['busy_workers']:5d} {rounds:6d}")
+    print(f"  (one task alone: {max(task_s) / 60:.2f} min: no N does better; "
+          f"{len(task_s)} tasks keep at most {len(task_s)} workers busy)")
+    m["projection"] = proj
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", type=int, default=16)
@@ -121,7 +145,13 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tiny", type=int, default=200, help="tiny tasks for the overhead")
     ap.add_argument("--json", default=None, help="also write the numbers to this file")
+    ap.add_argument("--model-only", default=None, metavar="JSON",
+                    help="print the scaling model from the numbers of a previous --json run")
     args = ap.parse_args(argv)
+    if args.model_only:
+        with open(args.model_only) as f:
+            print_model(json.load(f)["model"])
+        return 0
     out: dict = dict(cpus=os.cpu_count(), affinity=len(os.sched_getaffinity(0)),
                      numba_threads_serial=numba.get_num_threads())
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}, numba threads "
@@ -135,7 +165,7 @@ def main(argv=None) -> int:
     with Phase("serial") as ps:
         serial = run_tasks(tasks, SerialExecutor(), quiet=True)
     s_rate = serial.nfev / ps.wall
-    out["serial"] = dict(wall_s=ps.wall, nfev=serial.nfev, evals_per_s=s_rate,
+    out["serial"] = dict(wall_s=ps.wall, cpu_s=ps.cpu, nfev=serial.nfev, evals_per_s=s_rate,
                          task_mean_s=float(np.mean([r.wall_time for r in serial.results])),
                          load=[ps.load0, ps.load1], steal_pct=ps.steal)
 
@@ -144,7 +174,8 @@ def main(argv=None) -> int:
     with Phase("serial, 1 numba thread") as p1:
         one = run_tasks(sub, SerialExecutor(), quiet=True)
     numba.set_num_threads(out["numba_threads_serial"])
-    out["serial_1thread"] = dict(wall_s=p1.wall, nfev=one.nfev, evals_per_s=one.nfev / p1.wall,
+    out["serial_1thread"] = dict(wall_s=p1.wall, cpu_s=p1.cpu, nfev=one.nfev,
+                                 evals_per_s=one.nfev / p1.wall,
                                  task_mean_s=float(np.mean([r.wall_time
                                                             for r in one.results])),
                                  load=[p1.load0, p1.load1], steal_pct=p1.steal)
@@ -153,12 +184,15 @@ def main(argv=None) -> int:
     with DaskExecutor(workers=args.workers, dashboard=False) as ex:
         run_tasks(lle_tasks(args.workers * 2, 4, 1), ex, quiet=True)  # warm every worker
         start_s = time.monotonic() - t0
-        with Phase("dask") as pd:
+        def cluster_cpu() -> float:  # workers + this process (client and scheduler)
+            return time.process_time() + sum(ex.client.run(time.process_time).values())
+
+        with Phase("dask", cpu=cluster_cpu) as pd:
             dask = run_tasks(tasks, ex, quiet=True)
         d_rate = dask.nfev / pd.wall
         same = all(a.outcome() == b.outcome()
                    for a, b in zip(serial.results, dask.results, strict=True))
-        out["dask"] = dict(workers=args.workers, start_s=start_s, wall_s=pd.wall,
+        out["dask"] = dict(workers=args.workers, start_s=start_s, wall_s=pd.wall, cpu_s=pd.cpu,
                            nfev=dask.nfev, evals_per_s=d_rate,
                            task_mean_s=float(np.mean([r.wall_time for r in dask.results])),
                            identical_to_serial=same, load=[pd.load0, pd.load1],
@@ -194,32 +228,41 @@ def main(argv=None) -> int:
     with Phase("probe") as pp:
         pr = run_tasks(probe, SerialExecutor(), quiet=True)
     numba.set_num_threads(out["numba_threads_serial"])
-    eval_s = pr.results[0].wall_time / pr.results[0].nfev
+    eval_s = pp.cpu / pr.results[0].nfev  # CPU s per evaluation: a dedicated core's wall s
     n_cells = FULL_RUNS * FULL_OBJECTIVES * FULL_JOINTS
-    task_s = [nfev[a] * eval_s for a in FULL_ALGORITHMS for _ in range(n_cells)]
     sched_s = 0.001  # scheduler CPU per task: see docs/scaling.md (Dask's own figure)
-    proj = [project(task_s, max(per, 0.0), n, sched_s) for n in PROJECT_N]
     out["model"] = dict(nfev_per_task=nfev, eval_s_pop40_1thread=eval_s,
-                        tasks=len(task_s), total_nfev=int(sum(nfev[a] for a in nfev) * n_cells),
-                        overhead_s=max(per, 0.0), scheduler_s=sched_s, projection=proj,
+                        tasks=len(FULL_ALGORITHMS) * n_cells,
+                        total_nfev=int(sum(nfev[a] for a in nfev) * n_cells),
+                        overhead_s=max(per, 0.0), scheduler_s=sched_s,
                         probe_load=[pp.load0, pp.load1], probe_steal_pct=pp.steal)
 
     s, o1, d, ov = out["serial"], out["serial_1thread"], out["dask"], out["overhead"]
     print(f"\n{args.tasks} tasks, ABBO {args.population} x {args.iterations}, LLE left hip "
           "RMSE step")
-    print(f"  {'':34s} {'wall s':>8s} {'evals':>7s} {'evals/s':>9s} {'task s':>8s}  "
-          "load, steal")
+    print(f"  {'':34s} {'wall s':>8s} {'evals':>7s} {'evals/s':>9s} {'task s':>8s} "
+          f"{'CPU s':>7s} {'evals/CPU-s':>11s}  load, steal")
     print(f"  {'serial (numba ' + str(out['numba_threads_serial']) + ' threads)':34s} "
-          f"{s['wall_s']:8.2f} {s['nfev']:7d} {s['evals_per_s']:9.0f} {s['task_mean_s']:8.3f}  "
-          f"{ps.env()}")
+          f"{s['wall_s']:8.2f} {s['nfev']:7d} {s['evals_per_s']:9.0f} {s['task_mean_s']:8.3f} "
+          f"{ps.cpu:7.1f} {s['nfev'] / ps.cpu:11.0f}  {ps.env()}")
     print(f"  {'serial (numba 1 thread), 4 tasks':34s} {o1['wall_s']:8.2f} {o1['nfev']:7d} "
-          f"{o1['evals_per_s']:9.0f} {o1['task_mean_s']:8.3f}  {p1.env()}")
+          f"{o1['evals_per_s']:9.0f} {o1['task_mean_s']:8.3f} {p1.cpu:7.1f} "
+          f"{o1['nfev'] / p1.cpu:11.0f}  {p1.env()}")
     print(f"  {'dask LocalCluster ' + str(args.workers) + ' workers':34s} {d['wall_s']:8.2f} "
-          f"{d['nfev']:7d} {d['evals_per_s']:9.0f} {d['task_mean_s']:8.3f}  {pd.env()}")
+          f"{d['nfev']:7d} {d['evals_per_s']:9.0f} {d['task_mean_s']:8.3f} {pd.cpu:7.1f} "
+          f"{d['nfev'] / pd.cpu:11.0f}  {pd.env()}")
     ratio = d["evals_per_s"] / s["evals_per_s"]
     out["ratio"] = ratio
+    # what two idle cores would give: each worker then runs at its CPU rate
+    d_idle = args.workers * d["nfev"] / pd.cpu
+    o_idle = o1["nfev"] / p1.cpu
+    out["idle_estimate"] = dict(dask_evals_per_s=d_idle, serial_1thread_evals_per_s=o_idle,
+                                ratio=d_idle / o_idle)
     print(f"  ratio dask / serial: {ratio:.2f}x (target >= 1.7x); results identical to "
           f"serial: {d['identical_to_serial']}")
+    print(f"  idle-core estimate from CPU time: dask {args.workers} workers {d_idle:.0f} "
+          f"evals/s ({args.workers} x evaluations per worker CPU-second, scheduler and client "
+          f"CPU included), serial 1 numba thread {o_idle:.0f} evals/s: {d_idle / o_idle:.2f}x")
     print(f"  numba threading in serial: 1 -> {out['numba_threads_serial']} threads speeds a "
           f"task up {o1['task_mean_s'] / s['task_mean_s']:.2f}x; a task on the cluster takes "
           f"{d['task_mean_s'] / o1['task_mean_s']:.2f}x a 1-thread serial task")
@@ -236,12 +279,7 @@ def main(argv=None) -> int:
           f"({pp.env()})")
     print("  evaluations per task at 40 x 400: "
           + ", ".join(f"{a} {n}" for a, n in nfev.items()))
-    print(f"  {'N':>5s} {'wall':>10s} {'efficiency':>10s} {'busy':>5s}")
-    for p in proj:
-        print(f"  {p['workers']:5d} {p['wall_s'] / 3600:9.2f}h {100 * p['efficiency']:9.1f}% "
-              f"{p['busy_workers']:5d}")
-    print(f"  (one task alone: {max(task_s) / 60:.1f} min: no N does better; "
-          f"{len(task_s)} tasks keep at most {len(task_s)} workers busy)")
+    print_model(m)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1, default=float)
