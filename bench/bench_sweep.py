@@ -105,10 +105,11 @@ def nfev_of(algorithm: str, population: int, iterations: int) -> int:
 
 def project(task_s: list[float], overhead_s: float, n_workers: int,
             scheduler_s: float) -> dict:
-    """Wall time of the tasks on ``n_workers`` (longest-first list scheduling) plus the
-    scheduler's serial share, ``tasks × scheduler_s``, when that is the larger."""
+    """Wall time of the tasks on ``n_workers``: each task, in submission order, goes to the
+    first worker free (greedy list scheduling, as the scheduler hands queued tasks to idle
+    workers); the scheduler's serial share ``tasks × scheduler_s`` when that is larger."""
     loads = np.zeros(n_workers)
-    for t in sorted(task_s, reverse=True):
+    for t in task_s:
         loads[np.argmin(loads)] += t + overhead_s
     compute = float(loads.max())
     sched = len(task_s) * scheduler_s
@@ -120,8 +121,10 @@ def project(task_s: list[float], overhead_s: float, n_workers: int,
 
 def print_model(m: dict) -> None:
     """The projection table of the full paper sweep from the model inputs ``m``."""
-    task_s = [n * m["eval_s_pop40_1thread"] for n in m["nfev_per_task"].values()
-              for _ in range(FULL_RUNS * FULL_OBJECTIVES * FULL_JOINTS)]
+    # the order of an `exo-tune sweep` file: objective, joint, algorithm, run
+    nf = m["nfev_per_task"]
+    task_s = [nf[a] * m["eval_s_pop40_1thread"] for _ in range(FULL_OBJECTIVES * FULL_JOINTS)
+              for a in FULL_ALGORITHMS for _ in range(FULL_RUNS)]
     proj = [project(task_s, m["overhead_s"], n, m["scheduler_s"]) for n in PROJECT_N]
     print(f"  per evaluation {1e3 * m['eval_s_pop40_1thread']:.3f} ms (population 40, one "
           f"core), overhead {1e3 * m['overhead_s']:.1f} ms per task, scheduler "
@@ -187,12 +190,18 @@ def main(argv=None) -> int:
         def cluster_cpu() -> float:  # workers + this process (client and scheduler)
             return time.process_time() + sum(ex.client.run(time.process_time).values())
 
+        def workers_cpu() -> float:
+            return sum(ex.client.run(time.process_time).values())
+
+        w0 = workers_cpu()
         with Phase("dask", cpu=cluster_cpu) as pd:
             dask = run_tasks(tasks, ex, quiet=True)
+        w_cpu = workers_cpu() - w0
         d_rate = dask.nfev / pd.wall
         same = all(a.outcome() == b.outcome()
                    for a, b in zip(serial.results, dask.results, strict=True))
         out["dask"] = dict(workers=args.workers, start_s=start_s, wall_s=pd.wall, cpu_s=pd.cpu,
+                           workers_cpu_s=w_cpu,
                            nfev=dask.nfev, evals_per_s=d_rate,
                            task_mean_s=float(np.mean([r.wall_time for r in dask.results])),
                            identical_to_serial=same, load=[pd.load0, pd.load1],
@@ -260,6 +269,9 @@ def main(argv=None) -> int:
                                 ratio=d_idle / o_idle)
     print(f"  ratio dask / serial: {ratio:.2f}x (target >= 1.7x); results identical to "
           f"serial: {d['identical_to_serial']}")
+    print(f"  CPU of the dask phase: workers {d['workers_cpu_s']:.1f} s "
+          f"({d['nfev'] / d['workers_cpu_s']:.0f} evals per worker CPU-second), client and "
+          f"scheduler {d['cpu_s'] - d['workers_cpu_s']:.1f} s")
     print(f"  idle-core estimate from CPU time: dask {args.workers} workers {d_idle:.0f} "
           f"evals/s ({args.workers} x evaluations per worker CPU-second, scheduler and client "
           f"CPU included), serial 1 numba thread {o_idle:.0f} evals/s: {d_idle / o_idle:.2f}x")

@@ -60,7 +60,6 @@ def test_serial_and_dask_identical(serial_small):
         workers = set(ex.client.scheduler_info(n_workers=-1)["workers"])
     assert not dask.failed
     assert all(r.worker in workers for r in dask.results)  # really ran on the cluster
-    assert len({r.worker for r in dask.results}) >= 1
     assert outcomes(dask) == outcomes(serial)
     for a, b in zip(serial.results, dask.results, strict=True):
         assert a.x.tobytes() == b.x.tobytes() and a.history.tobytes() == b.history.tobytes()

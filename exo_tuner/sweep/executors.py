@@ -183,7 +183,13 @@ class DaskExecutor:
             except OSError as exc:
                 raise ConfigError("scheduler", f"= {self.scheduler!r}: cannot connect within "
                                   f"{self.timeout:g} s ({exc})") from exc
-            self.client.wait_for_workers(1, timeout=self.timeout)
+            try:
+                self.client.wait_for_workers(1, timeout=self.timeout)
+            except TimeoutError as exc:
+                self.close()
+                raise ConfigError("scheduler", f"= {self.scheduler!r} has no worker after "
+                                  f"{self.timeout:g} s (start some with `dask worker "
+                                  f"{self.scheduler}`)") from exc
         info = self.client.scheduler_info(n_workers=-1)["workers"]
         cores = self.client.run(available_cores)
         self.threads_by_host = numba_threads_by_host(info, cores)
