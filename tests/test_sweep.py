@@ -207,3 +207,15 @@ def test_failing_task_reported_others_finish(tmp_path, capsys):
     assert len(d["failed"]) == 2
     abbo = d["cells"]["lle_left_hip_rmse_6x3"]["algorithms"]
     assert [a["algorithm"] for a in abbo] == ["abbo"] and len(abbo[0]["runs"]) == 2
+
+
+def test_progress_lines_and_quiet(serial_small, capsys):
+    spec, run = serial_small
+    tasks = spec.tasks()[:2]
+    run_tasks(tasks, SerialExecutor(), quiet=False)
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("sweep: 2/2 tasks") and "evaluations/s" in last
+    assert "ETA 0:00:00" in last
+    run_tasks(tasks, SerialExecutor(), quiet=True)
+    assert capsys.readouterr().err == ""
