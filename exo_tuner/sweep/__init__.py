@@ -4,7 +4,8 @@ A sweep is data: a list of :class:`Task` ``(problem, algorithm, seed, budget)``.
 runs it (:class:`SerialExecutor` in this process, :class:`DaskExecutor` on a LocalCluster or
 a cluster's scheduler); :func:`run_tasks` adds the results folder (one JSON per task, written
 atomically; a second run in the same folder only runs the missing tasks) and progress.
-:func:`load_sweep` reads a sweep file for ``exo-tune sweep`` and :func:`write_report` writes
+:func:`~exo_tuner.sweep.spec.load_sweep` reads a sweep file for ``exo-tune sweep`` and
+:func:`~exo_tuner.sweep.report.write_report` writes
 its summary, ANOVA tables and convergence figures. See ``docs/tuning.md`` (sweeps) and
 ``docs/scaling.md``.
 
