@@ -253,8 +253,49 @@ class PIDConfig:
                 raise ConfigError(field, f"= {value!r} is not a number (±inf allowed)")
         if not self.u_min < self.u_max:
             raise ConfigError("u_min", f"= {self.u_min} must be below u_max = {self.u_max}")
+        # a stopped (ESTOP, held) controller outputs 0: the limits must let it through
+        if self.u_min > 0.0:
+            raise ConfigError("u_min", f"= {self.u_min} is outside the allowed range [-inf, 0]: "
+                                       "the output limits must contain 0 (u_min <= 0 <= u_max)")
+        if self.u_max < 0.0:
+            raise ConfigError("u_max", f"= {self.u_max} is outside the allowed range [0, inf]: "
+                                       "the output limits must contain 0 (u_min <= 0 <= u_max)")
         check_choice("anti_windup", self.anti_windup, ANTI_WINDUP)
         check_range("Tt", self.Tt, 0.0, 1e4)
+
+    @classmethod
+    def for_joint(cls, u_min: float, u_max: float, u_limit: float, anti_windup: str = "clamping",
+                  Tt: float = 0.0, joint: str = "joint") -> PIDConfig:  # noqa: N803
+        """Output limits of a joint's controller: ``-u_limit <= u_min <= 0 <= u_max <= u_limit``.
+
+        Zero inside the limits lets a stopped (ESTOP, held) controller output 0; limits beyond
+        the joint's input limit would only be clipped again by the plant.
+
+        Parameters
+        ----------
+        u_min, u_max : float
+            Output limits (V, or the RAX-1 linear input units).
+        u_limit : float
+            The joint's |input| limit (``JointLimits.u_max``).
+        anti_windup, Tt
+            As for the class.
+        joint : str
+            Joint name, for the reason.
+
+        Raises
+        ------
+        ConfigError
+            Naming ``u_min`` or ``u_max``, the value and the allowed range.
+        """
+        lim = float(u_limit)
+        why = (f"-{lim:g} <= u_min <= 0 <= u_max <= {lim:g}: the output limits must contain 0 "
+               f"and lie within the input limit of {joint}")
+        for field, value, lo, hi in (("u_min", u_min, -lim, 0.0), ("u_max", u_max, 0.0, lim)):
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number) \
+                    or not lo <= value <= hi:
+                raise ConfigError(field, f"= {value!r} is outside the allowed range "
+                                         f"[{lo:g}, {hi:g}] ({why})")
+        return cls(float(u_min), float(u_max), anti_windup, Tt)
 
     @classmethod
     def symmetric(cls, u_max: float, anti_windup: str = "clamping", Tt: float = 0.0) -> PIDConfig:  # noqa: N803

@@ -24,8 +24,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
@@ -80,6 +82,20 @@ class ExoNode(Node):
         )
         value = self.declare_parameter(name, default, desc).value
         return _as_float_value(name, value, default) if numeric else value
+
+    def _check_undeclared_parameters(self, parameter_list) -> None:
+        """Refuse a set of undeclared parameters naming each one and the one it probably meant.
+
+        rclpy's own check (``Node._check_undeclared_parameters``, which every set path and
+        the ``set_parameters`` services call) reports an empty list, "undeclared
+        parameter(s): []" (it lists an exhausted generator).
+        """
+        if not self._allow_undeclared_parameters:
+            names = [p.name for p in parameter_list
+                     if isinstance(p, Parameter) and p.name not in self._parameters]
+            if names:
+                raise UndeclaredParameterError(self.get_name(), names, self._parameters)
+        super()._check_undeclared_parameters(parameter_list)
 
     def param_choice(self, name: str, default: str, choices: Sequence[str], description=""):
         """Declare a string parameter and check it is one of ``choices``."""
@@ -308,6 +324,24 @@ def _as_float_value(name: str, value: Any, default: Any) -> Any:
     if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
         raise ConfigError(name, f"= {value!r} is not a list of numbers")
     return [one(v) for v in value]
+
+
+class UndeclaredParameterError(ParameterNotDeclaredException):
+    """An undeclared parameter was set: the reason names it and the one it probably meant.
+
+    A subclass of rclpy's ``ParameterNotDeclaredException``, so rclpy's parameter services
+    turn it into a failed ``SetParametersResult`` whose reason is this message.
+    """
+
+    def __init__(self, node: str, names: Sequence[str], declared: Iterable[str]) -> None:
+        declared = list(declared)
+        parts = []
+        for name in names:
+            hints = suggest_parameter(name, declared)
+            hint = f" (did you mean {' or '.join(repr(h) for h in hints)}?)" if hints else ""
+            parts.append(f"{name!r} is not a parameter of {node}{hint}")
+        self.names = list(names)
+        Exception.__init__(self, "undeclared parameter: " + "; ".join(parts))
 
 
 def reject(reason: str) -> SetParametersResult:

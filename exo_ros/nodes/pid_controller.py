@@ -19,7 +19,8 @@ gains.<joint>.kp | ki | kd | b | c | n : float
     ``[Kp, Ki, Kd, b, c, N]`` of ``u = Kp(b r − y) + Ki/s e + Kd N s/(s+N)(c r − y)``,
     within :data:`exo_sim.pid.GAIN_BOUNDS`. Updates are validated and applied bumplessly.
 u_min, u_max : float
-    Output limits (default ∓ the joint's input limit).
+    Output limits (default ∓ the joint's input limit); they must contain zero and lie within
+    the input limit: ``-u_limit <= u_min <= 0 <= u_max <= u_limit`` (else refused).
 anti_windup : str
     ``clamping`` | ``back_calculation`` | ``none``.
 tt : float
@@ -144,7 +145,8 @@ class PIDControllerNode(ExoNode):
         if self.state_every < 1:
             raise ConfigError("controller_state_every", f"= {self.state_every} must be >= 1")
         self.gains = validate_gains(gains, self.joint)
-        self.config = PIDConfig(u_min, u_max, aw, tt)
+        self.u_limit = float(lim.u_max)
+        self.config = PIDConfig.for_joint(u_min, u_max, self.u_limit, aw, tt, self.joint)
         self.make_guard(lim)
         self.ctrl = PIDController(self.gains, self.dt, self.config, self.joint)
         if not np.any(self.gains[:3]):
@@ -240,7 +242,7 @@ class PIDControllerNode(ExoNode):
             v = by_name["controller_state_every"]
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError("controller_state_every", f"= {v!r} must be an integer >= 1")
-        return gains, PIDConfig(u_min, u_max, aw, tt)
+        return gains, PIDConfig.for_joint(u_min, u_max, self.u_limit, aw, tt, self.joint)
 
     def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate a parameter update: reject with the reason, or accept."""
