@@ -6,7 +6,9 @@ builds the node, spins it with a fast executor and shuts down cleanly on SIGINT/
 (rclpy's signal handlers shut the context down, which wakes the executor).
 
 Exit codes: 0 normal end (or signal), 2 bad configuration (``ConfigError``, message on
-stderr and in the log), 1 unexpected error.
+stderr and in the log), 1 unexpected error, 128 + signal number when the stop was forced
+(a second SIGINT/SIGTERM, or still stopping ``EXO_STOP_DEADLINE_S`` = 10 s after the first:
+``exo_ros.nodes.force_exit``, after :meth:`ExoNode.on_forced_exit`).
 """
 
 from __future__ import annotations
@@ -259,6 +261,11 @@ class ExoNode(Node):
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 
+    def on_forced_exit(self) -> None:
+        """Called (from the stop watcher thread) just before a forced ``os._exit``: a second
+        stop signal, or the stop deadline passed (``exo_ros.nodes.force_exit``). Save what
+        must not be lost; no ROS calls (the main thread may be stuck in one). Override."""
+
     def log_info(self, message: str) -> None:
         """Log ``message`` at INFO; once a signal shut the context down, on stderr.
 
@@ -425,6 +432,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
         warn_unknown_parameters(node, argv)
+        STOP["before_exit"].append(node.on_forced_exit)  # a forced exit leaves state safe
         freeze_heap()
         if localhost_default:
             node.get_logger().info(
@@ -463,6 +471,8 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
                 node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
+        if node is not None and node.on_forced_exit in STOP["before_exit"]:
+            STOP["before_exit"].remove(node.on_forced_exit)
     return code
 
 

@@ -650,6 +650,10 @@ class PlantSimNode(ExoNode):
             kw.update({k: np.float64(v) for k, v in self.realtime_stats().items()})
         np.savez(self.trace_file, **kw)
 
+    def on_forced_exit(self) -> None:
+        """A forced exit (second signal, stop deadline): the trace is written first."""
+        self.write_trace()
+
     def on_shutdown(self) -> None:
         """Stop the real-time thread and write the trace."""
         if self.mode == "realtime" and not self.done.done() and self.k > 2:
