@@ -27,6 +27,13 @@ from exo_sim._kernels_lti import lti_deriv, lti_output
 from exo_sim._kernels_math import FASTMATH
 from exo_sim._kernels_rax1 import rax1_deriv
 
+#: Revision of the plant kernels this module's compiled code embeds. Numba's disk cache
+#: (``cache=True``) is keyed on the source file of each function only, not on the files of
+#: the kernels it calls: when ``_kernels_lle``/``_kernels_rax1``/``_kernels_lti``/
+#: ``_kernels_contact`` change, bump this here and in ``closed_loop.py``, so that both files
+#: change and their stale cached code is recompiled. 2: mechanical end stops.
+KERNEL_REVISION = 2
+
 KIND_LLE_LEG = 0
 KIND_LLE = 1
 KIND_RAX1 = 2

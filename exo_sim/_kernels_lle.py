@@ -6,23 +6,29 @@ State ``x = [q1, q2, dq1, dq2, i1, i2]`` (rad, rad/s, A); input ``u = [U1, U2]``
 ``q1`` is the hip angle from the downward vertical (flexion positive), ``q2`` the knee angle
 relative to the thigh. Arrays are lane-batched, (6, W) and (2, W) (see ``_kernels``)::
 
-    M(q) q̈ + V(q, q̇) + G(q) + B q̇ = τ,     τ = clip(Kg Km i, ±tau_max)
+    M(q) q̈ + V(q, q̇) + G(q) + B q̇ = τ + τ_stop,     τ = clip(Kg Km i, ±tau_max)
     L di/dt = U − R i − Kc Kg q̇
+
+``τ_stop`` is the mechanical end stops' contact torque (``_kernels_contact``), zero inside
+the stops ``[lo, hi]`` of each joint (and with ``k_stop = c_stop = 0``, stops off).
 
 Flat parameter vector (indices ``P_*`` below)::
 
     m1 m2 l1 l2 d1 d2 I1 I2 Km R L Kc Kg B tau_max g
+    hip_stop_lo hip_stop_hi knee_stop_lo knee_stop_hi k_stop c_stop
 """
 
 from __future__ import annotations
 
 from numba import njit
 
+from exo_sim._kernels_contact import end_stop_energy, end_stop_torque
 from exo_sim._kernels_math import FASTMATH, clip_sym, sincos
 
 P_M1, P_M2, P_L1, P_L2, P_D1, P_D2, P_I1, P_I2 = range(8)
 P_KM, P_R, P_L, P_KC, P_KG, P_B, P_TAU_MAX, P_G = range(8, 16)
-N_PARAMS = 16
+P_LO1, P_HI1, P_LO2, P_HI2, P_K_STOP, P_C_STOP = range(16, 22)
+N_PARAMS = 22
 N_STATES = 6
 
 
@@ -73,6 +79,8 @@ def lle_leg_deriv_at(x, u, p, out, xo, uo, po):
     back_emf = p[po + P_KC] * p[po + P_KG]
     kt = p[po + P_KG] * p[po + P_KM]
     tau_max = p[po + P_TAU_MAX]
+    lo1, hi1, lo2, hi2 = p[po + P_LO1], p[po + P_HI1], p[po + P_LO2], p[po + P_HI2]
+    k_stop, c_stop = p[po + P_K_STOP], p[po + P_C_STOP]
     for lane in range(x.shape[1]):
         q1 = x[xo, lane]
         q2 = x[xo + 1, lane]
@@ -91,6 +99,10 @@ def lle_leg_deriv_at(x, u, p, out, xo, uo, po):
         tau2 = lle_joint_torque(i2, kt, tau_max)
         r1 = tau1 + h * (2.0 * dq1 * dq2 + dq2 * dq2) - g1c * s1 - g2 - b * dq1
         r2 = tau2 - h * dq1 * dq1 - g2 - b * dq2
+        if q1.real > hi1 or q1.real < lo1:  # in contact only: inside, r is untouched
+            r1 = r1 + end_stop_torque(q1, dq1, lo1, hi1, k_stop, c_stop)
+        if q2.real > hi2 or q2.real < lo2:
+            r2 = r2 + end_stop_torque(q2, dq2, lo2, hi2, k_stop, c_stop)
         inv_det = 1.0 / (m11 * m22 - m12 * m12)
         out[xo, lane] = dq1
         out[xo + 1, lane] = dq2
@@ -119,8 +131,8 @@ def lle_deriv(x, u, p, out):
 
 @njit(cache=True)
 def lle_leg_energy(x, p):
-    """Kinetic + potential energy (J) of the two links of one leg, state (6,); zero potential
-    at hip height."""
+    """Kinetic + potential energy (J) of the two links of one leg, state (6,), plus the energy
+    stored in the end-stop springs (zero inside the stops); zero potential at hip height."""
     s1, c1 = sincos(x[0])
     s2, c2 = sincos(x[1])
     a11, bb, m22 = lle_mass_constants(p)
@@ -132,4 +144,6 @@ def lle_leg_energy(x, p):
     m2, l1, d2, g = p[P_M2], p[P_L1], p[P_D2], p[P_G]
     c12 = c1 * c2 - s1 * s2
     pot = -(p[P_M1] * p[P_D1] + m2 * l1) * g * c1 - m2 * d2 * g * c12
-    return kin + pot
+    stops = (end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP])
+             + end_stop_energy(x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]))
+    return kin + pot + stops

@@ -22,20 +22,26 @@ Motor per joint (EC-90 flat + harmonic drive, efficiency 1)::
 
     L di/dt = U − R i − Kb N q̇,      τ = clip(N Kτ i, ±tau_max)
 
+Mechanical end stops (``_kernels_contact``): ``τ_stop`` is added to ``τ`` of a joint outside
+its stops ``[lo, hi]``; inside (and with ``k_stop = c_stop = 0``) nothing is added.
+
 Flat parameter vector (indices ``P_*``)::
 
     a1 a2 d1 m1 m2 ac1 ac2 I1 I2 g Kt R L Kb Jm Bm N1 N2 tau_max1 tau_max2
+    j1_stop_lo j1_stop_hi j2_stop_lo j2_stop_hi k_stop c_stop
 """
 
 from __future__ import annotations
 
 from numba import njit
 
+from exo_sim._kernels_contact import end_stop_energy, end_stop_torque
 from exo_sim._kernels_math import FASTMATH, clip_sym, sincos
 
 (P_A1, P_A2, P_D1, P_M1, P_M2, P_AC1, P_AC2, P_I1, P_I2, P_G) = range(10)
 (P_KT, P_R, P_L, P_KB, P_JM, P_BM, P_N1, P_N2, P_TAU1, P_TAU2) = range(10, 20)
-N_PARAMS = 20
+P_LO1, P_HI1, P_LO2, P_HI2, P_K_STOP, P_C_STOP = range(20, 26)
+N_PARAMS = 26
 N_STATES = 6
 
 
@@ -75,12 +81,16 @@ def rax1_deriv(x, u, p, out):
     r_a = p[P_R]
     kb1 = p[P_KB] * n1
     kb2 = p[P_KB] * n2
+    lo1, hi1, lo2, hi2 = p[P_LO1], p[P_HI1], p[P_LO2], p[P_HI2]
+    k_stop, c_stop = p[P_K_STOP], p[P_C_STOP]
     for lane in range(x.shape[1]):
+        q1 = x[0, lane]
+        q2 = x[1, lane]
         dq1 = x[2, lane]
         dq2 = x[3, lane]
         i1 = x[4, lane]
         i2 = x[5, lane]
-        s2, c2 = sincos(x[1, lane])
+        s2, c2 = sincos(q2)
         w = m2 * ac2 * (a1 * c2 - d1 * s2)
         d11 = d11_0 + 2.0 * w
         d12 = d12_0 + w
@@ -89,6 +99,10 @@ def rax1_deriv(x, u, p, out):
         tau2 = clip_sym(kt2 * i2, tau2_max)
         r1 = tau1 - h * (2.0 * dq1 * dq2 + dq2 * dq2) - bm1 * dq1
         r2 = tau2 + h * dq1 * dq1 - grav * s2 - bm2 * dq2
+        if q1.real > hi1 or q1.real < lo1:  # in contact only: inside, r is untouched
+            r1 = r1 + end_stop_torque(q1, dq1, lo1, hi1, k_stop, c_stop)
+        if q2.real > hi2 or q2.real < lo2:
+            r2 = r2 + end_stop_torque(q2, dq2, lo2, hi2, k_stop, c_stop)
         inv_det = 1.0 / (d11 * d22 - d12 * d12)
         out[0, lane] = dq1
         out[1, lane] = dq2
@@ -100,11 +114,13 @@ def rax1_deriv(x, u, p, out):
 
 @njit(cache=True)
 def rax1_energy(x, p):
-    """Kinetic (links + reflected rotors) + potential energy (J) of state (6,); P = 0 with
-    the arm down."""
+    """Kinetic (links + reflected rotors) + potential energy (J) of state (6,), plus the
+    energy stored in the end-stop springs (zero inside the stops); P = 0 with the arm down."""
     s2, c2 = sincos(x[1])
     d11, d12, d22 = rax1_mass_matrix(s2, c2, p)
     dq1 = x[2]
     dq2 = x[3]
     kin = 0.5 * (d11 * dq1 * dq1 + 2.0 * d12 * dq1 * dq2 + d22 * dq2 * dq2)
-    return kin + p[P_M2] * p[P_G] * p[P_AC2] * (1.0 - c2)
+    stops = (end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP])
+             + end_stop_energy(x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]))
+    return kin + p[P_M2] * p[P_G] * p[P_AC2] * (1.0 - c2) + stops

@@ -44,6 +44,10 @@ from exo_sim.pid import (
 )
 from exo_sim.plants.base import Plant
 
+#: The plant-kernel revision compiled into this module's cached code: must equal
+#: ``_kernels.KERNEL_REVISION`` (see there: numba's cache does not follow other files).
+KERNEL_REVISION = 2
+
 #: |y| beyond this (rad) or a non-finite state marks a candidate unstable and stops it.
 DIVERGENCE_LIMIT = 100.0
 

@@ -326,7 +326,9 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
             raise ConfigError("reference", "= 'exercise' is a RAX-1 shoulder exercise; the LLE "
                               "takes one of step, gait")
         side, kind = joint.split("_")
-        plant = make_plant("lle_leg", side=side, inductance=inductance)
+        # no end stops: they act only beyond the ROM, where a tuning run has already failed,
+        # and would change the costs of such candidates (docs/models.md)
+        plant = make_plant("lle_leg", side=side, inductance=inductance, end_stops=False)
         default_bounds = LLE_BOUNDS
         variables = ("kp", "ki", "kd", "n")
         hold = np.array([lle_gains(LLE_TABLE8[k]) for k in ("hip", "knee")])
@@ -338,7 +340,8 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         if reference == "gait":
             raise ConfigError("reference", "= 'gait' is the LLE gait; RAX-1 takes one of step, "
                               "exercise")
-        plant = make_plant("rax1_linear" if model == "linear" else "rax1")
+        plant = (make_plant("rax1_linear") if model == "linear"
+                 else make_plant("rax1", end_stops=False))  # as the LLE's (docs/models.md)
         default_bounds = RAX1_BOUNDS[joint]
         variables = ("kp", "ki", "kd", "b", "c")
         hold = np.array([rax1_gains(RAX1_ABC_IAE[k], RAX1_N[k]) for k in RAX1_JOINTS])

@@ -114,8 +114,12 @@ def one_round(env: dict[str, str], feeder: Feeder, args, log: Path) -> dict:
     with open(log, "w") as out:
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
-        start = feeder.commands
         t_end = time.monotonic() + args.start_timeout
+        while "j2: gains" not in log.read_text():  # constructed (commands of an earlier
+            if proc.poll() is not None or time.monotonic() > t_end:  # round may still come)
+                break
+            time.sleep(0.01)
+        start = feeder.commands
         while feeder.commands < start + args.min_commands:
             if proc.poll() is not None or time.monotonic() > t_end:
                 proc.kill()

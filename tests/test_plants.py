@@ -30,9 +30,9 @@ def _energy_drift(plant, x, seconds=5.0):
     return worst, e0, x
 
 
-@pytest.mark.parametrize("plant", [
-    LLELeg(B=0.0, Km=0.0, Kc=0.0),
-    RAX1Nonlinear(Bm=0.0, Kt=0.0, Kb=0.0),
+@pytest.mark.parametrize("plant", [  # the links alone (the end stops: tests/test_end_stops.py)
+    LLELeg(B=0.0, Km=0.0, Kc=0.0, end_stops=False),
+    RAX1Nonlinear(Bm=0.0, Kt=0.0, Kb=0.0, end_stops=False),
 ], ids=["lle_leg", "rax1"])
 def test_energy_conserved_without_friction_and_input(plant):
     x = plant.initial_state([0.8, -0.6], [2.0, -3.0])
@@ -43,7 +43,7 @@ def test_energy_conserved_without_friction_and_input(plant):
 
 
 def test_energy_decreases_with_friction():
-    plant = LLELeg(Km=0.0, Kc=0.0)
+    plant = LLELeg(Km=0.0, Kc=0.0, end_stops=False)
     x = plant.initial_state([0.8, -0.6], [2.0, -3.0])
     energies = [plant.energy(x)]
     for _ in range(500):
@@ -69,7 +69,7 @@ def test_lle_two_legs_are_two_independent_leg_kernels():
 
 def _lle_reference_deriv(x, u, p):
     """MODELS.md §1 written out independently with numpy (no kernel code)."""
-    m1, m2, l1, _, d1, d2, i1, i2, km, r, ind, kc, kg, b, tau_max, g = p
+    m1, m2, l1, _, d1, d2, i1, i2, km, r, ind, kc, kg, b, tau_max, g = p[:16]  # no stops
     q1, q2, dq1, dq2, c1, c2 = x
     M = np.array([[i1 + i2 + m1 * d1**2 + m2 * (l1**2 + d2**2 + 2 * l1 * d2 * np.cos(q2)),
                    i2 + m2 * (d2**2 + l1 * d2 * np.cos(q2))],
@@ -86,7 +86,7 @@ def _lle_reference_deriv(x, u, p):
 
 def test_lle_kernel_matches_model_card_equations():
     rng = np.random.default_rng()
-    plant = LLELeg()
+    plant = LLELeg(end_stops=False)  # the states below reach beyond the stops
     for _ in range(20):
         x = rng.uniform([-1, -2, -5, -5, -1, -1], [2, 0.1, 5, 5, 1, 1])
         u = rng.uniform(-12, 12, 2)
@@ -163,7 +163,10 @@ def _zoh_reference_step(plant, x, u):
     return sol.y[:, -1]
 
 
-@pytest.mark.parametrize(("plant", "scale"), [(LLELeg(), 0.1), (RAX1Nonlinear(), 0.02)],
+# the knee starts at 0.3 rad, beyond its end stop (0.15): the links alone here; the stops'
+# contact against solve_ivp is in tests/test_end_stops.py
+@pytest.mark.parametrize(("plant", "scale"), [(LLELeg(end_stops=False), 0.1),
+                                              (RAX1Nonlinear(end_stops=False), 0.02)],
                          ids=["lle_leg", "rax1"])
 def test_rk4_substeps_match_solve_ivp_open_loop(plant, scale):
     # voltages small enough that the torque clip (a kink RK4 cannot resolve) stays inactive;
@@ -200,7 +203,8 @@ def test_lle_closed_loop_rk4_matches_solve_ivp():
 
 
 def test_equilibrium_input_holds_the_leg():
-    for plant in (LLELeg(), RAX1Nonlinear(), LLE()):
+    # RAX-1 j2 at -0.4 rad is beyond its end stop (-0.05): the links alone there
+    for plant in (LLELeg(), RAX1Nonlinear(end_stops=False), LLE()):
         q = np.linspace(0.2, -0.4, plant.n_joints)
         x = plant.equilibrium_state(q)
         u = plant.equilibrium_input(q)

@@ -162,6 +162,10 @@ def is_node_process() -> bool:
     if not _sys.argv:
         return False
     name = _os.path.basename(_sys.argv[0])
+    if name == "-m":  # python -m exo_ros.nodes.X, while runpy imports the parent packages
+        orig = list(getattr(_sys, "orig_argv", ()))
+        if "-m" in orig[:-1]:
+            name = orig[orig.index("-m") + 1].rsplit(".", 1)[-1]
     return name.removesuffix(".py") in NODE_EXECUTABLES
 
 

@@ -163,6 +163,11 @@ class Plant:
     def _equilibrium_input_of_state(self, x) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def end_stop_limits(self) -> np.ndarray:
+        """(n_joints, 2) ``[[lo, hi]]`` of the mechanical end stops, rad; ±inf: none (this
+        base plant and the LTI plants have none)."""
+        return np.tile([-np.inf, np.inf], (self.n_joints, 1))
+
     def energy(self, x) -> float:  # pragma: no cover - abstract
         """Kinetic + potential energy of the links (J)."""
         raise NotImplementedError

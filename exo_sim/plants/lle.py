@@ -13,8 +13,11 @@ Assumptions chosen here (see also ``docs/models.md``):
   step used for tuning is therefore −0.5 rad (flexion); the model is odd-symmetric in
   (q, i, U), so it has exactly the metrics of the +0.5 rad step.
 * Speed limit 6 rad/s (not in the paper, a plant-node safety figure).
-* Joint ROM is not enforced by the dynamics (no end stops); it is data for references and
-  supervision.
+* Mechanical end stops (``end_stops=True``, the default): a stiff, damped one-sided contact
+  ``stop_margin`` (default 0.05 rad) beyond each ROM bound, stiffness ``k_stop`` (default
+  2e4 N·m/rad) and damping ``c_stop`` (default 15 N·m·s/rad); ``exo_sim._kernels_contact``.
+  Inside the stops the dynamics are bit for bit those without. The tuner builds its plants
+  with ``end_stops=False`` (``exo_tuner.problems``).
 """
 
 from __future__ import annotations
@@ -33,29 +36,46 @@ LLE_TABLE2 = {
     "Kg": 8.0, "B": 0.035, "tau_max": 9.6, "g": 9.81,
 }
 _PARAM_ORDER = ("m1", "m2", "l1", "l2", "d1", "d2", "I1", "I2", "Km", "R", "L", "Kc", "Kg",
-                "B", "tau_max", "g")
+                "B", "tau_max", "g", "hip_stop_lo", "hip_stop_hi", "knee_stop_lo",
+                "knee_stop_hi", "k_stop", "c_stop")
 INDUCTANCE = {"mH": 1.372e-3, "H": 1.372}
 DEFAULT_SUBSTEPS = {"mH": 4, "H": 1}
 U_MAX = 12.0
 V_MAX = 6.0
 HIP_ROM = (-0.5, 2.0)
 KNEE_ROM = (-2.0, 0.1)
+#: Mechanical end stops (not in the paper; docs/models.md): rad beyond the ROM, contact
+#: stiffness N·m/rad and damping N·m·s/rad.
+STOP_MARGIN = 0.05
+K_STOP = 2.0e4
+C_STOP = 15.0
 
 
-def lle_params(inductance: str = "mH", **overrides: float) -> np.ndarray:
+def lle_params(inductance: str = "mH", end_stops: bool = True, stop_margin: float = STOP_MARGIN,
+               **overrides: float) -> np.ndarray:
     """Flat parameter vector of one leg (order of ``exo_sim._kernels_lle``).
 
     ``overrides`` replace Table 2 values by name (e.g. ``B=0, Km=0, Kc=0`` to remove friction
-    and motor coupling). Values must be finite and ≥ 0 (L, R > 0).
+    and motor coupling), and ``k_stop`` / ``c_stop`` the end-stop contact. Values must be
+    finite and ≥ 0 (L, R > 0). The end stops sit ``stop_margin`` rad (in [0, 1]) beyond the
+    ROM; ``end_stops=False`` removes them (stops at ±inf, k = c = 0).
     """
     check_choice("inductance", inductance, INDUCTANCE)
-    vals = dict(LLE_TABLE2, L=INDUCTANCE[inductance])
+    margin = check_range("lle.stop_margin", stop_margin, 0.0, 1.0)
+    vals = dict(LLE_TABLE2, L=INDUCTANCE[inductance], k_stop=K_STOP, c_stop=C_STOP)
+    settable = (*LLE_TABLE2, "k_stop", "c_stop")
     for key, value in overrides.items():
-        if key not in vals:
+        if key not in settable:
             raise ConfigError(f"lle.{key}",
-                              f"is not a parameter; allowed: {', '.join(_PARAM_ORDER)}")
+                              f"is not a parameter; allowed: {', '.join(settable)}")
         lo = 1e-9 if key in ("L", "R") else 0.0
-        vals[key] = check_range(f"lle.{key}", value, lo, 1e6)
+        vals[key] = check_range(f"lle.{key}", value, lo, 1e9 if "stop" in key else 1e6)
+    if end_stops:
+        vals.update(hip_stop_lo=HIP_ROM[0] - margin, hip_stop_hi=HIP_ROM[1] + margin,
+                    knee_stop_lo=KNEE_ROM[0] - margin, knee_stop_hi=KNEE_ROM[1] + margin)
+    else:
+        vals.update(hip_stop_lo=-np.inf, hip_stop_hi=np.inf, knee_stop_lo=-np.inf,
+                    knee_stop_hi=np.inf, k_stop=0.0, c_stop=0.0)
     return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
 
 
@@ -79,7 +99,9 @@ class LLELeg(Plant):
     side : 'left' or 'right'.
     inductance : 'mH' (default, 1.372 mH) or 'H' (literal 1.372 H).
     substeps : RK4 sub-steps per control step; default 4 ('mH') or 1 ('H').
-    **overrides : Table 2 parameters to replace (see :func:`lle_params`).
+    end_stops : mechanical end stops ``stop_margin`` rad beyond the ROM (default True).
+    stop_margin : rad (default :data:`STOP_MARGIN`).
+    **overrides : Table 2 parameters, ``k_stop``, ``c_stop`` to replace (:func:`lle_params`).
     """
 
     name = "lle_leg"
@@ -89,10 +111,12 @@ class LLELeg(Plant):
     deriv_kernel = staticmethod(KL.lle_leg_deriv)
 
     def __init__(self, side: str = "left", inductance: str = "mH", substeps: int | None = None,
+                 end_stops: bool = True, stop_margin: float = STOP_MARGIN,
                  **overrides: float) -> None:
         self.side = check_choice("side", side, ("left", "right"))
         self.inductance = check_choice("inductance", inductance, INDUCTANCE)
-        self.params = lle_params(inductance, **overrides)
+        self.end_stops = bool(end_stops)
+        self.params = lle_params(inductance, end_stops, stop_margin, **overrides)
         self.substeps = check_substeps(DEFAULT_SUBSTEPS[inductance] if substeps is None
                                        else substeps)
         self.joint_names = (f"{side}_hip", f"{side}_knee")
@@ -106,6 +130,11 @@ class LLELeg(Plant):
     def param(self, key: str) -> float:
         """Value of the named Table 2 parameter."""
         return float(self.params[_PARAM_ORDER.index(key)])
+
+    def end_stop_limits(self) -> np.ndarray:
+        """(2, 2) ``[[lo, hi]]`` of the hip and knee end stops, rad (±inf: no stops)."""
+        p = self.params
+        return np.array([[p[KL.P_LO1], p[KL.P_HI1]], [p[KL.P_LO2], p[KL.P_HI2]]])
 
     def gravity_torque(self, q) -> np.ndarray:
         """(2,) G(q) of the leg (N·m)."""
@@ -160,10 +189,12 @@ class LLE(Plant):
     deriv_kernel = staticmethod(KL.lle_deriv)
 
     def __init__(self, inductance: str = "mH", substeps: int | None = None,
+                 end_stops: bool = True, stop_margin: float = STOP_MARGIN,
                  **overrides: float) -> None:
-        self.legs = (LLELeg("left", inductance, substeps, **overrides),
-                     LLELeg("right", inductance, substeps, **overrides))
+        self.legs = (LLELeg("left", inductance, substeps, end_stops, stop_margin, **overrides),
+                     LLELeg("right", inductance, substeps, end_stops, stop_margin, **overrides))
         self.inductance = inductance
+        self.end_stops = bool(end_stops)
         self.substeps = self.legs[0].substeps
         self.params = np.concatenate([leg.params for leg in self.legs])
         self.joint_names = self.legs[0].joint_names + self.legs[1].joint_names
@@ -171,6 +202,10 @@ class LLE(Plant):
         self.q_index = np.array([0, 1, 6, 7])
         self.dq_index = np.array([2, 3, 8, 9])
         self.i_index = np.array([4, 5, 10, 11])
+
+    def end_stop_limits(self) -> np.ndarray:
+        """(4, 2) ``[[lo, hi]]`` of every joint's end stops, rad (±inf: no stops)."""
+        return np.concatenate([leg.end_stop_limits() for leg in self.legs])
 
     def _split(self, x) -> tuple[np.ndarray, np.ndarray]:
         x = np.asarray(x, dtype=float)

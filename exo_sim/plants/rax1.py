@@ -20,7 +20,12 @@ does not give them (also in ``docs/models.md``):
   0.03 N·m·s/rad would need 8 N·m at the rated 2590 rpm, 18× the motor's peak torque), and
   is reflected as ``Bm N²`` at the joint;
 * supply |U| ≤ 24 V; joint speed limit = 2590 rpm / N; ROM from Table 1
-  (j1 −50°…90°, j2 0°…180°). The ROM is not enforced by the dynamics.
+  (j1 −50°…90°, j2 0°…180°);
+* mechanical end stops (``end_stops=True``, the default; not in the paper): a stiff, damped
+  one-sided contact ``stop_margin`` (default 0.05 rad) beyond each ROM bound, ``k_stop``
+  2e5 N·m/rad, ``c_stop`` 1000 N·m·s/rad (``exo_sim._kernels_contact``). Inside the stops
+  the dynamics are bit for bit those without. The tuner uses ``end_stops=False``.
+  ``RAX1Linear`` (eq. 9) has no stops.
 """
 
 from __future__ import annotations
@@ -59,7 +64,13 @@ RAX1_TABLE2 = {
     "tau_max1": GEAR[0] * MOTOR_MAX_TORQUE, "tau_max2": GEAR[1] * MOTOR_MAX_TORQUE,
 }
 _PARAM_ORDER = ("a1", "a2", "d1", "m1", "m2", "ac1", "ac2", "I1", "I2", "g", "Kt", "R", "L",
-                "Kb", "Jm", "Bm", "N1", "N2", "tau_max1", "tau_max2")
+                "Kb", "Jm", "Bm", "N1", "N2", "tau_max1", "tau_max2", "j1_stop_lo", "j1_stop_hi",
+                "j2_stop_lo", "j2_stop_hi", "k_stop", "c_stop")
+#: Mechanical end stops (not in the paper; docs/models.md): rad beyond the ROM, contact
+#: stiffness N·m/rad and damping N·m·s/rad (the reflected rotor inertia, ≈ 7 kg·m², is large).
+STOP_MARGIN = 0.05
+K_STOP = 2.0e5
+C_STOP = 1000.0
 #: RK4 sub-steps per control step: L/R = 0.77 ms (electrical pole ≈ −1285 1/s with the
 #: back-EMF); 3 sub-steps keep h·|λ| ≈ 0.43 at 1 kHz.
 DEFAULT_SUBSTEPS = 3
@@ -80,16 +91,27 @@ class RAX1Linear(LTIPlant):
                          name="rax1_linear")
 
 
-def rax1_params(**overrides: float) -> np.ndarray:
+def rax1_params(end_stops: bool = True, stop_margin: float = STOP_MARGIN,
+                **overrides: float) -> np.ndarray:
     """Flat parameter vector (order of ``_kernels_rax1``); ``overrides`` replace values by
-    name (e.g. ``Bm=0, Kt=0, Kb=0`` removes friction and motor coupling)."""
-    vals = dict(RAX1_TABLE2)
+    name (e.g. ``Bm=0, Kt=0, Kb=0`` removes friction and motor coupling; ``k_stop``,
+    ``c_stop`` the end-stop contact). The end stops sit ``stop_margin`` rad (in [0, 1])
+    beyond the ROM; ``end_stops=False`` removes them (stops at ±inf, k = c = 0)."""
+    margin = check_range("rax1.stop_margin", stop_margin, 0.0, 1.0)
+    vals = dict(RAX1_TABLE2, k_stop=K_STOP, c_stop=C_STOP)
+    settable = (*RAX1_TABLE2, "k_stop", "c_stop")
     for key, value in overrides.items():
-        if key not in vals:
+        if key not in settable:
             raise ConfigError(f"rax1.{key}",
-                              f"is not a parameter; allowed: {', '.join(_PARAM_ORDER)}")
+                              f"is not a parameter; allowed: {', '.join(settable)}")
         lo = 1e-9 if key in ("L", "R", "N1", "N2") else 0.0
-        vals[key] = check_range(f"rax1.{key}", value, lo, 1e6)
+        vals[key] = check_range(f"rax1.{key}", value, lo, 1e9 if "stop" in key else 1e6)
+    if end_stops:
+        vals.update(j1_stop_lo=ROM[0][0] - margin, j1_stop_hi=ROM[0][1] + margin,
+                    j2_stop_lo=ROM[1][0] - margin, j2_stop_hi=ROM[1][1] + margin)
+    else:
+        vals.update(j1_stop_lo=-np.inf, j1_stop_hi=np.inf, j2_stop_lo=-np.inf,
+                    j2_stop_hi=np.inf, k_stop=0.0, c_stop=0.0)
     return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
 
 
@@ -99,6 +121,8 @@ class RAX1Nonlinear(Plant):
     Parameters
     ----------
     substeps : RK4 sub-steps per control step (default :data:`DEFAULT_SUBSTEPS`).
+    end_stops : mechanical end stops ``stop_margin`` rad beyond the ROM (default True).
+    stop_margin : rad (default :data:`STOP_MARGIN`).
     **overrides : parameters to replace (see :func:`rax1_params`).
     """
 
@@ -108,8 +132,10 @@ class RAX1Nonlinear(Plant):
     deriv_kernel = staticmethod(KR.rax1_deriv)
     output_kernel = staticmethod(K.positions_q2)
 
-    def __init__(self, substeps: int | None = None, **overrides: float) -> None:
-        self.params = rax1_params(**overrides)
+    def __init__(self, substeps: int | None = None, end_stops: bool = True,
+                 stop_margin: float = STOP_MARGIN, **overrides: float) -> None:
+        self.end_stops = bool(end_stops)
+        self.params = rax1_params(end_stops, stop_margin, **overrides)
         self.substeps = check_substeps(DEFAULT_SUBSTEPS if substeps is None else substeps)
         self.joint_names = JOINT_NAMES
         self.limits = _limits(U_MAX, (self.param("tau_max1"), self.param("tau_max2")))
@@ -120,6 +146,11 @@ class RAX1Nonlinear(Plant):
     def param(self, key: str) -> float:
         """Value of the named parameter."""
         return float(self.params[_PARAM_ORDER.index(key)])
+
+    def end_stop_limits(self) -> np.ndarray:
+        """(2, 2) ``[[lo, hi]]`` of the j1 and j2 end stops, rad (±inf: no stops)."""
+        p = self.params
+        return np.array([[p[KR.P_LO1], p[KR.P_HI1]], [p[KR.P_LO2], p[KR.P_HI2]]])
 
     def _torque_constants(self) -> np.ndarray:
         return np.array([self.param("N1"), self.param("N2")]) * self.param("Kt")
