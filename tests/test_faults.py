@@ -55,7 +55,8 @@ def start_graph(
 ) -> None:
     """Start plant_sim, one pid_controller per joint and (unless None) the trajectory node."""
     common = {"robot": robot, "rate_hz": plant["rate_hz"], "mode": plant.get("mode", "lockstep")}
-    g.start("plant_sim", {**common, **plant})
+    # these tests check the zero-input ESTOP ('short'); the braking law: test_safe_stop.py
+    g.start("plant_sim", {**common, "safety.safe_stop": "short", **plant})
     for j in joints:
         params = {**common, "joint": j, **(pid or {}), **((pid_per_joint or {}).get(j, {}))}
         g.start("pid_controller", params, name=f"pid_{j}", params_files=[gains])

@@ -46,6 +46,10 @@ safety.ramp_time : float
     s of input ramp-in after ``/exo/reset`` (default 1).
 safety.estop_on_fault : bool
     An ERROR fault puts the graph in ESTOP until ``/exo/reset`` (default true).
+safety.safe_stop : str
+    The input in ESTOP (``exo_sim.safe_stop``): ``damping`` (default: a damping law on the
+    measured velocities, full reverse supply at speed) or ``short`` (zero input: the motor
+    windings shorted, back-EMF braking; eq. 9 has no motor and coasts).
 
 Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety state is
 published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
@@ -71,6 +75,7 @@ from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_sim.errors import ConfigError, check_range
+from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
@@ -78,6 +83,7 @@ from exo_sim.safety import (
     JointSafetyLimits,
     PlantSupervisor,
     SafetyConfig,
+    SafetyState,
 )
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
@@ -307,6 +313,9 @@ class PlantSimNode(ExoNode):
         )
         ramp = self.param_float("safety.ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
         estop_on_fault = bool(self.param("safety.estop_on_fault", True, "fault -> ESTOP"))
+        mode = self.param_choice("safety.safe_stop", DEFAULT_SAFE_STOP, SAFE_STOP_MODES,
+                                 "input in ESTOP")
+        self.safe_stop = SafeStop.for_plant(self.plant, self.dt, mode)
         limits = [
             JointSafetyLimits.from_joint_limits(lim, hard_margin=hard, velocity_fault_factor=vff)
             for lim in self.plant.limits
@@ -400,6 +409,8 @@ class PlantSimNode(ExoNode):
         dq = self.plant.velocities(self.x)
         with self._safety_lock:
             u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
+            if self.safety.state is SafetyState.ESTOP:  # the active safe stop
+                u_k = self.safe_stop.input(dq)
             new = self.safety.latch.take_new()
         if new:
             self.publish_faults(new)
@@ -620,6 +631,7 @@ class PlantSimNode(ExoNode):
         if self.done.done():
             message = "finished"
         values["dropped_messages"] = sum(self.dropped.values())
+        values["safe_stop"] = self.safe_stop.mode
         with self._safety_lock:
             values.update(self.safety.diagnostic_values(time.monotonic()))
             latched = self.safety.latch.active
