@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from exo_sim.errors import ConfigError, check_choice, check_range
+from exo_sim.safety import SafetyState
 
 SAFE_STOP_MODES = ("short", "damping")
 DEFAULT_SAFE_STOP = "damping"
@@ -163,3 +164,17 @@ class SafeStop:
         if self.mode == "short":
             return np.zeros(len(self.limits))
         return np.array(damping_input(dq, self.gains, self.limits))
+
+
+def supervised_input(supervisor, safe_stop: SafeStop, t: float, q, dq, u,
+                     now: float | None = None) -> np.ndarray:
+    """The plant node's input for one step: the supervisor's checks, then the safe stop.
+
+    ``supervisor.filter_input`` (``exo_sim.safety.PlantSupervisor``: limits, watchdogs,
+    e-stop state, ramp-in) and, while the state is ESTOP, ``safe_stop.input(dq)`` instead
+    of the commands. ``plant_sim`` and the offline worst-case tests call this one function.
+    """
+    out = supervisor.filter_input(t, q, dq, u, now)
+    if supervisor.state is SafetyState.ESTOP:
+        out = safe_stop.input(dq)
+    return out

@@ -75,7 +75,7 @@ from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_sim.errors import ConfigError, check_range
-from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop
+from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_input
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
@@ -83,7 +83,6 @@ from exo_sim.safety import (
     JointSafetyLimits,
     PlantSupervisor,
     SafetyConfig,
-    SafetyState,
 )
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
@@ -408,9 +407,9 @@ class PlantSimNode(ExoNode):
         q = self.plant.positions(self.x)
         dq = self.plant.velocities(self.x)
         with self._safety_lock:
-            u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
-            if self.safety.state is SafetyState.ESTOP:  # the active safe stop
-                u_k = self.safe_stop.input(dq)
+            u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
+                self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
+            )
             new = self.safety.latch.take_new()
         if new:
             self.publish_faults(new)
