@@ -145,6 +145,23 @@ class LockstepGate:
         return [j for j in self.joints if j not in self.u]
 
 
+def hold_arming(dogs, now: float, since: float) -> bool:
+    """Keep the command watchdogs unarmed until every one was fed at or after ``since``.
+
+    Until then (a controller has not answered since the clock started at ``since``) the
+    ``first`` feed of every watchdog is moved to ``now``, so that ``command_arm_delay``
+    counts from the moment the last controller answered, as lockstep waits for every
+    controller: a stale command before that zeroes the joint's input but is no fault
+    (``PlantSupervisor.filter_input``). Times in s of ``time.monotonic``. True once armed.
+    """
+    if all(d.last is not None and d.last >= since for d in dogs):
+        return True
+    for d in dogs:
+        if d.last is not None:
+            d.first = now
+    return False
+
+
 def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list | None:
     """Declare a dynamically typed list parameter (unset = None); ints accepted for floats."""
     desc = ParameterDescriptor(description=description, dynamic_typing=True)
@@ -496,6 +513,8 @@ class PlantSimNode(ExoNode):
         self._wall = wall
         n_cap = len(wall)
         self.get_logger().info("real time: started")
+        dogs = [self.safety.watchdogs.dogs[j] for j in self.controlled]
+        armed = False  # once every controller answered the clocked run (hold_arming)
         start = time.monotonic_ns()
         prev_now = start
         i = 0  # step index; self.k == i after the step
@@ -504,6 +523,9 @@ class PlantSimNode(ExoNode):
             while time.monotonic_ns() < deadline:
                 pass
             now = time.monotonic_ns()
+            if not armed:
+                with self._safety_lock:
+                    armed = hold_arming(dogs, now * 1e-9, start * 1e-9)
             if i > 0:
                 # u answering the previous state, zero-order hold
                 prev = self.stamp_ns()  # stamp of state i - 1
