@@ -130,3 +130,33 @@ def test_a_normal_stop_is_not_forced(tmp_path):
             assert rc == 0 and "forced exit" not in err and "on_forced_exit" not in out, err
         else:  # the two may arrive in either order
             assert rc in (0, 128 + int(signal.SIGINT), 128 + int(second)), err
+
+
+def test_a_process_that_does_not_spin_through_run_node_is_left_alone(tmp_path):
+    """The recorder imports ``exo_ros.nodes`` (the watcher starts) but installs its own
+    handlers and never sets ``STOP["spinning"]``: its signals are its own (its bag)."""
+    script = tmp_path / "own_handlers.py"
+    script.write_text(textwrap.dedent(
+        """
+        import signal, sys, time
+        from exo_ros.nodes import install_stop_handlers
+        install_stop_handlers()  # as at the import of exo_ros.nodes in a node process
+        got = []
+        signal.signal(signal.SIGINT, lambda s, f: got.append(s))
+        signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
+        print("ready", flush=True)
+        while len(got) < 3:
+            time.sleep(0.01)
+        time.sleep(1.5)  # past a 1 s stop deadline: still alive, saving its data
+        print("saved", len(got), flush=True)
+        """))
+    proc = subprocess.Popen([sys.executable, str(script)],
+                            env={**isolated_env(), "EXO_STOP_DEADLINE_S": "1.0"},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    wait_line(proc, "ready")
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
+        proc.send_signal(s)
+        time.sleep(0.05)
+    rc, out, err = finish(proc)
+    assert rc == 0 and "saved 3" in out and "forced exit" not in err, (rc, out, err)

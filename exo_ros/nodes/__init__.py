@@ -61,8 +61,9 @@ def _watch_stop_signals(fd: int) -> None:
     """Stop watcher thread: the wakeup fd of the C-level signal handler, read off the main
     thread, so a stall of the main thread in C (no Python handler can run there) still ends.
 
-    After the first stop signal of a running node, a second one, or the stop deadline,
-    forces the exit (:func:`force_exit`).
+    After the first stop signal of a running node (``STOP["spinning"]``, set by
+    ``run_node`` and the tuner), a second one, or the stop deadline, forces the exit
+    (:func:`force_exit`). Signals to a process that does not spin that way are ignored here.
     """
     import select
 
@@ -84,12 +85,12 @@ def _watch_stop_signals(fd: int) -> None:
         except OSError:
             return
         for signum in data:
-            if signum not in stops:
+            if signum not in stops or not STOP["spinning"]:
+                # start-up: _on_stop_signal leaves at once; a process that never spins
+                # through run_node (the recorder has its own handlers): not ours to end
                 continue
             if first_at is None:
                 first_at = _time.monotonic()
-                if not STOP["spinning"]:  # start-up: _on_stop_signal leaves at once
-                    continue
             else:
                 force_exit(f"second stop signal ({_signal.Signals(signum).name})",
                            128 + signum)
