@@ -68,16 +68,15 @@ def _watch_stop_signals(fd: int) -> None:
     import select
 
     stops = {int(_signal.SIGINT), int(_signal.SIGTERM)}
-    first_at = None
+    first_at, first_sig = None, int(_signal.SIGTERM)
     while True:
         timeout = None
         if first_at is not None:
             timeout = max(0.0, first_at + stop_deadline_s() - _time.monotonic())
         ready, _, _ = select.select([fd], [], [], timeout)
         if not ready:  # the deadline passed
-            name = _signal.Signals(STOP["signal"] or _signal.SIGTERM).name
-            force_exit(f"still stopping {stop_deadline_s():g} s after {name}", 128 + int(
-                STOP["signal"] or _signal.SIGTERM))
+            name = _signal.Signals(first_sig).name
+            force_exit(f"still stopping {stop_deadline_s():g} s after {name}", 128 + first_sig)
         try:
             data = _os.read(fd, 64)
         except BlockingIOError:
@@ -90,7 +89,7 @@ def _watch_stop_signals(fd: int) -> None:
                 # through run_node (the recorder has its own handlers): not ours to end
                 continue
             if first_at is None:
-                first_at = _time.monotonic()
+                first_at, first_sig = _time.monotonic(), signum
             else:
                 force_exit(f"second stop signal ({_signal.Signals(signum).name})",
                            128 + signum)
