@@ -6,7 +6,9 @@ builds the node, spins it with a fast executor and shuts down cleanly on SIGINT/
 (rclpy's signal handlers shut the context down, which wakes the executor).
 
 Exit codes: 0 normal end (or signal), 2 bad configuration (``ConfigError``, message on
-stderr and in the log), 1 unexpected error.
+stderr and in the log), 1 unexpected error, 128 + signal number when the stop was forced
+(a second SIGINT/SIGTERM, or still stopping ``EXO_STOP_DEADLINE_S`` = 10 s after the first:
+``exo_ros.nodes.force_exit``, after :meth:`ExoNode.on_forced_exit`).
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
@@ -83,6 +87,20 @@ class ExoNode(Node):
         )
         value = self.declare_parameter(name, default, desc).value
         return _as_float_value(name, value, default) if numeric else value
+
+    def _check_undeclared_parameters(self, parameter_list) -> None:
+        """Refuse a set of undeclared parameters naming each one and the one it probably meant.
+
+        rclpy's own check (``Node._check_undeclared_parameters``, which every set path and
+        the ``set_parameters`` services call) reports an empty list, "undeclared
+        parameter(s): []" (it lists an exhausted generator).
+        """
+        if not self._allow_undeclared_parameters:
+            names = [p.name for p in parameter_list
+                     if isinstance(p, Parameter) and p.name not in self._parameters]
+            if names:
+                raise UndeclaredParameterError(self.get_name(), names, self._parameters)
+        super()._check_undeclared_parameters(parameter_list)
 
     def param_choice(self, name: str, default: str, choices: Sequence[str], description=""):
         """Declare a string parameter and check it is one of ``choices``."""
@@ -246,6 +264,11 @@ class ExoNode(Node):
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 
+    def on_forced_exit(self) -> None:
+        """Called (from the stop watcher thread) just before a forced ``os._exit``: a second
+        stop signal, or the stop deadline passed (``exo_ros.nodes.force_exit``). Save what
+        must not be lost; no ROS calls (the main thread may be stuck in one). Override."""
+
     def log_info(self, message: str) -> None:
         """Log ``message`` at INFO; once a signal shut the context down, on stderr.
 
@@ -311,6 +334,24 @@ def _as_float_value(name: str, value: Any, default: Any) -> Any:
     if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
         raise ConfigError(name, f"= {value!r} is not a list of numbers")
     return [one(v) for v in value]
+
+
+class UndeclaredParameterError(ParameterNotDeclaredException):
+    """An undeclared parameter was set: the reason names it and the one it probably meant.
+
+    A subclass of rclpy's ``ParameterNotDeclaredException``, so rclpy's parameter services
+    turn it into a failed ``SetParametersResult`` whose reason is this message.
+    """
+
+    def __init__(self, node: str, names: Sequence[str], declared: Iterable[str]) -> None:
+        declared = list(declared)
+        parts = []
+        for name in names:
+            hints = suggest_parameter(name, declared)
+            hint = f" (did you mean {' or '.join(repr(h) for h in hints)}?)" if hints else ""
+            parts.append(f"{name!r} is not a parameter of {node}{hint}")
+        self.names = list(names)
+        Exception.__init__(self, "undeclared parameter: " + "; ".join(parts))
 
 
 def reject(reason: str) -> SetParametersResult:
@@ -394,6 +435,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
         warn_unknown_parameters(node, argv)
+        STOP["before_exit"].append(node.on_forced_exit)  # a forced exit leaves state safe
         freeze_heap()
         if localhost_default:
             node.get_logger().info(
@@ -432,6 +474,8 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
                 node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
+        if node is not None and node.on_forced_exit in STOP["before_exit"]:
+            STOP["before_exit"].remove(node.on_forced_exit)
     return code
 
 

@@ -55,6 +55,10 @@ safety.ramp_time : float
     s of input ramp-in after ``/exo/reset`` (default 1).
 safety.estop_on_fault : bool
     An ERROR fault puts the graph in ESTOP until ``/exo/reset`` (default true).
+safety.safe_stop : str
+    The input in ESTOP (``exo_sim.safe_stop``): ``damping`` (default: a damping law on the
+    measured velocities, full reverse supply at speed) or ``short`` (zero input: the motor
+    windings shorted, back-EMF braking; eq. 9 has no motor and coasts).
 
 Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety state is
 published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
@@ -84,6 +88,7 @@ from exo_ros.hardware import SensorModel, SimulatedHardware
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
+from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_input
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
@@ -120,6 +125,23 @@ class LockstepGate:
     def missing(self) -> list[str]:
         """Joints that have not answered the current stamp."""
         return [j for j in self.joints if j not in self.u]
+
+
+def hold_arming(dogs, now: float, since: float) -> bool:
+    """Keep the command watchdogs unarmed until every one was fed at or after ``since``.
+
+    Until then (a controller has not answered since the clock started at ``since``) the
+    ``first`` feed of every watchdog is moved to ``now``, so that ``command_arm_delay``
+    counts from the moment the last controller answered, as lockstep waits for every
+    controller: a stale command before that zeroes the joint's input but is no fault
+    (``PlantSupervisor.filter_input``). Times in s of ``time.monotonic``. True once armed.
+    """
+    if all(d.last is not None and d.last >= since for d in dogs):
+        return True
+    for d in dogs:
+        if d.last is not None:
+            d.first = now
+    return False
 
 
 def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list | None:
@@ -331,6 +353,9 @@ class PlantSimNode(ExoNode):
         )
         ramp = self.param_float("safety.ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
         estop_on_fault = bool(self.param("safety.estop_on_fault", True, "fault -> ESTOP"))
+        mode = self.param_choice("safety.safe_stop", DEFAULT_SAFE_STOP, SAFE_STOP_MODES,
+                                 "input in ESTOP")
+        self.safe_stop = SafeStop.for_plant(self.plant, self.dt, mode)
         limits = [
             JointSafetyLimits.from_joint_limits(lim, hard_margin=hard, velocity_fault_factor=vff)
             for lim in self.plant.limits
@@ -449,7 +474,9 @@ class PlantSimNode(ExoNode):
         with self._safety_lock:
             if hw_faults:  # the hardware's own faults first: this input is already safe
                 self.safety.raise_faults(hw_faults)
-            u_k = self.safety.filter_input(self.k * self.dt, q, dq, u_k, time.monotonic())
+            u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
+                self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
+            )
             new = self.safety.latch.take_new()
         if new:
             self.publish_faults(new)
@@ -535,6 +562,8 @@ class PlantSimNode(ExoNode):
         self._wall = wall
         n_cap = len(wall)
         self.get_logger().info("real time: started")
+        dogs = [self.safety.watchdogs.dogs[j] for j in self.controlled]
+        armed = False  # once every controller answered the clocked run (hold_arming)
         start = time.monotonic_ns()
         prev_now = start
         i = 0  # step index; self.k == i after the step
@@ -543,6 +572,9 @@ class PlantSimNode(ExoNode):
             while time.monotonic_ns() < deadline:
                 pass
             now = time.monotonic_ns()
+            if not armed:
+                with self._safety_lock:
+                    armed = hold_arming(dogs, now * 1e-9, start * 1e-9)
             if i > 0:
                 # u answering the previous state, zero-order hold
                 prev = self.stamp_ns()  # stamp of state i - 1
@@ -670,6 +702,7 @@ class PlantSimNode(ExoNode):
             message = "finished"
         values["dropped_messages"] = sum(self.dropped.values())
         values["hardware"] = self.hardware
+        values["safe_stop"] = self.safe_stop.mode
         hw_drops = getattr(self.hw, "drops", None)
         if hw_drops is not None:
             values["hardware_states"] = self.hw.n_states
@@ -705,6 +738,10 @@ class PlantSimNode(ExoNode):
             kw["command_lag"] = np.array(self.trace_lag, dtype=np.int64)
             kw.update({k: np.float64(v) for k, v in self.realtime_stats().items()})
         np.savez(self.trace_file, **kw)
+
+    def on_forced_exit(self) -> None:
+        """A forced exit (second signal, stop deadline): the trace is written first."""
+        self.write_trace()
 
     def on_shutdown(self) -> None:
         """Stop the real-time thread and write the trace."""
