@@ -17,12 +17,14 @@ from pathlib import Path
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.writer import CompressionType, Writer
 
+from exo_ros.bag.provenance import provenance
 from exo_ros.bag.reader import BagReadError, _check_magic, _natural_key, iter_records
 from exo_ros.bag.writer import (
-    LIBRARY,
+    METADATA_FILE,
     FileInfo,
     TopicInfo,
     bag_metadata,
+    library_string,
     write_metadata_file,
 )
 
@@ -52,7 +54,7 @@ def _scan_and_copy(path: Path, dest: Path | None) -> FileReport:
     if dest is not None:
         fh = open(dest, "wb")
         writer = Writer(fh, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library=LIBRARY)
+        writer.start(profile="ros2", library=library_string())
     try:
         for rec in iter_records(path, strict=False):
             if isinstance(rec, Schema):
@@ -92,6 +94,18 @@ def _scan_and_copy(path: Path, dest: Path | None) -> FileReport:
         if fh is not None:
             fh.close()
     return FileReport(path, not footer, info.message_count, info, topics)
+
+
+def _old_custom_data(bag_dir: Path) -> dict[str, str]:
+    """``custom_data`` of the bag's existing ``metadata.yaml`` (e.g. the writer's version)."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load((bag_dir / METADATA_FILE).read_text(encoding="utf-8"))
+        custom = doc["rosbag2_bagfile_information"].get("custom_data") or {}
+        return {str(k): str(v) for k, v in dict(custom).items()}
+    except Exception:  # noqa: BLE001 - missing or unreadable: start afresh
+        return {}
 
 
 def has_footer(path: Path) -> bool:
@@ -151,8 +165,11 @@ def reindex_bag(bag_dir: str | Path, keep_original: bool = True) -> list[FileRep
             agg = topics.setdefault(name, TopicInfo(t.name, t.type, t.offered_qos_profiles,
                                                     t.type_description_hash))
             agg.message_count += t.message_count
-    meta = bag_metadata(topics.values(), [r.info for r in reports],
-                        {"reindexed_by": "exo-bag reindex"})
+    custom = _old_custom_data(bag_dir)
+    p = provenance()
+    custom["reindexed_by"] = (f"exo-bag reindex, exo-stack {p['exo_stack_version']} "
+                              f"({p['exo_stack_commit']})")
+    meta = bag_metadata(topics.values(), [r.info for r in reports], custom)
     write_metadata_file(bag_dir, meta)
     return reports
 

@@ -5,9 +5,15 @@ as written by rosbag2's MCAP storage plugin:
 
 - profile ``ros2``; schemas ``pkg/msg/Type`` in ``ros2msg`` encoding with the full
   dependency text (:mod:`exo_ros.bag.schema`); messages in ``cdr``;
-- channel metadata ``offered_qos_profiles`` (rosbag2's YAML string) and ``topic_type_hash``;
+- channel metadata ``offered_qos_profiles`` (rosbag2's YAML string, as its MCAP plugin writes
+  it) and ``topic_type_hash``; in ``metadata.yaml`` (version 9) ``offered_qos_profiles`` is a
+  YAML sequence of QoS maps with policy names (rosbag2_storage ``yaml.hpp`` / ``qos.cpp``:
+  version 9 decodes a sequence, versions 4-8 one string);
 - zstd-compressed chunks, message indexes, summary with statistics and summary offsets;
-- an MCAP metadata record ``rosbag2`` holding the bag's ``metadata.yaml`` text.
+- an MCAP metadata record ``rosbag2`` holding the bag's metadata (``serialized_metadata``,
+  the ``rosbag2_bagfile_information`` node, as rosbag2's MCAP plugin writes and reads it);
+- the project version and git commit that wrote the bag (:mod:`exo_ros.bag.provenance`) in
+  ``metadata.yaml``'s ``custom_data`` and in an MCAP metadata record ``exo_stack``.
 
 Every byte goes straight to the operating system (no user-space buffering) as soon as a
 chunk is closed, so after a SIGKILL every closed chunk is on disk. A chunk is closed when
@@ -27,6 +33,7 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
+from exo_ros.bag.provenance import PROVENANCE_RECORD, provenance
 from exo_ros.bag.schema import SCHEMA_ENCODING, SchemaError, schema_name, schema_text
 
 METADATA_VERSION = 9
@@ -42,6 +49,15 @@ _DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unk
                4: "best_available"}
 _LIVELINESS = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
                5: "best_available"}
+
+
+def library_string() -> str:
+    """The MCAP header's ``library``: this writer, with the project's version and commit.
+
+    The header is the first record of a file, so the provenance survives a SIGKILL.
+    """
+    p = provenance()
+    return f"{LIBRARY}; exo-stack {p['exo_stack_version']} ({p['exo_stack_commit']})"
 
 
 class BagWriteError(OSError):
@@ -86,8 +102,8 @@ def qos_profile_dict(qos: Any) -> dict[str, Any]:
     Parameters
     ----------
     qos : rclpy.qos.QoSProfile or Mapping
-        The offered profile. Policies may be enums or ints; durations rclpy ``Duration``
-        objects or integer nanoseconds.
+        The offered profile. Policies may be enums, ints or rosbag2's names; durations
+        rclpy ``Duration`` objects, integer nanoseconds or ``{sec, nsec}`` maps.
 
     Returns
     -------
@@ -107,6 +123,8 @@ def qos_profile_dict(qos: Any) -> dict[str, Any]:
 
     def dur(name: str) -> dict[str, int]:
         value = get(name)
+        if isinstance(value, Mapping):  # already rosbag2's {sec, nsec}
+            return {"sec": int(value["sec"]), "nsec": int(value["nsec"])}
         return _duration(value if isinstance(value, int) else value.nanoseconds)
 
     return {
@@ -139,6 +157,60 @@ def qos_profiles_yaml(profiles: Iterable[Any]) -> str:
     if not items:
         return ""
     return yaml.safe_dump(items, sort_keys=False, default_flow_style=False).rstrip("\n")
+
+
+def _policy_name(value: Any, table: dict[int, str], field: str) -> str:
+    """A policy as rosbag2 v9 names it; integers are the rmw enum values of versions < 9."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"offered_qos_profiles: {field} = {value!r} is not a policy")
+    return table.get(value, "unknown")
+
+
+def qos_profiles_list(text: str) -> list[dict[str, Any]]:
+    """Turn a channel's ``offered_qos_profiles`` string into the version-9 sequence.
+
+    Parameters
+    ----------
+    text : str
+        rosbag2's YAML string (the MCAP channel metadata): a list of QoS maps, with policy
+        names (version 9) or the rmw enum integers (versions 4-8); ``""`` for none.
+
+    Returns
+    -------
+    list of dict
+        The QoS maps of :func:`qos_profile_dict`, policies as names (what ``metadata.yaml``
+        version 9 holds under ``offered_qos_profiles``).
+
+    Raises
+    ------
+    ValueError
+        If the text is not a YAML list of QoS maps.
+    """
+    if not text or not text.strip():
+        return []
+    try:
+        items = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"offered_qos_profiles is not YAML: {exc}") from None
+    if items is None:
+        return []
+    if not isinstance(items, list) or not all(isinstance(i, Mapping) for i in items):
+        raise ValueError("offered_qos_profiles is not a YAML list of QoS maps")
+    out = []
+    for item in items:
+        q = dict(item)
+        for name, table in (("history", _HISTORY), ("reliability", _RELIABILITY),
+                            ("durability", _DURABILITY), ("liveliness", _LIVELINESS)):
+            q[name] = _policy_name(q.get(name), table, name)
+        for name in ("deadline", "lifespan", "liveliness_lease_duration"):
+            d = q.get(name)
+            if not isinstance(d, Mapping) or "sec" not in d or "nsec" not in d:
+                raise ValueError(f"offered_qos_profiles: {name} = {d!r} is not {{sec, nsec}}")
+            q[name] = {"sec": int(d["sec"]), "nsec": int(d["nsec"])}
+        out.append(qos_profile_dict(q))
+    return out
 
 
 @dataclass
@@ -216,7 +288,7 @@ def bag_metadata(
                     "name": t.name,
                     "type": t.type,
                     "serialization_format": "cdr",
-                    "offered_qos_profiles": t.offered_qos_profiles,
+                    "offered_qos_profiles": qos_profiles_list(t.offered_qos_profiles),
                     "type_description_hash": t.type_description_hash,
                 },
                 "message_count": t.message_count,
@@ -235,7 +307,7 @@ def bag_metadata(
             }
             for f in files
         ],
-        "custom_data": dict(custom_data) if custom_data else None,
+        "custom_data": {str(k): str(v) for k, v in (custom_data or {}).items()},
         "ros_distro": ROS_DISTRO,
     }
     return {"rosbag2_bagfile_information": info}
@@ -318,7 +390,7 @@ class BagWriter:
         if compression not in ("zstd", "none"):
             raise ValueError(f"compression = {compression!r} is not one of ('zstd', 'none')")
         self._compression = CompressionType.ZSTD if compression == "zstd" else CompressionType.NONE
-        self.custom_data = dict(custom_data or {})
+        self.custom_data = {**provenance(), **dict(custom_data or {})}
         self.topics: list[TopicInfo] = []
         self._topic_ids: dict[str, int] = {}
         self._schemas: dict[int, str] = {}
@@ -396,7 +468,7 @@ class BagWriter:
         except OSError as exc:
             raise BagWriteError(f"cannot create '{self.bag_dir / rel}': {exc}") from exc
         writer = Writer(stream, chunk_size=self.chunk_size, compression=self._compression)
-        writer.start(profile="ros2", library=LIBRARY)
+        writer.start(profile="ros2", library=library_string())
         info = FileInfo(rel)
         self.files.append(info)
         f = _Open(writer, stream, info, opened_at=time.monotonic())
@@ -412,9 +484,13 @@ class BagWriter:
             return
         self._open = None
         try:
-            f.writer.add_metadata(
-                "rosbag2", {"serialized_metadata": dump_metadata(self.metadata())}
-            )
+            # rosbag2's MCAP plugin decodes this text with convert<BagMetadata>::decode on
+            # its root node: the bagfile information itself, not wrapped in a
+            # ``rosbag2_bagfile_information`` key as in metadata.yaml
+            info = self.metadata()["rosbag2_bagfile_information"]
+            f.writer.add_metadata("rosbag2", {"serialized_metadata": dump_metadata(info),
+                                              "ROS_DISTRO": ROS_DISTRO})
+            f.writer.add_metadata(PROVENANCE_RECORD, provenance())
             f.writer.finish()
         finally:
             f.stream.close()
