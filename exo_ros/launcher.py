@@ -57,7 +57,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -561,6 +561,10 @@ def parse_config(
     )
     if recorder is None:  # enabled: false in the recorder section
         recorder = NodeSpec(name=recorder_name, executable=RECORDER_EXECUTABLE, required=False)
+    if recorder.sigint_timeout is None:  # the recorder's stated stop bound, plus a margin
+        from exo_ros.bag.stopping import LAUNCHER_SIGINT_S
+
+        recorder = replace(recorder, sigint_timeout=LAUNCHER_SIGINT_S)
     if any(n.name == recorder.name for n in nodes) and recorder_raw is not None:
         raise ConfigError(
             "recorder", "is given both as a node in `nodes` and as the `recorder` section"

@@ -36,7 +36,8 @@ nodes:
 
 recorder:
   required: false
-  sigint_timeout: 20   # finishing the bag (drain, summary, metadata.yaml) may take a while
+  # no sigint_timeout: the launcher gives the recorder its stated stop bound plus a margin
+  # (exo_ros/bag/stopping.py: bag finished <= 2 s after SIGINT, process gone <= 3 s)
   parameters:
     output_dir: bags
     time_source: sim   # lockstep: log time = sim time (use auto or wall in real time)

@@ -31,10 +31,9 @@ def _on_stop_signal(signum: int, _frame) -> None:
     # print it): leave at once, exit 0
     if first:
         prog = _os.path.basename(_sys.argv[0]) if _sys.argv else "node"
-        try:
-            print(f"[{prog}] {_signal.Signals(signum).name} during start-up: stopping",
-                  file=_sys.stderr, flush=True)
-            _sys.stdout.flush()
+        try:  # os.write, not print: a signal handler takes no lock (print's buffer has one)
+            _os.write(2, f"[{prog}] {_signal.Signals(signum).name} during start-up: "
+                         "stopping\n".encode())
         except Exception:  # noqa: BLE001 - exiting anyway
             pass
     _os._exit(0)

@@ -21,9 +21,12 @@
   1 s away from the last ``/clock`` (a node stamping with the wall clock, e.g.
   ``/diagnostics``) is replaced by that clock value. Otherwise the log time is the DDS
   receive time and the publish time the source timestamp (as rosbag2 records them).
-- SIGINT/SIGTERM: stops subscribing, takes what DDS still holds, drains the queue,
-  finishes the file (summary, statistics) and ``metadata.yaml``. After SIGKILL every closed
-  chunk is on disk; ``exo-bag reindex`` rebuilds the summary and ``metadata.yaml``.
+- SIGINT: takes what DDS still holds (until 0.3 s quiet, at most 1 s), drains the queue,
+  finishes the file (summary, statistics) and ``metadata.yaml``, all within 2 s of the
+  signal, then exits within 3 s of it whatever rclpy or DDS do (:mod:`exo_ros.bag.stopping`).
+  A SIGTERM or a second SIGINT finishes the file at once. The signal handler takes no lock
+  (:class:`StopSignals`). After SIGKILL every closed chunk is on disk; ``exo-bag reindex``
+  rebuilds the summary and ``metadata.yaml``.
 
 Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHMMSS>``),
 ``split_size_mb``, ``split_duration_s`` (0 = no split), ``chunk_size_kb`` (1024),
@@ -36,6 +39,8 @@ Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHM
 from __future__ import annotations
 
 import importlib
+import os
+import select
 import signal
 import struct
 import sys
@@ -52,6 +57,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from exo_ros.bag import stopping
 from exo_ros.bag.schema import schema_text
 from exo_ros.bag.threaded import QueuedBagWriter
 from exo_ros.bag.writer import BagWriteError, BagWriter, qos_profiles_yaml
@@ -205,7 +211,11 @@ class Recorder(Node):
         self._sim_ns = 0
         self.subs: dict[str, Any] = {}
         self.taps: list[tuple[str, int, Any, Callable[[bytes, dict], tuple[int, int]]]] = []
-        self.taps_node = rclpy.create_node("recorder_taps", context=self.context,
+        # its own name, not subject to the process's global remappings: with
+        # ``-r __node:=recorder`` it would otherwise be renamed "recorder" too
+        self.taps_node = rclpy.create_node(f"{self.get_name()}_taps", context=self.context,
+                                           namespace=self.get_namespace(),
+                                           use_global_arguments=False,
                                            start_parameter_services=False)
         self.received: dict[str, int] = {}
         self._warned: set[str] = set()
@@ -339,8 +349,149 @@ def _spin(executor: Any, node: Recorder) -> None:
         node.get_logger().error(f"executor stopped: {exc!r}")
 
 
-def main(argv: list[str] | None = None) -> int:
+#: After a SIGTERM or a second signal, the main thread has this long to finish the bag
+#: before the stop guard does it, s.
+HURRY_GRACE_S = 0.2
+
+
+class StopSignals:
+    """SIGINT/SIGTERM without a lock in the handler: a list append and a self-pipe.
+
+    The handler only appends the signal number to :attr:`received` (atomic under the GIL,
+    no lock) and Python's C-level handler writes a byte to the wake-up pipe
+    (``signal.set_wakeup_fd``), which wakes a ``select`` in the main loop or in the stop
+    guard thread, even while the main thread is blocked in C (rclpy, DDS).
+    A handler that takes a lock (``threading.Event.set``) can deadlock against the very
+    thread it interrupts, when that thread is inside ``Event.wait`` holding the same lock.
+    """
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.bytes: list[int] = []  # wake-up bytes read (signal numbers)
+        self.read_fd, self.write_fd = os.pipe()
+        os.set_blocking(self.read_fd, False)
+        os.set_blocking(self.write_fd, False)
+        self._old_fd = signal.set_wakeup_fd(self.write_fd, warn_on_full_buffer=False)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._on_signal)
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self.received.append(signum)
+
+    def _seen(self) -> list[int]:
+        """Signals seen so far: by the Python handler, or as wake-up bytes (the C handler
+        writes one byte, the signal number, per signal, even while the main thread is
+        blocked in C and the Python handler cannot run yet)."""
+        return self.received if len(self.received) >= len(self.bytes) else self.bytes
+
+    @property
+    def stopping(self) -> bool:
+        """A stop signal has arrived."""
+        return bool(self.received) or bool(self.bytes)
+
+    @property
+    def hurry(self) -> bool:
+        """Finish at once: a SIGTERM, or a second signal."""
+        seen = self._seen()
+        return len(seen) > 1 or signal.SIGTERM in self.received or signal.SIGTERM in self.bytes
+
+    def wait(self, timeout: float) -> None:
+        """Sleep up to ``timeout`` s or until a signal arrives (wake-up byte)."""
+        try:
+            ready, _, _ = select.select([self.read_fd], [], [], max(0.0, timeout))
+        except InterruptedError:
+            return
+        if ready:
+            try:
+                self.bytes.extend(os.read(self.read_fd, 512))
+            except BlockingIOError:
+                pass
+
+
+class _BagFinisher:
+    """Finish the bag once, from the main thread or from the stop guard."""
+
+    def __init__(self, node: Recorder) -> None:
+        self.node = node
+        self.t_first: float | None = None  # monotonic time of the first stop signal
+        self._lock = threading.Lock()  # taken by threads only, never by a signal handler
+        self.done = False
+        self.ok = False
+
+    def finish(self, by: str) -> bool:
+        with self._lock:
+            if self.done:
+                return self.ok
+            node = self.node
+            try:
+                bag = node.out.close()
+                total = sum(node.received.values())
+                after = ("" if self.t_first is None
+                         else f", {time.monotonic() - self.t_first:.3f} s after the stop signal")
+                node.get_logger().info(
+                    f"bag {bag}: {total} messages on {len(node.received)} topics "
+                    f"(largest queue {node.out.max_queue}; finished by {by}{after})"
+                )
+                self.ok = True
+            except Exception as exc:  # noqa: BLE001
+                print(f"recorder: could not finish the bag: {exc!r}", file=sys.stderr,
+                      flush=True)
+            self.done = True  # only now: the guard may end the process once this is set
+            return self.ok
+
+
+def _stop_guard(signals: StopSignals, finisher: _BagFinisher, t_first: float,
+                teardown_started: threading.Event, code: list[int]) -> None:
+    """Bound the stop whatever rclpy or DDS do (see :mod:`exo_ros.bag.stopping`).
+
+    - the bag is not finished :data:`~exo_ros.bag.stopping.FINISH_S` after the first
+      signal, or :data:`HURRY_GRACE_S` after a SIGTERM / second signal (the main thread is
+      stuck): finish it here and end the process;
+    - the bag is finished and the teardown outlasts
+      :data:`~exo_ros.bag.stopping.TEARDOWN_S`, or a SIGTERM / further signal arrives:
+      end the process (``os._exit``) with the recorder's exit status.
+    """
+    hurry_since = None
+    teardown_deadline = None
+    n_at_finish = None
+    while True:
+        signals.wait(0.05)
+        now = time.monotonic()
+        if signals.hurry and hurry_since is None:
+            hurry_since = now
+        if not finisher.done:
+            late = now - t_first >= stopping.FINISH_S or (
+                hurry_since is not None and now - hurry_since >= HURRY_GRACE_S)
+            if late:
+                if not finisher.finish("the stop guard"):
+                    code[0] = 1
+                sys.stderr.flush()
+                os._exit(code[0])
+            continue
+        if n_at_finish is None:
+            n_at_finish = len(signals._seen())
+        if teardown_started.is_set() and teardown_deadline is None:
+            teardown_deadline = now + stopping.TEARDOWN_S
+        again = len(signals._seen()) > n_at_finish or (hurry_since is not None)
+        if again or (teardown_deadline is not None and now >= teardown_deadline):
+            sys.stderr.flush()
+            os._exit(code[0] if finisher.ok else 1)
+
+
+def main(argv: list[str] | None = None, exit_process: bool = True) -> int:
     """Run the recorder until SIGINT/SIGTERM (or ``max_duration_s``); finish the bag.
+
+    The stop is bounded (:mod:`exo_ros.bag.stopping`): the bag is finished at most
+    ``FINISH_S`` (2 s) after the first SIGINT, the process gone at most ``EXIT_BOUND_S``
+    (3 s) after it; a SIGTERM or a second signal finishes the file at once.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command line (default ``sys.argv``).
+    exit_process : bool
+        End the process with ``os._exit`` once everything is finished (default; the
+        console script), so that no destructor can delay the exit.
 
     Returns
     -------
@@ -348,14 +499,8 @@ def main(argv: list[str] | None = None) -> int:
         0 on a clean stop, 2 on a bad parameter or an unwritable bag, 1 otherwise.
     """
     argv = sys.argv if argv is None else argv
+    signals = StopSignals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     try:
         node = Recorder()
     except (ValueError, BagWriteError, OSError) as exc:
@@ -364,44 +509,56 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    code = 0
+    code = [0]
+    finisher = _BagFinisher(node)
+    teardown_started = threading.Event()
     spinner = threading.Thread(target=_spin, args=(executor, node), name="spin", daemon=True)
     spinner.start()
     try:
-        while not stop.is_set() and not node.expired():
+        while not signals.stopping and not node.expired():
             if node.out.error is not None:  # e.g. disk full: stop, finish what can be finished
                 raise RuntimeError(f"bag writer failed: {node.out.error!r}")
             node.maybe_discover()
             if node.drain() == 0:
-                stop.wait(node.drain_period)
-        # keep taking what DDS still holds for us until the topics are quiet, then stop
-        quiet_until = time.monotonic() + 0.3
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < min(quiet_until, deadline):
+                signals.wait(node.drain_period)
+        t_first = finisher.t_first = time.monotonic()
+        if signals.stopping:
+            what = "+".join(signal.Signals(n).name for n in signals._seen())
+            node.get_logger().info(
+                f"{what}: finishing the bag" + (" now" if signals.hurry else
+                f" after taking what DDS still holds (until {stopping.QUIET_S:g} s quiet, "
+                f"at most {stopping.DRAIN_S:g} s)"))
+        threading.Thread(target=_stop_guard, name="stop-guard", daemon=True,
+                         args=(signals, finisher, t_first, teardown_started, code)).start()
+        # keep taking what DDS still holds for us until the topics are quiet (bounded)
+        quiet_until = t_first + stopping.QUIET_S
+        deadline = t_first + stopping.DRAIN_S
+        while not signals.hurry and time.monotonic() < min(quiet_until, deadline):
             if node.drain():
-                quiet_until = time.monotonic() + 0.3
+                quiet_until = time.monotonic() + stopping.QUIET_S
             else:
                 time.sleep(node.drain_period)
-        node.stop_subscriptions()
-        executor.shutdown(timeout_sec=5.0)
-        spinner.join(timeout=5.0)
     except Exception as exc:  # noqa: BLE001 - the bag must still be finished
         node.get_logger().error(f"recorder failed: {exc!r}")
-        code = 1
-    finally:
-        try:
-            bag = node.out.close()
-            total = sum(node.received.values())
-            node.get_logger().info(
-                f"bag {bag}: {total} messages on {len(node.received)} topics "
-                f"(largest queue {node.out.max_queue})"
-            )
-        except Exception as exc:  # noqa: BLE001
-            print(f"recorder: could not finish the bag: {exc!r}", file=sys.stderr)
-            code = 1
+        code[0] = 1
+    if not finisher.finish("the recorder"):
+        code[0] = 1
+    teardown_started.set()
+    try:
+        node.stop_subscriptions()
+        executor.shutdown(timeout_sec=stopping.TEARDOWN_S)
+        spinner.join(timeout=stopping.TEARDOWN_S)
         node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    except Exception as exc:  # noqa: BLE001 - the bag is finished; report and exit
+        print(f"recorder: teardown: {exc!r}", file=sys.stderr)
+    rclpy.try_shutdown()
+    if exit_process:
+        # the bag is finished and the graph left: end here rather than in interpreter
+        # finalisation (rclpy/DDS destructors), which has no bound
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code[0])
+    return code[0]
 
 
 if __name__ == "__main__":
