@@ -438,31 +438,71 @@ class PIDControllerNode(ExoNode):
         self.last_y: float | None = None
         self.growth_rate: float | None = None  # computed at the first diagnostics tick
 
+    @property
+    def linearisable(self) -> bool:
+        """False for a model that states it has no linearisation (``linearisable = False``):
+        a stated configuration, reported in the diagnostics, with no stability check."""
+        return bool(getattr(self.model, "linearisable", True)) and callable(
+            getattr(self.model, "linearise", None))
+
     def loop_growth(self, gains: np.ndarray) -> float:
-        """Growth rate (1/s) of the loop linearised at the last measured position."""
+        """Growth rate (1/s) of the loop linearised at the last measured position.
+
+        NaN for a model without linearisation by design (:attr:`linearisable`).
+
+        Raises
+        ------
+        ConfigError
+            If the check cannot run (the linearisation or the eigenvalues fail): a safety
+            check that cannot run refuses.
+        """
+        if not self.linearisable:
+            return math.nan
         q0 = [min(max(0.0, lim.q_min), lim.q_max) for lim in self.model.limits]
         if self.last_y is not None:
             q0[self.joint_index] = self.last_y
         try:
-            return plant_loop_growth_rate(self.model, self.joint_index, gains, self.dt, q0)
-        except Exception as exc:  # noqa: BLE001 - a model without linearisation: no check
-            self.get_logger().warning(f"stability check unavailable: {exc}", once=True)
-            return -math.inf
+            rate = float(plant_loop_growth_rate(self.model, self.joint_index, gains, self.dt,
+                                                q0))
+        except Exception as exc:  # noqa: BLE001 - any failure: the check did not run
+            raise ConfigError(
+                f"gains.{self.joint}",
+                f"= {np.round(gains, 6).tolist()} refused: the stability check could not run "
+                f"({exc.__class__.__name__}: {exc})",
+            ) from None
+        if math.isnan(rate):
+            raise ConfigError(f"gains.{self.joint}", f"= {np.round(gains, 6).tolist()} "
+                              "refused: the stability check gave no growth rate (NaN)")
+        return rate
 
-    def current_growth_rate(self) -> float:
-        """Growth rate of the gains in use (cached; warns once if above the limit)."""
+    def stability_check_text(self) -> str:
+        """What the stability check is, for the diagnostics."""
+        if not self.linearisable:
+            return (f"none: model {type(self.model).__name__} has no linearisation "
+                    "(stated configuration; gains are not checked)")
+        return f"linearised loop growth rate <= {self.max_growth:g} 1/s"
+
+    def current_growth_rate(self) -> str:
+        """Growth rate of the gains in use, as text (cached; warns once if above the limit)."""
         if self.growth_rate is None:
-            self.growth_rate = self.loop_growth(self.gains)
+            try:
+                self.growth_rate = self.loop_growth(self.gains)
+            except ConfigError as exc:
+                self.get_logger().warning(f"stability check unavailable: {exc}", once=True)
+                return f"unavailable ({exc})"
             if self.growth_rate > self.max_growth:
                 self.get_logger().warning(
                     f"gains.{self.joint} = {self.gains.tolist()}: the linearised loop grows "
                     f"at {self.growth_rate:.3g} 1/s (> safety.max_growth_rate = "
                     f"{self.max_growth:g})"
                 )
-        return self.growth_rate
+        return "n/a" if math.isnan(self.growth_rate) else f"{self.growth_rate:.4g}"
 
     def check_stability(self, gains: np.ndarray) -> None:
-        """Raise ``ConfigError`` if ``gains`` make the linearised loop clearly unstable."""
+        """Raise ``ConfigError`` if ``gains`` make the linearised loop clearly unstable, or
+        if the check cannot run (a model without linearisation by design is not checked)."""
+        if not self.linearisable:
+            return
         rate = self.loop_growth(gains)
         if rate > self.max_growth:
             raise ConfigError(
@@ -534,7 +574,8 @@ class PIDControllerNode(ExoNode):
             reference_rate_limited=self.guard.limiter.n_rate_limited,
             stale_states=self.stale_states,
             estop_requests=self.estop_requests,
-            loop_growth_rate=f"{self.current_growth_rate():.4g}",
+            loop_growth_rate=self.current_growth_rate(),
+            stability_check=self.stability_check_text(),
             faults_latched=len(self.guard.latch),
         )
         msg = "running" if self.steps else "waiting for state and reference"
