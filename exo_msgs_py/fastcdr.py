@@ -8,10 +8,17 @@ Skipping rclpy's Python <-> C message conversion saves roughly 10–25 µs per p
 Wire format: the 4-byte encapsulation header ``00 01 00 00`` (CDR little endian), then
 XCDR1 with every primitive aligned to its size relative to the end of the header; strings
 are ``uint32 length (with NUL) + bytes + NUL``; a ``sequence<double>`` is its ``uint32``
-length followed by an alignment to 8 (also when empty). The output equals
-``rclpy.serialization.serialize_message`` byte for byte except the alignment padding, which
-rmw leaves uninitialised and which we write as zeros (``tests/test_fastcdr.py`` checks both,
-and that ``deserialize_message`` of our bytes gives back the message).
+length followed by an alignment to 8 when it has elements. The output is the exact CDR
+content: it equals ``rclpy.serialization.serialize_message`` byte for byte up to the end of
+the content, except the alignment padding, which rmw leaves uninitialised and which we
+write as zeros. rmw's serialised length can run on past the content: its size calculator
+counts an alignment to 8 for every ``sequence<double>``, also an empty one, and the buffer
+keeps that length with the extra bytes never written (uninitialised memory: a JointState
+command with empty ``position`` and ``velocity`` is 68 bytes where the content ends at 60).
+Readers that require the exact length (rosbags: "CDR message size mismatch") refuse
+those; rclpy, mcap-ros2-support and rosbags all read the exact content, so that is what we
+publish (``tests/test_fastcdr.py`` checks the bytes, ``tests/test_bag_third_party.py`` that
+every message of a recorded graph decodes in all three).
 
 Encoders are *templates*: everything but the stamp and the doubles is built once; a call
 only packs the numbers into a copy of the template.
@@ -63,7 +70,6 @@ class CdrWriter:
     def __init__(self) -> None:
         self.buf = bytearray(_ENCAP)
         self.pad = bytearray(4)  # 1 = padding byte
-        self.calc = 0  # payload size as rmw's size calculator counts it (see data())
 
     @property
     def pos(self) -> int:
@@ -74,12 +80,10 @@ class CdrWriter:
         k = (-self.pos) % n
         self.buf += b"\x00" * k
         self.pad += b"\x01" * k
-        self.calc += (-self.calc) % n
 
     def _raw(self, b: bytes) -> None:
         self.buf += b
         self.pad += b"\x00" * len(b)
-        self.calc += len(b)
 
     def u32(self, v: int) -> int:
         self.align(4)
@@ -106,24 +110,17 @@ class CdrWriter:
     def doubles(self, values: Sequence[float]) -> int:
         """Write a ``sequence<double>``; return the byte offset of its first element.
 
-        Fast CDR aligns the elements to 8 only when there are some; rmw's size calculator
-        counts the alignment also for an empty sequence (so the buffer ends in padding).
+        Fast CDR aligns the elements to 8 only when there are some.
         """
         self.u32(len(values))
         if values:
             self.align(8)
-        else:
-            self.calc += (-self.calc) % 8
         off = len(self.buf)
         self._raw(struct.pack(f"<{len(values)}d", *values))
         return off
 
     def data(self) -> bytes:
-        """The message; trailing padding up to the size rmw computes (its buffer length)."""
-        k = max(0, 4 + self.calc - len(self.buf))
-        self.buf += b"\x00" * k
-        self.pad += b"\x01" * k
-        self.calc = len(self.buf) - 4
+        """The message: the exact CDR content, no trailing bytes."""
         return bytes(self.buf)
 
 

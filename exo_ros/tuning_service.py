@@ -108,8 +108,6 @@ def warm_up(plant_values: Mapping[str, Any] | None = None,
     """
     import tempfile
 
-    import control  # noqa: F401 - imported by PIDGains.transfer_function (Ms of the search)
-
     import exo_tuner  # noqa: F401
     from exo_sim import robustness  # noqa: F401
     from exo_tuner import problems  # noqa: F401

@@ -185,6 +185,16 @@ def validate_gains(gains, joint: str = "joint") -> np.ndarray:
     return arr
 
 
+def import_control(what: str):
+    """Import python-control (an optional dependency), or say how to install it."""
+    try:
+        import control
+    except ImportError:
+        raise ImportError(f"{what} needs python-control, an optional dependency: "
+                          "pip install 'exo-stack[control]'") from None
+    return control
+
+
 @dataclass(frozen=True)
 class PIDGains:
     """2-DOF PID gains, MATLAB form ``Kp(b r − y) + Ki/s e + Kd N s/(s+N) (c r − y)``.
@@ -223,8 +233,11 @@ class PIDGains:
         return self.kp, self.ki, self.kd * self.n, self.n
 
     def transfer_function(self):
-        """Feedback part ``C(s) = Kp + Ki/s + Kd N s/(s+N)`` as a ``control.TransferFunction``."""
-        import control
+        """Feedback part ``C(s) = Kp + Ki/s + Kd N s/(s+N)`` as a ``control.TransferFunction``.
+
+        Needs python-control (``pip install 'exo-stack[control]'``).
+        """
+        control = import_control("PIDGains.transfer_function")
 
         kp, ki, kd, n = self.kp, self.ki, self.kd, self.n
         # (Kp s (s+N) + Ki (s+N) + Kd N s²) / (s (s+N))

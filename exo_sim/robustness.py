@@ -175,9 +175,9 @@ class LoopTransfer:
 
     def as_control(self):
         """``(P, C)`` as python-control ``StateSpace`` and ``TransferFunction``."""
-        import control
+        from exo_sim.pid import PIDGains, import_control
 
-        from exo_sim.pid import PIDGains
+        control = import_control("LoopTransfer.as_control")
 
         P = control.ss(self.A, self.B[:, None], self.C[None, :], 0.0)
         return P, PIDGains(*self.gains).transfer_function()

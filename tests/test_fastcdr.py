@@ -19,8 +19,11 @@ STAMPS = (0, 1, 999_999_999, 1_000_000_000, 12_345_678_901_234)
 
 
 def same_but_padding(ours: bytes, padding: bytes, theirs: bytes) -> None:
-    assert len(ours) == len(theirs) == len(padding)
-    for i, (a, b, p) in enumerate(zip(ours, theirs, padding, strict=True)):
+    """``ours`` is rclpy's bytes up to the end of the CDR content, alignment padding aside;
+    rclpy's may run on with bytes its size calculator counts but never writes."""
+    assert len(ours) == len(padding) <= len(theirs)
+    assert len(theirs) - len(ours) < 8 * 4  # at most one 8-alignment per sequence<double>
+    for i, (a, b, p) in enumerate(zip(ours, theirs[: len(ours)], padding, strict=True)):
         assert p or a == b, f"byte {i}: {a:#x} != {b:#x}"
 
 

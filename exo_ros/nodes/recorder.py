@@ -478,6 +478,17 @@ def _stop_guard(signals: StopSignals, finisher: _BagFinisher, t_first: float,
             os._exit(code[0] if finisher.ok else 1)
 
 
+def _parse_cli(argv: Sequence[str]) -> None:
+    """``recorder --help``: the module docstring (behaviour, parameters); no other option."""
+    import argparse
+
+    argparse.ArgumentParser(
+        prog="recorder", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS arguments go after --ros-args (e.g. -p output_dir:=bags -p topics:=[/a]).",
+    ).parse_args(rclpy.utilities.remove_ros_args(list(argv))[1:])
+
+
 def main(argv: list[str] | None = None, exit_process: bool = True) -> int:
     """Run the recorder until SIGINT/SIGTERM (or ``max_duration_s``); finish the bag.
 
@@ -499,6 +510,7 @@ def main(argv: list[str] | None = None, exit_process: bool = True) -> int:
         0 on a clean stop, 2 on a bad parameter or an unwritable bag, 1 otherwise.
     """
     argv = sys.argv if argv is None else argv
+    _parse_cli(argv)  # --help (and a usage error) before anything starts
     signals = StopSignals()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:

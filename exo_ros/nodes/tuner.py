@@ -366,11 +366,22 @@ class TunerNode(ExoNode):
         self._stopping.set()
 
 
+def _parse_cli(argv: Sequence[str]) -> None:
+    """``tuner --help``: the module docstring (services, parameters); no other option."""
+    import argparse
+
+    argparse.ArgumentParser(
+        prog="tuner", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS arguments go after --ros-args (e.g. -p algorithm:=abc).",
+    ).parse_args(rclpy.utilities.remove_ros_args(list(argv))[1:])
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``tuner``: spin :class:`TunerNode` on a ``MultiThreadedExecutor``."""
     argv = list(sys.argv if args is None else args)
     if args is not None and (not argv or argv[0].startswith("-")):
         argv = ["tuner", *argv]
+    _parse_cli(argv)  # --help (and a usage error) before anything starts
     rclpy.init(args=argv)
     node: TunerNode | None = None
     try:
