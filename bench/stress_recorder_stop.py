@@ -195,8 +195,15 @@ def run_cycle(index: int, mode: str, rng: random.Random, work: Path, domain: int
         if rec.poll() is None:
             rec.kill()
             rec.wait()
+        # the traffic is stopped like a node, not SIGKILLed: a Fast DDS participant killed
+        # inside a shared-memory port operation can leave the port locked, and every later
+        # participant on the domain then spins in its start-up (seen once in 190 cycles)
         if traffic.poll() is None:
-            traffic.kill()
+            traffic.send_signal(signal.SIGINT)
+            try:
+                traffic.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                traffic.kill()
         traffic.wait()
     cyc.log = rec_log.read_text(errors="replace")
     if cyc.exit_code not in (None, 0):
