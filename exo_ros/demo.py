@@ -614,14 +614,23 @@ def change_text(before: float, after: float) -> str:
     return f"{100.0 * (after - before) / abs(before):+.1f} %"
 
 
+def table_value(m: dict[str, Any], key: str) -> float:
+    """One joint's metric for the table; the overshoot of a trajectory is exo-bag's tracking
+    overshoot (the step overshoot does not apply to it: ``None`` in exo-bag's metrics)."""
+    v = m.get(key, math.nan)
+    if key == "overshoot_pct" and v is None:
+        v = m.get("tracking_overshoot_pct", math.nan)
+    return math.nan if v is None else v
+
+
 def comparison_rows(before: dict[str, dict[str, float]], after: dict[str, dict[str, float]]
                     ) -> list[list[str]]:
     """Rows ``[joint, metric, before, after, change]`` for every joint and table metric."""
     rows = []
     for joint in before:
         for key, label in TABLE_METRICS:
-            b = before[joint].get(key, math.nan)
-            a = after.get(joint, {}).get(key, math.nan)
+            b = table_value(before[joint], key)
+            a = table_value(after.get(joint, {}), key)
             rows.append([joint, label, fmt_num(b), fmt_num(a), change_text(b, a)])
     return rows
 

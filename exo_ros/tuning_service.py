@@ -540,7 +540,8 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
 
     ``cost`` is the objective (the tracking cost alone, no Ms constraint), then ``ise``,
     ``iae``, ``itse``, ``itae``, ``rmse``, ``me``, ``ae``, ``overshoot``, ``rise_time``,
-    ``settling_time``, ``u_peak``, ``unstable`` (the simulation diverged). ``pid_config``:
+    ``settling_time`` (``None`` unless the reference is a step, with the reason in
+    ``step_metrics``), ``u_peak``, ``unstable`` (the simulation diverged). ``pid_config``:
     the controllers' limits (:func:`exo_sim.closed_loop.simulate_costs`; default ± u_max).
 
     Linearised loop at the problem's operating point (``operating_point``):
@@ -568,6 +569,17 @@ def evaluate_gains(prob, gains_all: np.ndarray, pid_config=None,
         v = np.asarray(v)
         out[k] = bool(v[0]) if v.ndim == 1 else float(v[0, j])
     out["cost"] = out[prob.objective_name] if not out["unstable"] else math.inf
+    # overshoot, rise and settling time are defined for a step only (exo_sim.metrics)
+    from exo_sim.metrics import step_instant, step_metrics_reason
+
+    reason = step_metrics_reason(prob.r[:, j])
+    if reason is None and step_instant(prob.r[:, j]) != 0:
+        reason = "the step is not at t = 0 (the cost kernel measures from t = 0)"
+    if reason is not None:
+        out.update(overshoot=None, rise_time=None, settling_time=None,
+                   step_metrics=f"not applicable: {reason}")
+    else:
+        out["step_metrics"] = "step"
     out.update(stable=None, ms=None, ms_search=None, growth_rate=None)
     notes = []
     if x is not None:

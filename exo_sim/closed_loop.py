@@ -26,6 +26,7 @@ from numba import njit, prange
 from exo_sim import _kernels as K
 from exo_sim._kernels_math import FASTMATH
 from exo_sim.errors import ConfigError, check_finite, check_range
+from exo_sim.metrics import step_instant
 from exo_sim.pid import (
     CFG_AW,
     CFG_TT,
@@ -82,6 +83,9 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
     s_ed = np.empty((nj, w))
     y0 = np.empty((nj, w))
     c = np.zeros((nj, N_COSTS, w))
+    # last alive sample's integrands [e², |e|, t e², t |e|]: the trapezoidal rule is the left
+    # sum with the first sample at half weight, minus half the last sample
+    f_last = np.zeros((nj, 4, w))
     aw = np.empty(nj, dtype=np.int64)
     r_end = np.empty(nj)
     for lane in range(w):
@@ -146,6 +150,7 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
         if n_alive == 0:
             break
         dist_on = 1.0 if k >= k_dist else 0.0
+        wdt = 0.5 * dt if k == 0 else dt  # trapezoid weights (see f_last)
         for j in range(nj):
             rk = r[k, j]
             dk = dist[k, j]
@@ -171,10 +176,15 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
                 e = rk - yj
                 ae = abs(e)
                 e2 = e * e
-                c[j, C_ISE, lane] += m * e2 * dt
-                c[j, C_IAE, lane] += m * ae * dt
-                c[j, C_ITSE, lane] += m * t * e2 * dt
-                c[j, C_ITAE, lane] += m * t * ae * dt
+                c[j, C_ISE, lane] += m * e2 * wdt
+                c[j, C_IAE, lane] += m * ae * wdt
+                c[j, C_ITSE, lane] += m * t * e2 * wdt
+                c[j, C_ITAE, lane] += m * t * ae * wdt
+                if m > 0.0:
+                    f_last[j, 0, lane] = e2
+                    f_last[j, 1, lane] = ae
+                    f_last[j, 2, lane] = t * e2
+                    f_last[j, 3, lane] = t * ae
                 c[j, C_SUM_E2, lane] += m * e2
                 c[j, C_SUM_AE, lane] += m * ae
                 c[j, C_ME, lane] = max(c[j, C_ME, lane], m * ae)
@@ -189,7 +199,7 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
                 t90 = c[j, C_T90, lane]
                 c[j, C_T90, lane] = t if (t90 < 0.0 and frac >= 0.9 and m > 0.0) else t90
                 ts = c[j, C_T_SETTLE, lane]
-                c[j, C_T_SETTLE, lane] = (t + dt) if (abs(yj - rend) > band[j, lane]
+                c[j, C_T_SETTLE, lane] = (t + dt) if (abs(yj - rend) >= band[j, lane]
                                                      and m > 0.0) else ts
             if record:
                 for lane in range(nc):
@@ -198,6 +208,12 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
                         u_out[c0 + lane, k, j] = u_tmp[j, lane]
         K.saturate(u, u_max, us)
         K.rk4_step(kind, x, us, params, dt, substeps, k1, k2, k3, k4, xt)
+    for lane in range(w):
+        for j in range(nj):
+            c[j, C_ISE, lane] -= 0.5 * dt * f_last[j, 0, lane]
+            c[j, C_IAE, lane] -= 0.5 * dt * f_last[j, 1, lane]
+            c[j, C_ITSE, lane] -= 0.5 * dt * f_last[j, 2, lane]
+            c[j, C_ITAE, lane] -= 0.5 * dt * f_last[j, 3, lane]
     for lane in range(nc):
         unstable[c0 + lane] = on[lane] == 0.0
         for j in range(nj):
@@ -243,11 +259,15 @@ class ClosedLoopResult:
 class ClosedLoopCosts:
     """Per-candidate, per-joint costs, each (n_cand, n_joints); from :func:`simulate_costs`.
 
-    Integrals are left Riemann sums over the recorded samples, ``Σ_k f(t_k, e_k)·dt``
-    (``t_k = k·dt``). Step quantities use ``y_0`` and the final reference ``r_{n−1}``:
-    ``overshoot`` in % of the step, ``rise_time`` 10→90 %, ``settling_time`` the time of the
-    first sample after the last exit from the ±2 % band (inf if still outside at the end).
-    Joints whose step is 0 get NaN overshoot/rise/settling. Unstable candidates get inf.
+    Every metric is the definition of :mod:`exo_sim.metrics`, computed on the fly on the
+    samples ``t_k = k·dt`` of :func:`simulate`: the integrals by the trapezoidal rule
+    (:func:`~exo_sim.metrics.iae` ...), ``rmse``, ``me``, ``ae`` over the samples, and for a
+    step reference (constant over the run: a step at t = 0 from ``y_0`` to ``r``)
+    ``overshoot`` in % of the step, ``rise_time`` 10→90 % and ``settling_time`` (the first
+    sample after the last one outside the ±2 % band) as :func:`~exo_sim.metrics.step_info`
+    gives them: inf if never reached / not settled within the run. Joints whose step is 0,
+    or whose reference is not constant (:func:`~exo_sim.metrics.step_instant` ≠ 0), get
+    NaN overshoot/rise/settling. Unstable candidates get inf.
 
     ``disturbance_peak`` is max |e| from the first sample with a non-zero disturbance on.
     """
@@ -400,6 +420,12 @@ def simulate_costs(plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_c
         t_end = n_steps * dt
         settle = np.where(c[..., C_T_SETTLE] >= t_end - 0.5 * dt, np.inf, c[..., C_T_SETTLE])
         settle = np.where(zero, np.nan, settle)
+        # step metrics are defined for a step reference only (a constant r: the step at 0)
+        not_step = np.array([step_instant(r[:, jj]) != 0
+                             for jj in range(r.shape[1])])[None, :]
+        overshoot = np.where(not_step, np.nan, overshoot)
+        rise = np.where(not_step, np.nan, rise)
+        settle = np.where(not_step, np.nan, settle)
     out = ClosedLoopCosts(
         ise=c[..., C_ISE].copy(), iae=c[..., C_IAE].copy(), itse=c[..., C_ITSE].copy(),
         itae=c[..., C_ITAE].copy(), rmse=np.sqrt(c[..., C_SUM_E2] / n_steps),

@@ -11,9 +11,18 @@ Conventions
 * Step metrics use the normalised response ``z = (y − y0) / (setpoint − y0)``, so they are
   valid for steps in either direction and from any initial value. With ``y0 = 0`` and
   ``setpoint`` equal to the final value they are the definitions of
-  :func:`control.step_info`; ``interpolate=False`` reproduces it sample for sample,
-  ``interpolate=True`` (default) interpolates crossings linearly between samples.
+  :func:`control.step_info`, sample for sample (the default, ``interpolate=False``);
+  ``interpolate=True`` interpolates crossings linearly between samples.
+* Step metrics (overshoot, rise time, settling time) are defined for a step reference
+  only: :func:`step_metrics_reason` says whether a reference is one.
+* A response that never reaches the rise level or never settles within the record has a
+  rise or settling time of ``inf`` (it is longer than the record); NaN means undefined.
 * Integrals use the trapezoidal rule on ``t``.
+
+These are the project's only definitions: the tuner's cost kernel
+(:func:`exo_sim.closed_loop.simulate_costs`) accumulates the same sums and crossings on the
+fly, and ``exo-bag metrics`` calls these functions (``tests/test_metrics_one_definition.py``
+checks both on one run to 1e-12).
 """
 
 from __future__ import annotations
@@ -27,6 +36,8 @@ from exo_sim.errors import ConfigError, check_finite, check_range
 __all__ = [
     "StepInfo",
     "disturbance_overshoot",
+    "step_instant",
+    "step_metrics_reason",
     "error_settling_time",
     "iae",
     "ise",
@@ -78,8 +89,50 @@ def _normalised(y, setpoint, y0, axis: int) -> np.ndarray:
     return (y - y0[..., None]) / size[..., None] if np.ndim(size) else (y - y0) / size
 
 
+def step_instant(r) -> int | None:
+    """Sample index at which a 1-D reference steps, or None if it is not a step.
+
+    A step holds one value, then (optionally) another one to the end: a constant reference
+    is a step at sample 0 from wherever the response starts (the tuner's step problems),
+    one change of value at sample ``k`` is a step at ``k``.
+
+    Parameters
+    ----------
+    r : array_like, shape (n,)
+        Reference samples.
+
+    Returns
+    -------
+    int or None
+    """
+    r = np.asarray(check_finite("r", r), dtype=float)
+    if r.ndim != 1 or r.size == 0:
+        raise ConfigError("r", f"has shape {r.shape}, expected (n,) with n >= 1")
+    changes = np.flatnonzero(r[1:] != r[:-1])
+    if changes.size == 0:
+        return 0
+    if changes.size == 1:
+        return int(changes[0]) + 1
+    return None
+
+
+def step_metrics_reason(r) -> str | None:
+    """None if overshoot, rise and settling time apply to reference ``r``; else why not.
+
+    Parameters
+    ----------
+    r : array_like, shape (n,)
+        One joint's reference samples.
+    """
+    if step_instant(r) is None:
+        n = len(np.unique(np.asarray(r, dtype=float)))
+        return (f"not a step reference ({n} distinct values): overshoot, rise time and "
+                "settling time are defined for a step only")
+    return None
+
+
 def _first_crossing(t: np.ndarray, z: np.ndarray, level: float, interpolate: bool) -> np.ndarray:
-    """First time ``z >= level`` along the last axis (NaN if never)."""
+    """First time ``z >= level`` along the last axis (inf if never)."""
     hit = z >= level
     k = np.argmax(hit, axis=-1)
     ever = np.any(hit, axis=-1)
@@ -91,7 +144,7 @@ def _first_crossing(t: np.ndarray, z: np.ndarray, level: float, interpolate: boo
         dz = zk - zm
         frac = np.where(dz > 0, (level - zm) / np.where(dz > 0, dz, 1.0), 1.0)
         tk = np.where(k > 0, t[km1] + frac * (t[k] - t[km1]), tk)
-    return np.where(ever, tk, np.nan)
+    return np.where(ever, tk, np.inf)
 
 
 # --------------------------------------------------------------------------- step metrics
@@ -121,27 +174,30 @@ def overshoot(y, setpoint, y0=None, axis: int = -1) -> np.ndarray:
 
 
 def rise_time(
-    t, y, setpoint, y0=None, limits=(0.1, 0.9), axis: int = -1, interpolate: bool = True
+    t, y, setpoint, y0=None, limits=(0.1, 0.9), axis: int = -1, interpolate: bool = False
 ) -> np.ndarray:
     """Time from the first crossing of 10 % to the first crossing of 90 % of the step, s.
 
-    NaN where the response never reaches the upper limit. Parameters as :func:`overshoot`;
-    ``t`` is the 1-D time vector (s), ``limits`` the fractions of the step size.
+    ``inf`` where the response never reaches the upper limit within the record. Parameters
+    as :func:`overshoot`; ``t`` is the 1-D time vector (s), ``limits`` the fractions of the
+    step size.
     """
     lo, hi = check_range("limits", np.asarray(limits, dtype=float), 0.0, 1.0)
     z = _normalised(y, setpoint, y0, axis)
     t = _time(t, z.shape[-1])
-    return _first_crossing(t, z, hi, interpolate) - _first_crossing(t, z, lo, interpolate)
+    t_hi = _first_crossing(t, z, hi, interpolate)
+    t_lo = _first_crossing(t, z, lo, interpolate)
+    return np.where(np.isinf(t_hi), np.inf, t_hi - np.where(np.isinf(t_lo), 0.0, t_lo))
 
 
 def settling_time(
-    t, y, setpoint, y0=None, threshold: float = 0.02, axis: int = -1, interpolate: bool = True
+    t, y, setpoint, y0=None, threshold: float = 0.02, axis: int = -1, interpolate: bool = False
 ) -> np.ndarray:
     """Time of the last exit from the band ``|y − setpoint| < threshold·|step|``, s.
 
-    ``t[0]`` if the response never leaves the band, NaN if it is outside at the last
-    sample (not settled within the record). With ``interpolate=False`` the result is the
-    first sample after the last one outside the band (:func:`control.step_info`).
+    ``t[0]`` if the response never leaves the band, ``inf`` if it is outside at the last
+    sample (not settled within the record). With ``interpolate=False`` (default) the result
+    is the first sample after the last one outside the band (:func:`control.step_info`).
     """
     threshold = check_range("threshold", threshold, 0.0, 1.0)
     z = _normalised(y, setpoint, y0, axis)
@@ -159,7 +215,7 @@ def settling_time(
         dd = dl - dn
         frac = np.where(dd > 0, (dl - threshold) / np.where(dd > 0, dd, 1.0), 1.0)
         ts = t[last] + np.clip(frac, 0.0, 1.0) * (t[nxt] - t[last])
-    ts = np.where(last >= n - 1, np.nan, ts)
+    ts = np.where(last >= n - 1, np.inf, ts)
     return np.where(anyout, ts, t[0])
 
 
@@ -203,7 +259,7 @@ class StepInfo:
     ----------
     overshoot : % of the step size.
     rise_time : s, 10 % → 90 %.
-    settling_time : s, last exit from the 2 % band (NaN if not settled).
+    settling_time : s, last exit from the 2 % band (inf if not settled).
     peak : peak value of ``y`` in the direction of the step.
     peak_time : s, time of ``peak``.
     steady_state_error : ``setpoint − y`` at the last sample.
@@ -226,7 +282,7 @@ def step_info(
     settling_threshold: float = 0.02,
     rise_limits=(0.1, 0.9),
     axis: int = -1,
-    interpolate: bool = True,
+    interpolate: bool = False,
 ) -> StepInfo:
     """Step metrics in one call (cf. :func:`control.step_info`).
 
@@ -278,7 +334,7 @@ def tracking_overshoot(y, r, axis: int = -1) -> np.ndarray:
 def error_settling_time(t, e, band, axis: int = -1) -> np.ndarray:
     """Time of the last exit of ``|e|`` from ``[0, band)``, s (sample after the last exit).
 
-    ``t[0]`` if ``|e|`` never reaches ``band``; NaN if ``|e| ≥ band`` at the last sample.
+    ``t[0]`` if ``|e|`` never reaches ``band``; ``inf`` if ``|e| ≥ band`` at the last sample.
     ``band`` (same units as ``e``, broadcast over the batch axes) is e.g. 2 % of the
     reference range for tracking.
     """
@@ -288,7 +344,7 @@ def error_settling_time(t, e, band, axis: int = -1) -> np.ndarray:
     out = e >= (band[..., None] if band.ndim else band)
     n = e.shape[-1]
     last = n - 1 - np.argmax(out[..., ::-1], axis=-1)
-    ts = np.where(last >= n - 1, np.nan, t[np.minimum(last + 1, n - 1)])
+    ts = np.where(last >= n - 1, np.inf, t[np.minimum(last + 1, n - 1)])
     return np.where(np.any(out, axis=-1), ts, t[0])
 
 

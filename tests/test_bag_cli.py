@@ -131,10 +131,16 @@ def test_metrics_match_exo_sim_metrics(session_bag):
     assert got["left_hip"]["overshoot_pct"] > 10  # zeta = 0.4 overshoots ~25 %
     assert got["left_hip"]["settling_time_s"] == pytest.approx(
         float(metrics.settling_time(t[k:] - t[k], y[k:, 0], 0.5, 0.0)))
-    assert got["left_knee"]["overshoot_pct"] == pytest.approx(
+    assert got["left_hip"]["step_metrics"] == "step"
+    # the knee tracks a cosine: no step metrics, the reason, and the tracking metrics
+    for key in ("overshoot_pct", "rise_time_s", "settling_time_s"):
+        assert got["left_knee"][key] is None
+    assert got["left_knee"]["step_metrics"].startswith("not applicable: not a step")
+    assert got["left_knee"]["tracking_overshoot_pct"] == pytest.approx(
         float(metrics.tracking_overshoot(y[:, 1], r[:, 1])))
     table = exo_bag("metrics", path)
     assert table.returncode == 0 and "left_knee" in table.stdout and "RMSE" in table.stdout
+    assert "left_knee: overshoot, rise and settling time not applicable" in table.stdout
 
 
 @pytest.mark.parametrize("fmt", ["md", "html"])

@@ -6,6 +6,7 @@ import control
 import numpy as np
 import pytest
 
+from exo_sim import metrics
 from exo_sim.closed_loop import simulate, simulate_costs, stack_gains
 from exo_sim.errors import ConfigError
 from exo_sim.pid import PIDConfig, PIDController, PIDGains
@@ -115,25 +116,22 @@ def test_costs_match_the_time_series():
     g[..., 3:5] = 1.0
     res = simulate(plant, g, r, DT, disturbance=dist)
     cost = simulate_costs(plant, g, r, DT, disturbance=dist)
-    e = res.e
-    t = res.t[None, :, None]
-    np.testing.assert_allclose(cost.ise, (e**2).sum(1) * DT, rtol=1e-12)
-    np.testing.assert_allclose(cost.iae, np.abs(e).sum(1) * DT, rtol=1e-12)
-    np.testing.assert_allclose(cost.itse, (t * e**2).sum(1) * DT, rtol=1e-12)
-    np.testing.assert_allclose(cost.itae, (t * np.abs(e)).sum(1) * DT, rtol=1e-12)
-    np.testing.assert_allclose(cost.rmse, np.sqrt((e**2).mean(1)), rtol=1e-12)
-    np.testing.assert_allclose(cost.me, np.abs(e).max(1), rtol=1e-12)
-    np.testing.assert_allclose(cost.ae, np.abs(e).mean(1), rtol=1e-12)
+    # every cost is exo_sim.metrics' definition of the same metric on the time series
+    e, t = res.e, res.t
+    for name, fn in (("ise", metrics.ise), ("iae", metrics.iae), ("itse", metrics.itse),
+                     ("itae", metrics.itae)):
+        np.testing.assert_allclose(getattr(cost, name), fn(t, e, axis=1), rtol=1e-12,
+                                   atol=1e-15, err_msg=name)
+    np.testing.assert_allclose(cost.rmse, metrics.rmse(e, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(cost.me, metrics.max_error(e, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(cost.ae, metrics.mean_abs_error(e, axis=1), rtol=1e-12)
     np.testing.assert_allclose(cost.disturbance_peak, np.abs(e[:, 2000:]).max(1), rtol=1e-12)
     q = res.q[:, :, 0]
-    np.testing.assert_allclose(cost.overshoot[:, 0], 100 * (q.max(1) - 0.5) / 0.5, rtol=1e-9)
-    outside = np.abs(q - 0.5) > 0.02 * 0.5
-    last = np.array([np.flatnonzero(o)[-1] for o in outside])
-    expected = np.where(last == len(q[0]) - 1, np.inf, (last + 1) * DT)  # inf: not settled
-    np.testing.assert_allclose(cost.settling_time[:, 0], expected)
-    t10 = np.array([np.argmax(qq >= 0.05) for qq in q]) * DT
-    t90 = np.array([np.argmax(qq >= 0.45) for qq in q]) * DT
-    np.testing.assert_allclose(cost.rise_time[:, 0], t90 - t10, atol=1e-12)
+    info = metrics.step_info(t, q, 0.5, q[:, 0])
+    np.testing.assert_allclose(cost.overshoot[:, 0], info.overshoot, rtol=1e-9)
+    np.testing.assert_allclose(cost.settling_time[:, 0], info.settling_time, atol=1e-12)
+    np.testing.assert_allclose(cost.rise_time[:, 0], info.rise_time, atol=1e-12)
+    assert np.isinf(cost.settling_time[2, 0]) == np.isinf(info.settling_time[2])
     assert np.all(np.isnan(cost.overshoot[:, 1]))  # the knee has no step
 
 

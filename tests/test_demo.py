@@ -31,6 +31,8 @@ from mcap_ros2.reader import read_ros2_messages
 
 from exo_ros.bag.analysis import load_session, session_metrics
 from exo_ros.bag.reader import Bag
+from exo_ros.demo import table_value
+from exo_sim import metrics as sm
 
 EXO_DEMO = Path(sys.executable).parent / "exo-demo"
 MARKER = "EXO_DEMO_TEST_MARKER"
@@ -161,8 +163,8 @@ def test_demo_quick_end_to_end(tmp_path, ros_env):
             recomputed = {
                 "rmse": float(np.sqrt(np.mean(e ** 2))),
                 "me": float(np.max(np.abs(e))),
-                "iae": float(np.sum((np.abs(e[1:]) + np.abs(e[:-1])) * np.diff(t)) / 2),
-                "overshoot_pct": own[joint]["overshoot_pct"],
+                "iae": float(sm.iae(t, e)),  # the project's one definition (trapezoid)
+                "overshoot_pct": table_value(own[joint], "overshoot_pct"),
             }
             for key, value in recomputed.items():
                 printed = table[joint][key][which]

@@ -412,7 +412,9 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
     from exo_sim.plants import make_plant
     from exo_sim.references import ExerciseReference, ShoulderExercise
 
-    rate, seconds, n_each = 250.0, 8.0, 40
+    # the plant runs until stopped (not for a fixed time that the flood may outlast): it is
+    # stopped once every counter has reached the flood and j2 has run its exercise
+    rate, seconds, n_each = 250.0, 3600.0, 40
     trace = tmp_path / "plant.npz"
     start_graph(
         graph,
@@ -444,21 +446,6 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
             pubs[topic].publish(msg)
         time.sleep(0.01)
         graph.check_alive()
-    assert graph.wait_exit("plant_sim", 300) == 0
-
-    # the loop kept tracking: it equals the offline closed loop of the same gains/reference
-    d = load_trace(trace)
-    plant = make_plant("rax1_linear")
-    n = d["q"].shape[0]
-    ex = ExerciseReference(
-        ShoulderExercise(exercise="abduction", form="sine"), tuple(d["y"][0].tolist()), RAX
-    )
-    r = np.asarray(ex.sample(np.arange(n) / rate)[0], dtype=float)
-    off = simulate(plant, gains_of(RAX_GAINS, RAX), r, 1.0 / rate)
-    np.testing.assert_allclose(d["q"], off.q[0], atol=1e-9)
-    assert d["q"][:, 1].max() > 1.2  # and j2 did run the 0..90 deg exercise
-
-    # ... and every bad message was dropped and counted, per node, topic and reason
     expect = {
         "plant_sim": ["/exo/j2/command"],
         "pid_j1": ["/joint_states", "/exo/reference"],
@@ -478,9 +465,28 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
                         return False
         return True
 
+    client.wait_for(counted, 180, "drop counters equal to the messages sent")
+    client.wait_for(lambda: any(len(m.position) == 2 and m.position[1] > 1.2
+                                for m in client.messages("/joint_states")),
+                    300, "j2 through its 0..90 deg exercise")
     for name in ("pid_j1", "pid_j2", "trajectory"):  # nothing crashed
         assert graph[name].poll() is None, graph[name].tail()
-    client.wait_for(counted, 20, "drop counters equal to the messages sent")
+    assert graph["plant_sim"].stop(60) == 0, graph.logs()
+
+    # the loop kept tracking: it equals the offline closed loop of the same gains/reference
+    d = load_trace(trace)
+    plant = make_plant("rax1_linear")
+    n = d["q"].shape[0]
+    ex = ExerciseReference(
+        ShoulderExercise(exercise="abduction", form="sine"), tuple(d["y"][0].tolist()), RAX
+    )
+    r = np.asarray(ex.sample(np.arange(n) / rate)[0], dtype=float)
+    off = simulate(plant, gains_of(RAX_GAINS, RAX), r, 1.0 / rate)
+    np.testing.assert_allclose(d["q"], off.q[0], atol=1e-9)
+    assert d["q"][:, 1].max() > 1.2  # and j2 did run the 0..90 deg exercise
+
+    # ... and every bad message was dropped and counted, per node, topic and reason
+    assert counted()
     st = last_status(client, "pid_j2: input")
     assert level(st) == 1 and kv(st)["dropped_total"] == str(6 * n_each)
     assert "not finite" in kv(st)["last_drop./joint_states.non_finite"]
@@ -558,7 +564,9 @@ def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client,
     from exo_sim.plants import make_plant
     from exo_sim.safety import plant_loop_growth_rate
 
-    rate, seconds = 250.0, 30.0
+    # the plant runs until stopped, once the e-stop has held for 2 s of sim time (a fixed
+    # duration raced the fault against the wall-clock time of the service calls)
+    rate, seconds = 250.0, 3600.0
     trace = tmp_path / "plant.npz"
     plant = make_plant("rax1_linear")
     lim = plant.limits[0]
@@ -606,10 +614,13 @@ def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client,
     assert kv(first)["reason"] == "tracking_error" and first.name == "pid_j1: j1", kv(first)
     client.wait_for(
         lambda: any(m.data == "ESTOP" for m in client.messages("/exo/safety_state")),
-        20,
+        60,
         "the graph in ESTOP",
     )
-    assert graph.wait_exit("plant_sim", 300) == 0
+    n_at_estop = len(client.messages("/joint_states"))
+    client.wait_for(lambda: len(client.messages("/joint_states")) >= n_at_estop + 2 * rate,
+                    300, "2 s (sim) of the plant in ESTOP")
+    assert graph["plant_sim"].stop(60) == 0, graph.logs()
     d = load_trace(trace)
     u, q1 = d["u"], d["q"][:, 0]
     k_stop = int(np.flatnonzero(np.any(u != 0.0, axis=1))[-1]) + 1  # start of the final zeros

@@ -42,8 +42,10 @@ def test_interpolated_step_metrics_within_one_sample_of_control(num, den):
     sys, y = _step(num, den)
     ref = ct.step_info(sys, T=T)
     dt = T[1] - T[0]
-    assert m.rise_time(T, y, 1.0, 0.0) == pytest.approx(ref["RiseTime"], abs=2 * dt)
-    assert m.settling_time(T, y, 1.0, 0.0) == pytest.approx(ref["SettlingTime"], abs=dt)
+    assert m.rise_time(T, y, 1.0, 0.0, interpolate=True) == pytest.approx(ref["RiseTime"],
+                                                                           abs=2 * dt)
+    assert m.settling_time(T, y, 1.0, 0.0, interpolate=True) == pytest.approx(
+        ref["SettlingTime"], abs=dt)
 
 
 def test_underdamped_overshoot_matches_analytic_formula():
@@ -82,12 +84,12 @@ def test_batch_axes_and_time_axis_argument():
     assert m.rmse(e, axis=1)[0, 1] == pytest.approx(m.rmse(1.0 - ys[1]))
 
 
-def test_unsettled_and_never_rising_give_nan():
+def test_unsettled_and_never_rising_are_longer_than_the_record():
     t = np.linspace(0.0, 10.0, 1001)
     y = 1.0 - np.cos(2.0 * t)  # oscillates between 0 and 2 forever
-    assert np.isnan(m.settling_time(t, y, 1.0, 0.0))
+    assert m.settling_time(t, y, 1.0, 0.0) == np.inf
     y_slow = 0.5 * (1.0 - np.exp(-t))  # never reaches 90 %
-    assert np.isnan(m.rise_time(t, y_slow, 1.0, 0.0))
+    assert m.rise_time(t, y_slow, 1.0, 0.0) == np.inf
     assert m.settling_time(t, np.ones_like(t), 1.0, 0.0) == 0.0  # always in the band
 
 
@@ -196,6 +198,14 @@ def test_tracking_overshoot_and_error_settling_time():
     assert 0.5 < ts < np.log(5.0) + 1e-3
     assert np.all(np.abs(excess[t >= ts]) < 0.01)
     assert m.error_settling_time(t, np.zeros_like(t), 0.01) == 0.0
-    assert np.isnan(m.error_settling_time(t, np.ones_like(t), 0.01))
+    assert m.error_settling_time(t, np.ones_like(t), 0.01) == np.inf
     batch = m.tracking_overshoot(np.stack([y, r]).T, np.stack([r, r]).T, axis=0)
     assert batch.shape == (2,) and batch[1] == 0.0
+
+
+def test_step_instant_and_the_reason_for_non_steps():
+    assert m.step_instant(np.full(5, 0.3)) == 0
+    assert m.step_instant([0.0, 0.0, 0.5, 0.5]) == 2
+    assert m.step_instant([0.0, 0.5, 0.0]) is None
+    assert m.step_metrics_reason([0.0, 0.0, 0.5]) is None
+    assert "not a step" in m.step_metrics_reason(np.sin(np.linspace(0, 3, 50)))

@@ -26,6 +26,7 @@ import yaml
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 
 from exo_ros import tuning_service as ts
+from exo_sim import metrics
 from exo_sim.errors import ConfigError
 
 pytestmark = pytest.mark.timeout(240)
@@ -319,7 +320,7 @@ class TestTunerInLockstepGraph:
             assert data.shape == (N_STEPS, 9)
             np.testing.assert_allclose(data[:, 0], np.arange(N_STEPS) * DT, rtol=0, atol=1e-9)
         data = np.array([m.data for m in c.messages(topic.format(TUNED))])
-        iae = float(np.sum(np.abs(data[:, 3])) * DT)
+        iae = float(metrics.iae(data[:, 0], data[:, 3]))  # the project's one definition
         predicted = js["cost"]
         print(f"{TUNED}: recorded IAE {iae:.12g}, predicted {predicted:.12g}, "
               f"in use {js['cost_in_use']:.6g}")

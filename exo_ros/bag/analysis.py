@@ -23,7 +23,7 @@ from exo_ros.bag.reader import Bag, BagReadError
 JOINT_STATES = "/joint_states"
 REFERENCE = "/exo/reference"
 PARAMETER_EVENTS = "/parameter_events"
-METRIC_NAMES = ("rmse", "iae", "me", "ae", "overshoot_pct", "settling_time_s")
+METRIC_NAMES = ("rmse", "iae", "me", "ae", "overshoot_pct", "rise_time_s", "settling_time_s")
 
 
 def _stamp(msg: Any, log_time: int) -> float:
@@ -146,52 +146,62 @@ def _param_text(v: Any) -> str:
     return str(getattr(v, "double_value", ""))
 
 
-def is_step(reference: np.ndarray) -> bool:
-    """True if the reference holds at most two distinct values (a step)."""
-    return len(np.unique(np.round(reference, 12))) <= 2
+def joint_metrics(s: JointSeries, settling_band: float = 0.02) -> dict[str, Any]:
+    """RMSE, IAE, ME, AE of one joint; overshoot, rise and settling time for a step.
 
-
-def joint_metrics(s: JointSeries, settling_band: float = 0.02) -> dict[str, float]:
-    """RMSE, IAE, ME, AE, overshoot and settling time of one joint.
-
-    For a step reference, overshoot and settling time are the step definitions
-    (:func:`exo_sim.metrics.overshoot`, :func:`~exo_sim.metrics.settling_time`, band 2 %
-    of the step). For a trajectory they are :func:`~exo_sim.metrics.tracking_overshoot`
-    and :func:`~exo_sim.metrics.error_settling_time` with a band of 2 % of the reference
-    range.
+    Every value is the definition of :mod:`exo_sim.metrics` (the tuner's cost kernel uses
+    the same ones). Overshoot, rise time (10→90 %) and settling time (band 2 % of the
+    step) apply to a step reference only (:func:`exo_sim.metrics.step_instant`: a constant
+    reference is a step at the first sample from the initial position, one change of value
+    a step at that sample). Otherwise they are ``None`` and ``step_metrics`` says why; a
+    trajectory gets the tracking metrics instead (``tracking_overshoot_pct``: excursion
+    beyond the reference range, % of it; ``error_settling_time_s``: last exit of |e| from 2 %
+    of the range).
 
     Returns
     -------
     dict
-        Keys :data:`METRIC_NAMES`; NaN where undefined (e.g. not settled).
+        Keys :data:`METRIC_NAMES` (``None`` where not applicable), ``step_metrics`` (``"step"``
+        or ``"not applicable: <reason>"``) and, for a trajectory, the two tracking metrics.
     """
     from exo_sim import metrics as m
 
     e = s.error
-    out = {
+    out: dict[str, Any] = {
         "rmse": float(m.rmse(e)),
         "iae": float(m.iae(s.t, e)) if len(e) > 1 else math.nan,
         "me": float(m.max_error(e)),
         "ae": float(m.mean_abs_error(e)),
     }
-    span = float(np.ptp(s.reference)) if len(e) else 0.0
-    if len(e) < 2 or span == 0.0:
-        out["overshoot_pct"] = math.nan
-        out["settling_time_s"] = math.nan
-    elif is_step(s.reference):
-        k = int(np.argmax(s.reference != s.reference[0]))
+    reason = None
+    k = m.step_instant(s.reference) if len(e) > 1 else None
+    if len(e) < 2:
+        reason = "fewer than 2 samples"
+    elif k is None:
+        reason = m.step_metrics_reason(s.reference)
+    else:
         sp = float(s.reference[-1])
         y0 = float(s.actual[k - 1]) if k > 0 else float(s.actual[0])
+        if sp == y0:
+            reason = "the step is zero (the setpoint is the initial position)"
+    if reason is None:
+        t = s.t[k:] - s.t[k]
         out["overshoot_pct"] = float(m.overshoot(s.actual[k:], sp, y0))
-        st = float(m.settling_time(s.t[k:] - s.t[k], s.actual[k:], sp, y0,
-                                   threshold=settling_band))
-        out["settling_time_s"] = st
-    else:
-        out["overshoot_pct"] = float(m.tracking_overshoot(s.actual, s.reference))
-        out["settling_time_s"] = float(m.error_settling_time(s.t, e, settling_band * span))
+        out["rise_time_s"] = float(m.rise_time(t, s.actual[k:], sp, y0))
+        out["settling_time_s"] = float(m.settling_time(t, s.actual[k:], sp, y0,
+                                                       threshold=settling_band))
+        out["step_metrics"] = "step"
+        return out
+    out.update(overshoot_pct=None, rise_time_s=None, settling_time_s=None,
+               step_metrics=f"not applicable: {reason}")
+    span = float(np.ptp(s.reference)) if len(e) else 0.0
+    if len(e) > 1 and span > 0.0:
+        out["tracking_overshoot_pct"] = float(m.tracking_overshoot(s.actual, s.reference))
+        out["error_settling_time_s"] = float(m.error_settling_time(s.t, e,
+                                                                   settling_band * span))
     return out
 
 
-def session_metrics(session: Session) -> dict[str, dict[str, float]]:
+def session_metrics(session: Session) -> dict[str, dict[str, Any]]:
     """:func:`joint_metrics` for every joint of the session."""
     return {name: joint_metrics(s) for name, s in session.joints.items()}

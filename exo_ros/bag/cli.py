@@ -4,7 +4,8 @@ Commands::
 
     exo-bag info BAG [--json] [--fast]        duration, start/end, topics: type, count, rate
     exo-bag export BAG -o DIR [--topic T ...] one CSV per topic, flattened fields
-    exo-bag metrics BAG [--json]              RMSE, IAE, ME, AE, overshoot, settling per joint
+    exo-bag metrics BAG [--json]              RMSE, IAE, ME, AE per joint; overshoot, rise,
+                                              settling for a step reference
     exo-bag report BAG -o DIR [--format md|html]
     exo-bag reindex BAG                       repair a bag whose recorder was SIGKILLed
 
@@ -118,12 +119,18 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_metrics(args: argparse.Namespace) -> int:
     from exo_ros.bag.analysis import METRIC_NAMES, load_session, session_metrics
-    from exo_ros.bag.report import METRIC_HEADERS, metrics_rows
+    from exo_ros.bag.report import METRIC_HEADERS, metrics_notes, metrics_rows
 
     metrics = session_metrics(load_session(Bag(args.bag)))
     if args.json:
-        print(json.dumps({j: {k: _jsonable(v) for k, v in m.items()}
-                          for j, m in metrics.items()}, indent=2))
+        out = {}
+        for j, m in metrics.items():
+            d = {k: _jsonable(v) for k, v in m.items()}
+            # JSON has no infinity: name the metrics that were not reached within the record
+            d["not_reached"] = [k for k, v in m.items()
+                                if isinstance(v, float) and math.isinf(v)]
+            out[j] = d
+        print(json.dumps(out, indent=2))
         return EXIT_OK
     headers = ["joint"] + [METRIC_HEADERS[k] for k in METRIC_NAMES]
     rows = metrics_rows(metrics)
@@ -131,6 +138,8 @@ def cmd_metrics(args: argparse.Namespace) -> int:
     print("  ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)))
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    for note in metrics_notes(metrics):
+        print(note)
     return EXIT_OK
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import html
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,7 @@ METRIC_HEADERS = {
     "me": "ME (rad)",
     "ae": "AE (rad)",
     "overshoot_pct": "overshoot (%)",
+    "rise_time_s": "rise (s)",
     "settling_time_s": "settling (s)",
 }
 
@@ -97,16 +99,35 @@ def plot_comparison(series: dict[str, JointSeries], path: Path, title: str) -> P
     return path
 
 
-def _fmt(v: float) -> str:
-    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.4g}"
+def _fmt(v: float | None) -> str:
+    """A metric for display: ``n/a`` where it does not apply, ``inf`` where it is longer
+    than the record (never reached / not settled), ``—`` where undefined."""
+    if v is None:
+        return "n/a"
+    if isinstance(v, float) and np.isinf(v):
+        return "inf"
+    return "—" if isinstance(v, float) and np.isnan(v) else f"{v:.4g}"
 
 
-def metrics_rows(metrics: dict[str, dict[str, float]]) -> list[list[str]]:
+def metrics_rows(metrics: dict[str, dict[str, Any]]) -> list[list[str]]:
     """Table rows ``[joint, metric values...]`` formatted for display."""
     return [[j] + [_fmt(m[k]) for k in METRIC_NAMES] for j, m in metrics.items()]
 
 
-def write_report(session: Session, metrics: dict[str, dict[str, float]], out_dir: str | Path,
+def metrics_notes(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    """One line per joint whose step metrics do not apply (why), with its tracking metrics."""
+    notes = []
+    for j, m in metrics.items():
+        if m.get("step_metrics", "step") != "step":
+            extra = ""
+            if "tracking_overshoot_pct" in m:
+                extra = (f"; tracking overshoot {_fmt(m['tracking_overshoot_pct'])} % of the "
+                         f"reference range, error settling {_fmt(m['error_settling_time_s'])} s")
+            notes.append(f"{j}: overshoot, rise and settling time {m['step_metrics']}{extra}")
+    return notes
+
+
+def write_report(session: Session, metrics: dict[str, dict[str, Any]], out_dir: str | Path,
                  title: str, fmt: str = "md") -> Path:
     """Write the plots and the page.
 
@@ -140,8 +161,10 @@ def write_report(session: Session, metrics: dict[str, dict[str, float]], out_dir
                  "| " + " | ".join(headers) + " |",
                  "|" + "---|" * len(headers)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
-        lines += ["", "Overshoot and settling time: step definitions for a step reference, "
-                  "tracking definitions (2 % of the reference range) otherwise.", ""]
+        lines += ["", "Overshoot, rise (10-90 %) and settling (2 % band) time: for a step "
+                  "reference only (n/a otherwise); inf: not reached within the record.", ""]
+        lines += [f"- {n}" for n in metrics_notes(metrics)]
+        lines += [""]
         for j, p in plots.items():
             lines += [f"## {j}", "", f"![{j}]({p.name})", ""]
         page = out_dir / "report.md"
@@ -158,7 +181,9 @@ def write_report(session: Session, metrics: dict[str, dict[str, float]], out_dir
             "<style>table{border-collapse:collapse}td,th{border:1px solid #999;"
             "padding:3px 8px}</style></head><body>"
             f"<h1>Session report: {esc(title)}</h1><h2>Metrics</h2>"
-            f"<table><tr>{head}</tr>{body}</table>{figs}</body></html>",
+            f"<table><tr>{head}</tr>{body}</table>"
+            + "".join(f"<p>{esc(n)}</p>" for n in metrics_notes(metrics))
+            + f"{figs}</body></html>",
             encoding="utf-8",
         )
     return page
