@@ -124,3 +124,17 @@ def _session_bag(path: Path) -> Path:
         s.header.stamp = m.header.stamp
         w.write(js, ns, serialize_message(s))
     return w.close()
+
+
+def test_the_wheel_carries_the_licence(plain_venv, tmp_path):
+    probe = ("import importlib.metadata as m; d = m.distribution('exo-stack'); "
+             "print(d.metadata['License-Expression'] or d.metadata['License']); "
+             "print([str(f) for f in d.files if f.name == 'LICENSE'])")
+    out = _run(plain_venv, "python", "-c", probe, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    expression, files = out.stdout.splitlines()
+    assert expression == "Apache-2.0"
+    assert files != "[]"
+    text = (REPO / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text
+    assert "END OF TERMS AND CONDITIONS" in text
