@@ -1,7 +1,13 @@
 """The ``recorder`` node: every topic of the graph to a rosbag2-compatible MCAP bag.
 
 - Subscribes to every topic, also those that appear later (the graph is polled every
-  ``discovery_period_s``, 0.2 s), with ``raw=True``: the CDR bytes are stored as received.
+  ``discovery_period_s``, 0.05 s; rclpy has no graph-change callback), with ``raw=True``:
+  the CDR bytes are stored as received.
+- A publisher that appears after the recorder: what it sends before the recorder's reader
+  is matched is lost if it is volatile (DDS delivers to matched readers only): up to
+  ``discovery_period_s`` plus the DDS match time (tens of ms; more under load). A
+  transient-local publisher is recorded from its first message that its history still
+  holds (the recorder then subscribes transient-local; tests/test_recorder_late_publisher.py).
 - The requested QoS follows the publishers' offered QoS (``get_publishers_info_by_topic``),
   as rosbag2 does: reliable if every publisher is reliable, transient-local if every
   publisher is; the history depth is ``max(offered depth, queue_depth)``.
@@ -31,7 +37,7 @@
 Parameters: ``output_dir`` (``bags``), ``bag_name`` (default ``exo_<YYYYmmdd_HHMMSS>``),
 ``split_size_mb``, ``split_duration_s`` (0 = no split), ``chunk_size_kb`` (1024),
 ``chunk_interval_s`` (1.0, longest time a chunk stays open), ``queue_depth`` (10000),
-``discovery_period_s`` (0.2), ``drain_period_s`` (0.002), ``time_source``
+``discovery_period_s`` (0.05), ``drain_period_s`` (0.002), ``time_source``
 (auto|sim|wall), ``topics`` (only these; empty = all), ``exclude_topics``,
 ``max_duration_s`` (0 = until stopped).
 """
@@ -179,7 +185,7 @@ class Recorder(Node):
         out_dir = Path(p("output_dir", "bags"))
         name = p("bag_name", "") or default_bag_name()
         self.queue_depth = int(p("queue_depth", 10000))
-        self.discovery_period = float(p("discovery_period_s", 0.2))
+        self.discovery_period = float(p("discovery_period_s", 0.05))
         self.only = set(p("topics", [""]) or []) - {""}
         self.exclude = set(p("exclude_topics", [""]) or []) - {""}
         self.max_duration = float(p("max_duration_s", 0.0))
