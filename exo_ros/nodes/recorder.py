@@ -421,10 +421,12 @@ class _BagFinisher:
         self.node = node
         self.t_first: float | None = None  # monotonic time of the first stop signal
         self._lock = threading.Lock()  # taken by threads only, never by a signal handler
+        self.started = False  # someone is finishing (or has finished) the bag
         self.done = False
         self.ok = False
 
     def finish(self, by: str) -> bool:
+        self.started = True
         with self._lock:
             if self.done:
                 return self.ok
@@ -454,8 +456,8 @@ def _stop_guard(signals: StopSignals, finisher: _BagFinisher, t_first: float,
       signal, or :data:`HURRY_GRACE_S` after a SIGTERM / second signal (the main thread is
       stuck): finish it here and end the process;
     - the bag is finished and the teardown outlasts
-      :data:`~exo_ros.bag.stopping.TEARDOWN_S`, or a SIGTERM / further signal arrives:
-      end the process (``os._exit``) with the recorder's exit status.
+      :data:`~exo_ros.bag.stopping.TEARDOWN_S`, or a signal arrives after the bag was
+      finished: end the process (``os._exit``) with the recorder's exit status.
     """
     hurry_since = None
     teardown_deadline = None
@@ -468,7 +470,7 @@ def _stop_guard(signals: StopSignals, finisher: _BagFinisher, t_first: float,
         if not finisher.done:
             late = now - t_first >= stopping.FINISH_S or (
                 hurry_since is not None and now - hurry_since >= HURRY_GRACE_S)
-            if late:
+            if late and not finisher.started:  # the main thread is stuck before finishing
                 if not finisher.finish("the stop guard"):
                     code[0] = 1
                 sys.stderr.flush()
@@ -478,7 +480,9 @@ def _stop_guard(signals: StopSignals, finisher: _BagFinisher, t_first: float,
             n_at_finish = len(signals._seen())
         if teardown_started.is_set() and teardown_deadline is None:
             teardown_deadline = now + stopping.TEARDOWN_S
-        again = len(signals._seen()) > n_at_finish or (hurry_since is not None)
+        # the bag is finished: the teardown (which ends the DDS participants cleanly) goes
+        # on, bounded; a signal after the bag is finished ends the process at once
+        again = len(signals._seen()) > n_at_finish
         if again or (teardown_deadline is not None and now >= teardown_deadline):
             sys.stderr.flush()
             os._exit(code[0] if finisher.ok else 1)
