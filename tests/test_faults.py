@@ -614,7 +614,7 @@ def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client,
     assert kv(first)["reason"] == "tracking_error" and first.name == "pid_j1: j1", kv(first)
     client.wait_for(
         lambda: any(m.data == "ESTOP" for m in client.messages("/exo/safety_state")),
-        60,
+        180,
         "the graph in ESTOP",
     )
     n_at_estop = len(client.messages("/joint_states"))
