@@ -46,7 +46,9 @@ def test_no_signal_handler_in_the_project_takes_a_lock():
     import ast
 
     offenders = []
-    for path in list((REPO / "exo_ros").rglob("*.py")) + list((REPO / "exo_sim").rglob("*.py")):
+    paths = [p for pkg in ("exo_ros", "exo_sim", "exo_tuner", "exo_msgs_py")
+             for p in (REPO / pkg).rglob("*.py")]
+    for path in paths:
         tree = ast.parse(path.read_text(), str(path))
         handlers = {
             a.id if isinstance(a, ast.Name) else getattr(a, "attr", None)
