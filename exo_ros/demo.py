@@ -596,8 +596,10 @@ def bag_metrics(bag_dir: Path) -> tuple[Any, dict[str, dict[str, float]]]:
     return session, session_metrics(session)
 
 
-def _json_metrics(m: dict[str, dict[str, float]]) -> dict[str, dict[str, float | None]]:
-    return {j: {k: (v if math.isfinite(v) else None) for k, v in d.items()} for j, d in m.items()}
+def _json_metrics(m: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """exo-bag's metrics as JSON: non-finite numbers as null (strings and None kept)."""
+    return {j: {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()} for j, d in m.items()}
 
 
 def fmt_num(v: float | None) -> str:
