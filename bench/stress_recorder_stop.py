@@ -239,7 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = random.Random(args.seed)
     work = args.keep or Path(tempfile.mkdtemp(prefix="stress_recorder_"))
     work.mkdir(parents=True, exist_ok=True)
-    domain = 100 + random.SystemRandom().randint(0, 100)
+    # a domain no concurrent test session or benchmark on the machine holds (tests/conftest.py
+    # flock); another graph on the same domain would be recorded too
+    from tests.conftest import claim_domain_id
+
+    domain = claim_domain_id("ROS_DOMAIN_ID")
     load0, steal0, t0 = os.getloadavg(), steal_ticks(), time.monotonic()
     cycles: list[Cycle] = []
     try:
