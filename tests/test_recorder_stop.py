@@ -67,3 +67,12 @@ def test_no_signal_handler_in_the_project_takes_a_lock():
                             offenders.append(f"{path.relative_to(REPO)}:{call.lineno} "
                                              f"{fn.name} calls {name}()")
     assert not offenders, offenders
+
+
+def test_the_launcher_leaves_the_recorder_its_stop_allowance():
+    from exo_ros.bag.stopping import EXIT_BOUND_S, LAUNCHER_SIGINT_S
+    from exo_ros.launcher import bundled_configs, load_config
+
+    assert LAUNCHER_SIGINT_S > EXIT_BOUND_S
+    for name in bundled_configs():
+        assert load_config(name).recorder.sigint_timeout == LAUNCHER_SIGINT_S, name

@@ -12,10 +12,15 @@ After the first SIGINT (or ``max_duration_s``) the recorder
    ends the process (``os._exit``, the bag being finished) when the teardown takes longer
    than :data:`TEARDOWN_S`, or at once on any further signal.
 
-So the bag is complete at most :data:`FINISH_S` after SIGINT, plus the time to write what
-is still queued (ms for the graph's rates), and the process is gone at most
-:data:`EXIT_BOUND_S` after it. The launcher gives the recorder :data:`LAUNCHER_SIGINT_S`
-before it sends SIGTERM (which finishes the file at once).
+So the bag is complete at most :data:`FINISH_S` after SIGINT plus the time to write what is
+still queued, and the process is gone :data:`TEARDOWN_S` later. Writing the queue is ms at
+the graph's rates on an idle machine; on a loaded one, with a bag that splits every few
+hundred steps (each split writes a summary and fsyncs ``metadata.yaml``), it took up to
+2.7 s more: ``bench/stress_recorder_stop.py``, 451 clean cycles at load average 9-16 on 2
+CPUs, signal to process gone: median 0.9-1.1 s, p99 3.9-4.7 s, max 4.7 s (18 cycles above
+the 3 s of :data:`EXIT_BOUND_S`, 15 of them ``split``). The launcher therefore gives the
+recorder :data:`LAUNCHER_SIGINT_S` before it sends SIGTERM (which finishes the file at
+once).
 """
 
 from __future__ import annotations
@@ -30,6 +35,6 @@ FINISH_S = 2.0
 TEARDOWN_S = 1.0
 #: The recorder process has exited by this time after the first signal, s.
 EXIT_BOUND_S = FINISH_S + TEARDOWN_S
-#: What the launcher waits after SIGINT before it SIGTERMs the recorder, s (a margin for
-#: a loaded machine on top of :data:`EXIT_BOUND_S`).
-LAUNCHER_SIGINT_S = EXIT_BOUND_S + 2.0
+#: What the launcher waits after SIGINT before it SIGTERMs the recorder, s: the bound plus
+#: a margin for writing the queue on a loaded machine (measured above: at most 4.7 s).
+LAUNCHER_SIGINT_S = EXIT_BOUND_S + 5.0

@@ -37,7 +37,7 @@ nodes:
 recorder:
   required: false
   # no sigint_timeout: the launcher gives the recorder its stated stop bound plus a margin
-  # (exo_ros/bag/stopping.py: bag finished <= 2 s after SIGINT, process gone <= 3 s)
+  # (exo_ros/bag/stopping.py LAUNCHER_SIGINT_S, from the measured stop times)
   parameters:
     output_dir: bags
     time_source: sim   # lockstep: log time = sim time (use auto or wall in real time)

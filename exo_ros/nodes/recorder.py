@@ -28,8 +28,9 @@
   ``/diagnostics``) is replaced by that clock value. Otherwise the log time is the DDS
   receive time and the publish time the source timestamp (as rosbag2 records them).
 - SIGINT: takes what DDS still holds (until 0.3 s quiet, at most 1 s), drains the queue,
-  finishes the file (summary, statistics) and ``metadata.yaml``, all within 2 s of the
-  signal, then exits within 3 s of it whatever rclpy or DDS do (:mod:`exo_ros.bag.stopping`).
+  finishes the file (summary, statistics) and ``metadata.yaml`` (by 2 s after the signal
+  plus the time to write what is queued), then exits at most 1 s later whatever rclpy or
+  DDS do (:mod:`exo_ros.bag.stopping`, with measured figures).
   A SIGTERM or a second SIGINT finishes the file at once. The signal handler takes no lock
   (:class:`StopSignals`). After SIGKILL every closed chunk is on disk; ``exo-bag reindex``
   rebuilds the summary and ``metadata.yaml``.
@@ -502,9 +503,9 @@ def _parse_cli(argv: Sequence[str]) -> None:
 def main(argv: list[str] | None = None, exit_process: bool = True) -> int:
     """Run the recorder until SIGINT/SIGTERM (or ``max_duration_s``); finish the bag.
 
-    The stop is bounded (:mod:`exo_ros.bag.stopping`): the bag is finished at most
-    ``FINISH_S`` (2 s) after the first SIGINT, the process gone at most ``EXIT_BOUND_S``
-    (3 s) after it; a SIGTERM or a second signal finishes the file at once.
+    The stop is bounded (:mod:`exo_ros.bag.stopping`): the bag is finished ``FINISH_S``
+    (2 s) after the first SIGINT plus the time to write what is queued, the process gone
+    ``TEARDOWN_S`` (1 s) later; a SIGTERM or a second signal finishes the file at once.
 
     Parameters
     ----------
