@@ -18,7 +18,8 @@ the graph's rates on an idle machine; on a loaded one, with a bag that splits ev
 hundred steps (each split writes a summary and fsyncs ``metadata.yaml``), it took up to
 2.7 s more: ``bench/stress_recorder_stop.py``, 451 clean cycles at load average 9-16 on 2
 CPUs, signal to process gone: median 0.9-1.1 s, p99 3.9-4.7 s, max 4.7 s (18 cycles above
-the 3 s of :data:`EXIT_BOUND_S`, 15 of them ``split``). The launcher therefore gives the
+the 3 s of :data:`EXIT_BOUND_S`, 15 of them ``split``); 120 cycles at load average 1-3:
+median 0.52 s, p99 2.16 s, max 2.57 s. The launcher therefore gives the
 recorder :data:`LAUNCHER_SIGINT_S` before it sends SIGTERM (which finishes the file at
 once).
 """
