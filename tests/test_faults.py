@@ -636,7 +636,10 @@ def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client,
 def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph, client, tmp_path):
     from exo_sim.plants import make_plant
 
-    rate, seconds, ramp = 1000.0, 6.0, 0.5
+    # the plant runs until stopped, once the client has seen 1.5 s (sim) after the reset: a
+    # fixed duration let a fast lockstep plant end its run (and its e-stop/reset services)
+    # before the client's calls came, on a loaded machine
+    rate, seconds, ramp = 1000.0, 3600.0, 0.5
     dt = 1.0 / rate
     trace = tmp_path / "plant.npz"
     start_graph(
@@ -667,7 +670,18 @@ def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph
     res = call_trigger(client, "/exo/reset")
     assert res.success, res.message
     assert not call_trigger(client, "/exo/reset").success  # nothing to reset any more
-    assert graph.wait_exit("plant_sim", 300) == 0
+    st = client.messages("/joint_states")[-1].header.stamp
+    t_reset = st.sec + st.nanosec * 1e-9  # sim time the client had seen at the reset
+
+    def controllers_past(t: float) -> bool:
+        for j in LLE:
+            cs = client.messages(f"/exo/{j}/controller_state")
+            if not cs or cs[-1].data[0] < t:
+                return False
+        return True
+
+    client.wait_for(lambda: controllers_past(t_reset + 1.5), 300, "1.5 s after the reset")
+    assert graph["plant_sim"].stop(60) == 0, graph.logs()
 
     d = load_trace(trace)
     u, q = d["u"], d["q"]
