@@ -120,9 +120,56 @@ def _isolate_environment() -> None:
         os.environ["PATH"] = os.pathsep.join([bin_dir, *path])
 
 
+SHM_DIR = Path("/dev/shm")
+
+
+def remove_stale_fastdds_segments(shm_dir: Path = SHM_DIR) -> list[str]:
+    """Remove Fast DDS shared-memory files that no live process has open or mapped.
+
+    A process killed while it creates a shared-memory port (a test that SIGKILLs a node
+    during start-up) leaves a segment that was never initialised; Fast DDS 3.2 then spins
+    forever in ``SharedMemGlobal::open_port_internal`` in every later participant that opens
+    that port, whatever its domain (seen here: a whole suite hung in ``rmw_create_node``).
+    A file that no process holds is garbage, so removing it is safe for any DDS traffic
+    still running on the machine. Returns the names removed.
+    """
+    files = [*shm_dir.glob("fastdds_*"), *shm_dir.glob("sem.fastdds_*")]
+    if not files:
+        return []
+    in_use: set[str] = set()
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            for fd in (proc / "fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith(str(shm_dir)):
+                    in_use.add(target.removesuffix(" (deleted)"))
+            for line in (proc / "maps").read_text().splitlines():
+                i = line.find(str(shm_dir))
+                if i >= 0:
+                    in_use.add(line[i:].removesuffix(" (deleted)"))
+        except OSError:  # the process ended, or is not ours to read
+            continue
+    removed = []
+    for f in files:
+        if str(f) not in in_use:
+            try:
+                f.unlink()
+                removed.append(f.name)
+            except OSError:
+                pass
+    return removed
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """Isolate the session (runs before any test module is collected and imports rclpy)."""
     _isolate_environment()
+    remove_stale_fastdds_segments()
+
+
+@pytest.fixture(autouse=True)
+def _no_stale_fastdds_segments() -> None:
+    """Before each test: no shared-memory segment left by a process killed in an earlier one."""
+    remove_stale_fastdds_segments()
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:

@@ -54,6 +54,11 @@ def graph_bag(tmp_path_factory) -> Path:
     return tmp / "bags" / "gait"
 
 
+# packages with no PyPI wheel, so no rclpy type to decode with: the recorder's derived /tf and
+# /tf_static (tf2_msgs/msg/TFMessage) are decoded by rosbags and mcap-ros2-support only
+NO_WHEEL = {"tf2_msgs"}
+
+
 def test_every_message_decodes_in_rclpy_mcap_ros2_and_rosbags(graph_bag):
     store = get_typestore(Stores.LATEST)
     failures: dict[tuple[str, str], list[str]] = {}
@@ -62,11 +67,11 @@ def test_every_message_decodes_in_rclpy_mcap_ros2_and_rosbags(graph_bag):
         assert reader.ros_distro == "kilted"
         for conn, _t, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-            cls = import_msg_type(conn.msgtype)
-            for name, decode in (
-                ("rosbags", lambda d, c=conn: store.deserialize_cdr(d, c.msgtype)),
-                ("rclpy", lambda d, cls=cls: deserialize_message(d, cls)),
-            ):
+            decoders = [("rosbags", lambda d, c=conn: store.deserialize_cdr(d, c.msgtype))]
+            if conn.msgtype.split("/")[0] not in NO_WHEEL:  # rclpy needs the Python type
+                cls = import_msg_type(conn.msgtype)
+                decoders.append(("rclpy", lambda d, cls=cls: deserialize_message(d, cls)))
+            for name, decode in decoders:
                 try:
                     decode(raw)
                 except Exception as exc:  # noqa: BLE001 - collected and reported below

@@ -43,7 +43,8 @@ def start_composed(
     assert trajectory is not None, "the host always hosts its trajectory node"
     common = {"robot": robot, "rate_hz": plant["rate_hz"], "mode": plant.get("mode", "lockstep")}
     sections = {
-        "plant_sim": {**common, **plant},
+        # the zero-input ESTOP ('short'), as test_faults checks it; the braking law: test_safe_stop
+        "plant_sim": {**common, "safety.safe_stop": "short", **plant},
         "trajectory": {"robot": robot, "rate_hz": plant["rate_hz"], **trajectory},
         "control_host": {},
     }

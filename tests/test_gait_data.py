@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from exo_sim import metrics
 from exo_sim.errors import ConfigError
 from exo_sim.plants.lle import HIP_ROM, KNEE_ROM
 from exo_sim.references.gait_data import (
@@ -276,7 +277,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
         c.wait_for(lambda: len(c.messages(topic)) >= N_STEPS, 30.0, "the session's states")
         data = np.array([m.data for m in c.messages(topic)])
         assert data.shape[0] == N_STEPS
-        iae = float(np.sum(np.abs(data[:, 3])) * DT)
+        iae = float(metrics.iae(data[:, 0], data[:, 3]))  # the project's one definition
         print(f"session {time.monotonic() - t0:.1f} s: IAE {iae:.12g}, predicted "
               f"{js['cost']:.12g}, in use {js['cost_in_use']:.6g}")
         assert iae == pytest.approx(js["cost"], rel=1e-9, abs=1e-12)

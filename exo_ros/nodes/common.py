@@ -207,24 +207,31 @@ class ExoNode(Node):
     ) -> None:
         """Publish ``make_status()`` on ``/diagnostics`` every ``period_s`` of wall time."""
         self._ensure_diag_pub()
+        self._make_status = make_status
+        self._diag_timer = self.create_timer(
+            period_s, self.publish_diagnostics, clock=self._steady
+        )
 
-        def tick() -> None:
-            try:
-                statuses = list(make_status())
-                statuses.append(counters_status(self.get_name(), self.drops))
-            except Exception as exc:  # a diagnostics bug must not stop control
-                statuses = [
-                    convert.diagnostic_status(
-                        self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
-                    )
-                ]
-            try:
-                self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
-            except Exception:
-                if self.context.ok():
-                    raise  # else: stopping (context shut down by a signal)
+    def publish_diagnostics(self) -> None:
+        """Publish ``make_status()`` (of :meth:`start_diagnostics`) and the drop counters now.
 
-        self._diag_timer = self.create_timer(period_s, tick, clock=self._steady)
+        The timer calls it every period; a node also calls it once at the end of its run, so
+        that a run shorter than the period still leaves its final status in the bag.
+        """
+        try:
+            statuses = list(self._make_status())
+            statuses.append(counters_status(self.get_name(), self.drops))
+        except Exception as exc:  # a diagnostics bug must not stop control
+            statuses = [
+                convert.diagnostic_status(
+                    self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
+                )
+            ]
+        try:
+            self._diag_pub.publish(convert.diagnostic_array(time.time_ns(), statuses))
+        except Exception:
+            if self.context.ok():
+                raise  # else: stopping (context shut down by a signal)
 
     def _ensure_diag_pub(self) -> None:
         if self._diag_pub is None:

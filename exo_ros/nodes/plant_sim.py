@@ -93,6 +93,7 @@ from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
     DEFAULT_VELOCITY_FAULT_FACTOR,
+    FaultReason,
     JointSafetyLimits,
     PlantSupervisor,
     SafetyConfig,
@@ -125,6 +126,11 @@ class LockstepGate:
     def missing(self) -> list[str]:
         """Joints that have not answered the current stamp."""
         return [j for j in self.joints if j not in self.u]
+
+
+#: Hardware faults after which the measured state cannot be trusted: the input is zero, not
+#: the safe stop's damping law (which would act on a stale or invalid velocity).
+UNTRUSTED_STATE = (FaultReason.STATE_STALE, FaultReason.INVALID_STATE)
 
 
 def hold_arming(dogs, now: float, since: float) -> bool:
@@ -477,6 +483,8 @@ class PlantSimNode(ExoNode):
             u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
                 self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
             )
+            if any(self.safety.latch.is_latched(reason=r) for r in UNTRUSTED_STATE):
+                u_k = np.zeros_like(u_k)  # no damping law on a state that cannot be trusted
             new = self.safety.latch.take_new()
         if new:
             self.publish_faults(new)
@@ -524,6 +532,7 @@ class PlantSimNode(ExoNode):
         """Write the trace, log a summary and end the node with exit code 0."""
         self.get_logger().info(f"done: {self.k} steps ({self.k * self.dt:g} s)")
         self.write_trace()
+        self.publish_diagnostics()  # the final status, also of a run shorter than 1 s
         self.finish(EXIT_OK)
 
     # -- real time -----------------------------------------------------------------------
@@ -552,6 +561,7 @@ class PlantSimNode(ExoNode):
         if self.step_on_clock(executor, ctl_idx):
             self.get_logger().info(self.realtime_summary())
             self.write_trace()
+            self.publish_diagnostics()  # the final status
             self.finish(EXIT_OK)
 
     def step_on_clock(self, executor, ctl_idx: np.ndarray) -> bool:
