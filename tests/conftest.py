@@ -130,8 +130,11 @@ def remove_stale_fastdds_segments(shm_dir: Path = SHM_DIR) -> list[str]:
     during start-up) leaves a segment that was never initialised; Fast DDS 3.2 then spins
     forever in ``SharedMemGlobal::open_port_internal`` in every later participant that opens
     that port, whatever its domain (seen here: a whole suite hung in ``rmw_create_node``).
-    A file that no process holds is garbage, so removing it is safe for any DDS traffic
-    still running on the machine. Returns the names removed.
+    A file that no process holds is garbage. Called once, at session start (CI runs on the
+    machine a session leaves); not before each test: removed while this process's own
+    participants were alive, some files that no process has open or mapped at that instant
+    still mattered (a module-scoped probe node then never discovered the nodes the next
+    tests started). Returns the names removed.
     """
     files = [*shm_dir.glob("fastdds_*"), *shm_dir.glob("sem.fastdds_*")]
     if not files:
@@ -166,10 +169,6 @@ def pytest_configure(config: pytest.Config) -> None:
     remove_stale_fastdds_segments()
 
 
-@pytest.fixture(autouse=True)
-def _no_stale_fastdds_segments() -> None:
-    """Before each test: no shared-memory segment left by a process killed in an earlier one."""
-    remove_stale_fastdds_segments()
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:
