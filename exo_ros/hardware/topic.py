@@ -36,6 +36,10 @@ STATE_TOPIC = "/exo/hardware/state"
 COMMAND_TOPIC = "/exo/hardware/command"
 
 
+
+#: The ``joint`` of every fault the hardware raises itself (its state cannot be trusted).
+HARDWARE_JOINT = "hardware"
+
 class TopicHardware(HardwareInterface):
     """A driver process speaking ``sensor_msgs/JointState`` on two topics.
 
@@ -89,7 +93,7 @@ class TopicHardware(HardwareInterface):
 
     # -- incoming ---------------------------------------------------------------------------
     def _fault(self, reason: FaultReason, value: float, limit: float, detail: str) -> None:
-        f = Fault("hardware", reason, FaultLevel.ERROR, self.clock(), value, limit, detail)
+        f = Fault(HARDWARE_JOINT, reason, FaultLevel.ERROR, self.clock(), value, limit, detail)
         if self.latch.raise_fault(f):
             self._pending.append(f)
 

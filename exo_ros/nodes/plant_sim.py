@@ -85,6 +85,7 @@ from std_srvs.srv import Trigger
 from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.validation import check_command, require
 from exo_ros.hardware import SensorModel, SimulatedHardware
+from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
@@ -93,7 +94,6 @@ from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
     DEFAULT_VELOCITY_FAULT_FACTOR,
-    FaultReason,
     JointSafetyLimits,
     PlantSupervisor,
     SafetyConfig,
@@ -126,11 +126,6 @@ class LockstepGate:
     def missing(self) -> list[str]:
         """Joints that have not answered the current stamp."""
         return [j for j in self.joints if j not in self.u]
-
-
-#: Hardware faults after which the measured state cannot be trusted: the input is zero, not
-#: the safe stop's damping law (which would act on a stale or invalid velocity).
-UNTRUSTED_STATE = (FaultReason.STATE_STALE, FaultReason.INVALID_STATE)
 
 
 def hold_arming(dogs, now: float, since: float) -> bool:
@@ -483,8 +478,10 @@ class PlantSimNode(ExoNode):
             u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
                 self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
             )
-            if any(self.safety.latch.is_latched(reason=r) for r in UNTRUSTED_STATE):
-                u_k = np.zeros_like(u_k)  # no damping law on a state that cannot be trusted
+            if self.safety.latch.is_latched(joint=HARDWARE_JOINT):
+                # a faulted hardware state (stale, NaN, unknown joint) cannot be trusted:
+                # zero input, not the damping law on its velocity
+                u_k = np.zeros_like(u_k)
             new = self.safety.latch.take_new()
         if new:
             self.publish_faults(new)
