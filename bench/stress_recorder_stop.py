@@ -142,7 +142,9 @@ def run_cycle(index: int, mode: str, rng: random.Random, work: Path, domain: int
     out = work / f"c{index:04d}"
     out.mkdir(parents=True)
     rec_log = out / "recorder.log"
-    params = ["-p", f"output_dir:={out / 'bags'}", "-p", "bag_name:=b"]
+    # no derived /tf: the counts checked are those of the traffic the recorder took
+    params = ["-p", f"output_dir:={out / 'bags'}", "-p", "bag_name:=b",
+              "-p", "exclude_topics:=[/tf, /tf_static]"]
     if mode == "split":
         params += ["-p", "split_size_mb:=0.05", "-p", "chunk_size_kb:=16"]
     rec = subprocess.Popen([sys.executable, "-m", "exo_ros.nodes.recorder", "--ros-args",
