@@ -42,7 +42,9 @@ def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path
     from exo_sim.safe_stop import SafeStop
     from exo_sim.safety import DEFAULT_HARD_MARGIN
 
-    rate, seconds = 1000.0, 5.0
+    # the plant runs until stopped, 1 s (sim) after the e-stop: a fixed duration let the fast
+    # lockstep plant end its run before the client's e-stop call on a loaded machine
+    rate, seconds = 1000.0, 3600.0
     trace = tmp_path / "plant.npz"
     common = {"robot": "lle", "rate_hz": rate, "mode": "lockstep"}
     node = topics.pid_node_name("left_hip")
@@ -68,7 +70,10 @@ def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path
                             300, "the gait goes on")
             stop = call_trigger(client, topics.ESTOP)
             assert stop.success, stop.message
-            assert g.wait_exit("plant_sim", 300) == 0, g.logs()
+            n = len(client.messages(topics.JOINT_STATES))
+            client.wait_for(lambda: len(client.messages(topics.JOINT_STATES)) > n + rate,
+                            300, "1 s (sim) after the e-stop")
+            assert g["plant_sim"].stop(60) == 0, g.logs()
         finally:
             client.close()
     with np.load(trace) as d:
