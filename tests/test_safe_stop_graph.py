@@ -10,31 +10,17 @@ node, the very law applied to the recorded velocities.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 from sensor_msgs.msg import JointState
+from test_faults import call_trigger
 
 from exo_msgs_py import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"
-
-
-def call_trigger(client: GraphClient, service: str, timeout: float = 30.0):
-    from std_srvs.srv import Trigger
-
-    cli = client.node.create_client(Trigger, service)
-    assert cli.wait_for_service(timeout_sec=timeout), f"{service} not available"
-    fut = cli.call_async(Trigger.Request())
-    end = time.monotonic() + timeout
-    while not fut.done():
-        assert time.monotonic() < end, f"no answer from {service}"
-        time.sleep(0.005)
-    client.node.destroy_client(cli)
-    return fut.result()
 
 
 def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path):
@@ -68,7 +54,7 @@ def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path
             n = len(client.messages(topics.JOINT_STATES))
             client.wait_for(lambda: len(client.messages(topics.JOINT_STATES)) > n + 0.5 * rate,
                             300, "the gait goes on")
-            stop = call_trigger(client, topics.ESTOP)
+            stop = call_trigger(client, topics.ESTOP, timeout=30.0)
             assert stop.success, stop.message
             n = len(client.messages(topics.JOINT_STATES))
             client.wait_for(lambda: len(client.messages(topics.JOINT_STATES)) > n + rate,
