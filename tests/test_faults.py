@@ -663,8 +663,23 @@ def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph
     client.wait_for(lambda: n_states() > 1.2 * rate, 240, "1.2 s of gait")
     res = call_trigger(client, "/exo/estop")
     assert res.success, res.message
-    n_estop = n_states()
-    client.wait_for(lambda: n_states() > n_estop + 0.8 * rate, 120, "0.8 s in ESTOP")
+
+    def estop_t() -> float | None:
+        for s in statuses(client):
+            if kv(s).get("reason") == "estop" and "t" in kv(s):
+                return float(kv(s)["t"])
+        return None
+
+    client.wait_for(lambda: estop_t() is not None, 120, "the e-stop's fault on /diagnostics")
+    t_estop = estop_t()
+
+    def seen_t() -> float:
+        st = client.messages("/joint_states")[-1].header.stamp
+        return st.sec + st.nanosec * 1e-9
+
+    # 0.8 s (sim) in ESTOP, from the e-stop's own time: a count of states received since the
+    # call returned is not, when the client lags behind a fast lockstep plant
+    client.wait_for(lambda: seen_t() >= t_estop + 0.8, 120, "0.8 s in ESTOP")
     again = call_trigger(client, "/exo/estop")
     assert again.success and "already" in again.message
     res = call_trigger(client, "/exo/reset")

@@ -86,9 +86,9 @@ class TopicHardware(HardwareInterface):
         self._cmd = JointState(name=list(self.joint_names))
         self.logger = node.get_logger()
         self.pub = node.create_publisher(JointState, command_topic, qos.DATA_QOS)
-        self.sub = node.create_subscription(
-            JointState, state_topic, self.on_state, qos.LATEST_QOS
-        )
+        # every state is checked (DATA_QOS, not keep-last 1): with depth 1 a bad state was
+        # overwritten by the next one whenever the executor fell behind, and never counted
+        self.sub = node.create_subscription(JointState, state_topic, self.on_state, qos.DATA_QOS)
         self.state_topic, self.command_topic = state_topic, command_topic
 
     # -- incoming ---------------------------------------------------------------------------

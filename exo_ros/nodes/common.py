@@ -268,6 +268,33 @@ class ExoNode(Node):
         if not self.done.done():
             self.done.set_result(code)
 
+    def wait_all_acked(self, timeout_s: float = 5.0) -> bool:
+        """Wait (at most ``timeout_s`` in all) until every matched reliable reader of this
+        node's publishers acknowledged what was published so far.
+
+        A writer that goes away takes its unacknowledged samples with it: a node that ends by
+        itself (``plant_sim`` after ``duration``) calls this first, so a recorder that lags
+        behind on a loaded machine still receives the last steps.
+
+        Returns
+        -------
+        bool
+            True if everything was acknowledged in time (or the context is already shut down
+            and there is nothing left to wait for: False).
+        """
+        from rclpy.duration import Duration
+
+        if not self.context.ok():
+            return False
+        deadline = time.monotonic() + timeout_s
+        ok = True
+        for pub in list(self.publishers):
+            if pub.get_subscription_count() == 0:
+                continue
+            left = max(0.0, deadline - time.monotonic())
+            ok = pub.wait_for_all_acked(Duration(seconds=left)) and ok
+        return ok
+
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 

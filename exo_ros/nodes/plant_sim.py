@@ -101,6 +101,8 @@ from exo_sim.safety import (
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
+#: After the last step: wait at most this long (s) for the readers' acknowledgements.
+ACKED_TIMEOUT_S = 10.0
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
@@ -530,6 +532,7 @@ class PlantSimNode(ExoNode):
         self.get_logger().info(f"done: {self.k} steps ({self.k * self.dt:g} s)")
         self.write_trace()
         self.publish_diagnostics()  # the final status, also of a run shorter than 1 s
+        self.wait_all_acked(ACKED_TIMEOUT_S)  # the recorder gets the last steps
         self.finish(EXIT_OK)
 
     # -- real time -----------------------------------------------------------------------
@@ -559,6 +562,7 @@ class PlantSimNode(ExoNode):
             self.get_logger().info(self.realtime_summary())
             self.write_trace()
             self.publish_diagnostics()  # the final status
+            self.wait_all_acked(ACKED_TIMEOUT_S)
             self.finish(EXIT_OK)
 
     def step_on_clock(self, executor, ctl_idx: np.ndarray) -> bool:
