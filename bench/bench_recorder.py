@@ -28,15 +28,15 @@ import sys
 import tempfile
 from pathlib import Path
 
+from exo_msgs_py.network import force_localhost
+
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(100, 200))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    force_localhost(env)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])

@@ -43,6 +43,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from exo_msgs_py.network import force_localhost
+
 REPO = Path(__file__).resolve().parents[1]
 MODES = ("discovery", "burst", "split", "after", "double", "sigterm", "long")
 RATE = 1000.0
@@ -51,9 +53,7 @@ RATE = 1000.0
 def _env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    force_localhost(env)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])

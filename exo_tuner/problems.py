@@ -27,13 +27,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from exo_msgs_py.topics import ROBOT_JOINTS
 from exo_sim.errors import ConfigError, check_choice, check_range
 
 ROBOTS = ("lle", "rax1")
 OBJECTIVES = ("ise", "iae", "itse", "itae", "rmse")
 REFERENCES = ("step", "exercise", "gait", "gait_data")
-RAX1_JOINTS = ("j1", "j2")
-LLE_JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
+RAX1_JOINTS = ROBOT_JOINTS["rax1"]
+LLE_JOINTS = ROBOT_JOINTS["lle"]
 
 #: 000_ Table 5 bounds of [Kp, Ki, Kd, b, c] and fixed N.
 RAX1_BOUNDS = {

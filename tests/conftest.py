@@ -44,6 +44,8 @@ from typing import IO
 
 import pytest
 
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR, force_localhost
+
 DOMAIN_ID_MIN = 100
 DOMAIN_ID_MAX = 200
 
@@ -106,9 +108,7 @@ def claim_domain_id(forced_var: str = "EXO_TEST_ROS_DOMAIN_ID") -> int:
 def _isolate_environment() -> None:
     """Export the isolation variables into ``os.environ`` (inherited by subprocesses)."""
     os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_STATIC_PEERS", None)
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the range above
+    force_localhost(os.environ)  # the range LOCALHOST, no static peers, no ROS_LOCALHOST_ONLY
     previous = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     prefixes = [sys.prefix] + [p for p in previous if p != sys.prefix]
     os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
@@ -175,7 +175,7 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
     """Print the isolation settings at the top of the pytest report."""
     return [
         f"ROS isolation: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
-        f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
+        f"{DISCOVERY_RANGE_VAR}={os.environ[DISCOVERY_RANGE_VAR]} "
         f"AMENT_PREFIX_PATH={os.environ['AMENT_PREFIX_PATH']}"
     ]
 

@@ -35,6 +35,8 @@ from typing import Any
 
 import yaml
 
+from exo_msgs_py.network import force_localhost
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -57,9 +59,7 @@ def isolated_env(domain_id: int | None = None, base: Mapping[str, str] | None = 
     if domain_id is None:
         domain_id = random.SystemRandom().randint(100, 200)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    force_localhost(env)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if sys.prefix not in prefixes:
         prefixes.insert(0, sys.prefix)

@@ -33,7 +33,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
+from exo_msgs_py import topics
+
+JOINTS = topics.joint_names("lle")
 STATE_LABEL = "t,reference,feedback,error,p,i,d,output,saturated"
 
 

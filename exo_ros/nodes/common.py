@@ -33,7 +33,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
-from exo_msgs_py.network import apply_discovery_default
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR, apply_discovery_default
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_ros.nodes import (
     STOP,
@@ -119,11 +119,13 @@ class ExoNode(Node):
         return float(check_range(name, value, lo, hi))
 
     def param_rate(self) -> float:
-        """Declare ``rate_hz`` (default 1000, range (0, 20000])."""
+        """Declare ``rate_hz`` (default 1000, range ``(0, topics.RATE_HZ_MAX]``)."""
         rate = self.param(topics.PARAM_RATE_HZ, topics.DEFAULT_RATE_HZ, "control rate, Hz")
         rate = float(rate)
-        if not (0.0 < rate <= 20000.0):
-            raise ConfigError("rate_hz", f"= {rate} is outside the allowed range (0, 20000]")
+        if not (0.0 < rate <= topics.RATE_HZ_MAX):
+            raise ConfigError(
+                "rate_hz", f"= {rate} is outside the allowed range (0, {topics.RATE_HZ_MAX:g}]"
+            )
         return rate
 
     # -- message hooks --------------------------------------------------------------------
@@ -446,7 +448,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
         freeze_heap()
         if localhost_default:
             node.get_logger().info(
-                "ROS_AUTOMATIC_DISCOVERY_RANGE unset: discovery is localhost-only "
+                f"{DISCOVERY_RANGE_VAR} unset: discovery is localhost-only "
                 "(set SUBNET or ROS_STATIC_PEERS to run across machines, docs/safety.md)"
             )
         executor = make_executor(opts.executor)
