@@ -14,14 +14,19 @@ The YAML layout (one block per joint, MATLAB-form gains ``[Kp, Ki, Kd, b, c, N]`
 
 :func:`ros_params_dict` builds that mapping (reusable by the ROS tuning service),
 :func:`write_ros_params` writes it, :func:`read_ros_params` reads it back.
-No ROS import here.
+
+Reading gains from any ROS 2 parameters file (``pid_<joint>`` or ``/**`` sections, the gains
+nested ``gains: {<joint>: {kp: ...}}`` or dotted ``gains.<joint>.kp: ...``, which ROS treats
+as the same parameter) is :func:`gain_params_in_files` (flat parameter names) and
+:func:`read_gains` (a gain array): the one reader of gains YAML, used by the tuner's warm-up,
+the demo and the tests. No ROS import here.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
@@ -29,8 +34,7 @@ import numpy as np
 import yaml
 
 from exo_sim.errors import ConfigError
-
-GAIN_NAMES = ("kp", "ki", "kd", "b", "c", "n")
+from exo_sim.pid import GAIN_NAMES
 
 
 def check_gains(joint: str, gains) -> np.ndarray:
@@ -94,13 +98,69 @@ def read_ros_params(path) -> dict[str, np.ndarray]:
         if not (isinstance(node, str) and node.startswith("pid_")):
             continue
         joint = node[4:]
-        params = (block or {}).get("ros__parameters", {})
+        params = _flat_params((block or {}).get("ros__parameters", {}))
         try:
             g = [params[f"gains.{joint}.{name}"] for name in GAIN_NAMES]
         except KeyError as exc:
             raise ConfigError(f"{node}.ros__parameters", f"lacks {exc.args[0]}") from exc
         out[joint] = check_gains(joint, g)
     return out
+
+
+def _flat_params(params: object, prefix: str = "") -> dict[str, object]:
+    """``{'a.b.c': value}`` of a nested ``ros__parameters`` mapping (ROS's own naming)."""
+    out: dict[str, object] = {}
+    if isinstance(params, Mapping):
+        for k, v in params.items():
+            if isinstance(v, Mapping):
+                out.update(_flat_params(v, f"{prefix}{k}."))
+            else:
+                out[f"{prefix}{k}"] = v
+    return out
+
+
+def gain_params_in_files(files: Sequence[str | Path]) -> dict[str, object]:
+    """``{'gains.<joint>.<gain>': value}`` of every section of ROS 2 parameter files.
+
+    Every section (``pid_<joint>``, ``/**``, ...) of every file is read; a later section or
+    file overrides an earlier one, as when the files are given to a node in that order with
+    ``--params-file``. Values are returned as written (check them with
+    :func:`check_gains`).
+
+    Raises
+    ------
+    OSError, yaml.YAMLError
+        If a file cannot be read or parsed.
+    """
+    out: dict[str, object] = {}
+    for f in files:
+        doc = yaml.safe_load(Path(f).read_text()) or {}
+        for section in doc.values() if isinstance(doc, Mapping) else ():
+            if isinstance(section, Mapping):
+                flat = _flat_params(section.get("ros__parameters"))
+                out.update({k: v for k, v in flat.items() if k.startswith("gains.")})
+    return out
+
+
+def read_gains(files: Sequence[str | Path], joints: Sequence[str]) -> np.ndarray:
+    """``(len(joints), 6)`` gains ``[Kp, Ki, Kd, b, c, N]`` of ``joints`` in parameter files.
+
+    Reads :func:`gain_params_in_files` and checks each joint's gains against the PID's
+    allowed ranges (:func:`check_gains`).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``gains.<joint>.<gain>`` when a gain is missing or out of range.
+    """
+    flat = gain_params_in_files(files)
+    rows = []
+    for j in joints:
+        missing = [f"gains.{j}.{g}" for g in GAIN_NAMES if f"gains.{j}.{g}" not in flat]
+        if missing:
+            raise ConfigError(missing[0], f"is not set in {', '.join(map(str, files))}")
+        rows.append(check_gains(j, [flat[f"gains.{j}.{g}"] for g in GAIN_NAMES]))
+    return np.array(rows, dtype=float).reshape(len(rows), len(GAIN_NAMES))
 
 
 def _plain(obj):

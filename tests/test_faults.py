@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from graph_helpers import REPO_ROOT, GraphClient, NodeGroup, isolated_env
+
+from exo_sim.pid import GAIN_NAMES
+from exo_tuner.io import read_gains
 
 pytestmark = pytest.mark.timeout(420)
 
@@ -32,14 +34,13 @@ RAX_GAINS = CONFIG / "rax1_abc_gains.yaml"
 LLE_GAINS = CONFIG / "lle_abbo_gains.yaml"
 RAX = ("j1", "j2")
 LLE = ("left_hip", "left_knee", "right_hip", "right_knee")
-GAIN_KEYS = ("kp", "ki", "kd", "b", "c", "n")
+GAIN_KEYS = GAIN_NAMES
 
 
 # --- helpers -------------------------------------------------------------------------------
 def gains_of(path: Path, joints) -> np.ndarray:
     """``(n_joints, 6)`` gains of a params file as written by exo-tune."""
-    g = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]["gains"]
-    return np.array([[float(g[j][k]) for k in GAIN_KEYS] for j in joints])
+    return read_gains([path], joints)
 
 
 def start_graph(

@@ -19,7 +19,7 @@ from sensor_msgs.msg import JointState
 
 from exo_msgs_py import convert, topics
 from exo_sim.closed_loop import simulate
-from exo_sim.pid import GAIN_NAMES, PIDConfig
+from exo_sim.pid import PIDConfig
 from exo_sim.plants import make_plant
 from exo_sim.references import (
     ExerciseReference,
@@ -27,6 +27,7 @@ from exo_sim.references import (
     ShoulderExercise,
     reference_array,
 )
+from exo_tuner.io import read_gains
 
 CONFIG = Path(__file__).resolve().parents[1] / "exo_ros" / "config"
 LLE_GAINS = CONFIG / "lle_abbo_gains.yaml"
@@ -37,8 +38,7 @@ TIMEOUT = 240.0
 def gains_from_yaml(path: Path, joints) -> tuple[np.ndarray, PIDConfig]:
     """(1, n_joints, 6) gains and the PIDConfig of a ``/**`` params file."""
     p = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    g = np.array([[[p["gains"][j][k] for k in GAIN_NAMES] for j in joints]], dtype=float)
-    return g, PIDConfig(p["u_min"], p["u_max"], p["anti_windup"])
+    return read_gains([path], joints)[None], PIDConfig(p["u_min"], p["u_max"], p["anti_windup"])
 
 
 def run_lockstep(

@@ -13,15 +13,15 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 
 from exo_msgs_py import convert, topics
 from exo_sim.closed_loop import simulate
-from exo_sim.pid import GAIN_NAMES, PIDConfig
+from exo_sim.pid import PIDConfig
 from exo_sim.plants import make_plant
 from exo_sim.references import GaitReference, reference_array
+from exo_tuner.io import read_gains
 
 GAINS = Path(__file__).resolve().parents[1] / "exo_ros" / "config" / "lle_abbo_gains.yaml"
 RATE, DURATION = 500.0, 3.0
@@ -82,8 +82,7 @@ def test_realtime_lle_graph_holds_the_rate_and_reports_jitter(tmp_path):
     # real-time loop differs by its command lag, so only the shape is compared)
     n_q = len(tr["q"])
     _, r, _ = reference_array(GaitReference(), 1.0 / RATE, n_q)
-    gains = yaml.safe_load(GAINS.read_text())["/**"]["ros__parameters"]
-    g = np.array([[[gains["gains"][j][k] for k in GAIN_NAMES] for j in topics.joint_names("lle")]])
+    g = read_gains([GAINS], topics.joint_names("lle"))[None]
     offline = simulate(make_plant("lle"), g, r, 1.0 / RATE, pid_config=PIDConfig(-12.0, 12.0))
     hip = tr["q"][:, 0]
     assert np.ptp(hip) > 0.2

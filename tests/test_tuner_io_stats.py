@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,6 +52,42 @@ def test_read_rejects_incomplete_block(tmp_path):
     (tmp_path / "g.yaml").write_text("pid_j1:\n  ros__parameters:\n    gains.j1.kp: 1.0\n")
     with pytest.raises(ConfigError, match="gains.j1.ki"):
         io.read_ros_params(tmp_path / "g.yaml")
+
+
+CONFIG = Path(__file__).resolve().parents[1] / "exo_ros" / "config"
+
+
+@pytest.mark.parametrize(("name", "node"), [("lle_abbo_gains.yaml", "pid_left_knee"),
+                                             ("rax1_abc_gains.yaml", "pid_j2")])
+def test_gains_reader_agrees_with_rclpy(name, node):
+    """The one gains YAML reader gives the parameters rclpy itself reads from the file
+    (nested ``gains: {joint: {kp: ...}}`` under ``/**``: dotted names)."""
+    rp = pytest.importorskip("rclpy.parameter")
+    from rclpy.parameter import parameter_value_to_python
+
+    path = CONFIG / name
+    ours = io.gain_params_in_files([path])
+    theirs = {k: parameter_value_to_python(v.value) for k, v in
+              rp.parameter_dict_from_yaml_file(str(path), use_wildcard=True,
+                                                         target_nodes=[node]).items()
+              if k.startswith("gains.")}
+    assert ours == theirs and len(ours) >= 12
+
+
+def test_gains_reader_later_files_win_and_arrays(tmp_path):
+    a = io.write_ros_params(tmp_path / "a.yaml", {"j1": [1, 2, 0.1, 1, 1, 100],
+                                                  "j2": [3, 4, 0.2, 1, 1, 200]})
+    b = tmp_path / "b.yaml"
+    b.write_text("/**:\n  ros__parameters:\n    gains:\n      j2: {kp: 5.0}\n")
+    assert io.gain_params_in_files([a, b])["gains.j2.kp"] == 5.0
+    assert io.gain_params_in_files([b, a])["gains.j2.kp"] == 3.0
+    np.testing.assert_array_equal(io.read_gains([a, b], ["j2", "j1"]),
+                                  [[5, 4, 0.2, 1, 1, 200], [1, 2, 0.1, 1, 1, 100]])
+    with pytest.raises(ConfigError, match=r"^gains\.left_hip\.kp is not set in"):
+        io.read_gains([a], ["left_hip"])
+    b.write_text("/**:\n  ros__parameters:\n    gains:\n      j2: {kp: -5.0}\n")
+    with pytest.raises(ConfigError, match=r"^gains\.j2\.kp"):
+        io.read_gains([a, b], ["j2"])  # checked against the PID's allowed ranges
 
 
 def test_json_handles_numpy_and_non_finite(tmp_path):
