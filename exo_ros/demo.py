@@ -872,7 +872,7 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
                      f"({', '.join(all_joints)})")
     algorithm = args.algorithm or setup.algorithm
     try:
-        from exo_ros import tuning_service as ts
+        from exo_tuner import service as ts
 
         ts.check_setting("algorithm", algorithm)
     except ConfigError as exc:

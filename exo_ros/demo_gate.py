@@ -25,7 +25,7 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -72,35 +72,22 @@ def warm_node_kernels(robot: str) -> None:
 
 
 def gains_in_files(files: Sequence[str | Path]) -> dict[str, Any]:
-    """``{'gains.<joint>.<gain>': value}`` from ROS 2 parameter files (later files win)."""
-    import yaml
+    """``{'gains.<joint>.<gain>': value}`` from ROS 2 parameter files (later files win):
+    :func:`exo_tuner.io.gain_params_in_files`, the one reader of gains YAML."""
+    from exo_tuner.io import gain_params_in_files
 
-    out: dict[str, Any] = {}
-
-    def flat(prefix: str, d: Mapping[str, Any]) -> None:
-        for k, v in d.items():
-            if isinstance(v, Mapping):
-                flat(f"{prefix}{k}.", v)
-            elif f"{prefix}{k}".startswith("gains."):
-                out[f"{prefix}{k}"] = v
-
-    for f in files:
-        doc = yaml.safe_load(Path(f).read_text()) or {}
-        for node in doc.values():
-            if isinstance(node, Mapping) and isinstance(node.get("ros__parameters"), Mapping):
-                flat("", node["ros__parameters"])
-    return out
+    return gain_params_in_files(files)
 
 
 def warm_tuner_kernels(robot: str, algorithm: str, reference: str, joint: str,
                        rate_hz: float, gains_files: Sequence[str | Path]) -> int:
     """One tiny tuning (population 4, one iteration, 50 ms) of the tuner's own code path.
 
-    :func:`exo_ros.tuning_service.run_tuning` with the demo's algorithm, reference and the
+    :func:`exo_tuner.service.run_tuning` with the demo's algorithm, reference and the
     gains in use, so every kernel signature the tuner node will need is compiled into the
     numba cache. Returns the number of evaluations.
     """
-    from exo_ros import tuning_service as ts
+    from exo_tuner import service as ts
 
     info = ts.plant_info_from_params({"robot": robot, "rate_hz": float(rate_hz)})
     flat = gains_in_files(gains_files)

@@ -9,7 +9,7 @@ the 2-DOF PID (setpoint weights b, c do not enter the loop)::
 realised as ``ż1 = e``, ``ż2 = −N z2 + e``, ``u = (Kp + Kd N) e + Ki z1 − Kd N² z2``.
 
 This module is the project's **one** implementation of Ms and of loop stability
-(``exo_tuner.problems``, ``exo_sim.safety`` and ``exo_ros.tuning_service`` call it).
+(``exo_tuner.problems``, ``exo_sim.safety`` and ``exo_tuner.service`` call it).
 
 * Controlled joints: a joint is closed by its PID unless it has no controller — its gains
   row is ``None``, it is left out by ``controlled``, or Kp = Ki = Kd = 0 (C ≡ 0, the same

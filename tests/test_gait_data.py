@@ -241,7 +241,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
     from std_msgs.msg import Float64MultiArray  # noqa: PLC0415
     from test_tuner_node import Calls, wait_graph  # noqa: PLC0415
 
-    from exo_ros import tuning_service as ts  # noqa: PLC0415
+    from exo_sim.pid import GAIN_NAMES  # noqa: PLC0415
 
     gcd = str(write_gcd(tmp_path / "normal_test.gcd"))
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
@@ -254,7 +254,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
         for j in JOINTS:
             params = {"robot": "lle", "joint": j, "rate_hz": RATE}
             params.update({f"gains.{j}.{n}": float(v)
-                           for n, v in zip(ts.GAIN_NAMES, WEAK[j], strict=True)})
+                           for n, v in zip(GAIN_NAMES, WEAK[j], strict=True)})
             g.start("pid_controller", params, name=f"pid_{j}")
         g.start("tuner", {"results_dir": str(tmp_path / "results"), "service_timeout": 3.0,
                           "reference": "gait_data", "gait_file": gcd, "stride_time": 1.5,
@@ -267,7 +267,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
         assert summary["settings"]["reference"] == "gait_data"
         js = summary["joints"][TUNED]
         assert js["cost"] < js["cost_in_use"]
-        assert k.gains_of(TUNED) == [js["gains"][n] for n in ts.GAIN_NAMES]
+        assert k.gains_of(TUNED) == [js["gains"][n] for n in GAIN_NAMES]
 
         t0 = time.monotonic()
         g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait_data",

@@ -1,6 +1,6 @@
 """One definition of each metric: the tuner's cost and ``exo-bag metrics`` agree on one run.
 
-The tuner reports :func:`exo_ros.tuning_service.evaluate_gains` (the cost kernel,
+The tuner reports :func:`exo_tuner.service.evaluate_gains` (the cost kernel,
 :func:`exo_sim.closed_loop.simulate_costs`); ``exo-bag metrics`` computes
 :func:`exo_ros.bag.analysis.joint_metrics` from a bag. The same closed-loop run, recorded
 to a bag as the graph would (``/joint_states`` and ``/exo/reference`` stamped t_k), must
@@ -20,11 +20,11 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from exo_ros import tuning_service as ts
 from exo_ros.bag.analysis import joint_metrics, load_session
 from exo_ros.bag.reader import Bag
 from exo_ros.bag.writer import BagWriter
 from exo_sim.closed_loop import simulate
+from exo_tuner import service as ts
 from exo_tuner.problems import make_problem
 
 PAIRS = (("iae", "iae"), ("rmse", "rmse"), ("me", "me"), ("ae", "ae"),

@@ -1,4 +1,4 @@
-"""The tuner node's ``scheduler`` setting (pure logic of exo_ros.tuning_service, no ROS):
+"""The tuner node's ``scheduler`` setting (pure logic of exo_tuner.service, no ROS):
 the per-joint searches on a Dask cluster give the in-process gains; bad addresses refused.
 
 The cluster is a LocalCluster of worker processes on 127.0.0.1, without a dashboard,
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from exo_ros import tuning_service as ts
 from exo_sim.errors import ConfigError
+from exo_tuner import service as ts
 
 
 def _settings(**kw) -> ts.TunerSettings:
@@ -32,7 +32,7 @@ def test_scheduler_setting_is_checked() -> None:
 def test_unreachable_scheduler_is_a_clear_error() -> None:
     info = ts.plant_info_from_params({"robot": "rax1_linear", "rate_hz": 1000.0})
     st = _settings(scheduler="tcp://127.0.0.1:9", service_timeout=1.0)
-    gains = ts._warm_gains(info.robot, info.controlled)
+    gains = ts.warm_gains(info.robot, info.controlled)
     with pytest.raises(ConfigError, match=r"^scheduler = 'tcp://127.0.0.1:9'"):
         ts.run_tuning(st, info, ts.check_joints(st, info), gains)
 
@@ -42,7 +42,7 @@ def test_searches_on_a_cluster_give_the_in_process_gains() -> None:
     from distributed import LocalCluster
 
     info = ts.plant_info_from_params({"robot": "lle", "rate_hz": 1000.0})
-    gains = ts._warm_gains(info.robot, info.controlled)
+    gains = ts.warm_gains(info.robot, info.controlled)
     local = _settings()
     joints = ts.check_joints(local, info)
     assert len(joints) == 4  # two legs: two chains of two dependent searches

@@ -25,9 +25,10 @@ import pytest
 import yaml
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 
-from exo_ros import tuning_service as ts
 from exo_sim import metrics
 from exo_sim.errors import ConfigError
+from exo_sim.pid import GAIN_NAMES
+from exo_tuner import service as ts
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -41,7 +42,7 @@ RAX_JOINTS = ("j1", "j2")
 #: Gains in use before tuning: stable but weak, so that the tuner finds better ones.
 WEAK = {"left_hip": [0.3, 0.5, 0.01, 1.0, 1.0, 38.0], "left_knee": [0.2, 0.3, 0.01, 1.0, 1.0, 68.0],
         "j1": [0.5, 0.1, 0.2, 1.0, 1.0, 100.0], "j2": [0.5, 0.5, 0.05, 1.0, 1.0, 200.0]}
-GAIN_KEYS = ts.GAIN_NAMES
+GAIN_KEYS = GAIN_NAMES
 
 
 def pid_params(joint: str, robot: str = "lle") -> dict[str, Any]:
@@ -390,7 +391,7 @@ def test_hung_or_killed_pid_node_leaves_the_others_unchanged(tmp_path) -> None:
 
 _WARM_THEN_TUNE = """
 import sys, tempfile
-from exo_ros import tuning_service as ts
+from exo_tuner import service as ts
 pv = {"robot": sys.argv[1], "rate_hz": 1000.0}
 print("warmed", ts.warm_up(pv, {}), flush=True)
 print("=== FIRST CALL", flush=True)
@@ -399,7 +400,7 @@ with tempfile.TemporaryDirectory() as d:
     raw = {k: s.default for k, s in ts.SETTINGS.items()}
     raw.update(population=4, iterations=2, push=False, results_dir=d)
     st = ts.settings_from_params(raw)
-    gains = ts._warm_gains(info.robot, info.controlled)
+    gains = ts.warm_gains(info.robot, info.controlled)
     out = ts.run_tuning(st, info, ts.check_joints(st, info), gains)
     print("nfev", out.nfev, flush=True)
 """

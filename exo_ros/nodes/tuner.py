@@ -1,6 +1,6 @@
 """``tuner``: the tuning service node — tune on request, check the gains, push them.
 
-A thin ROS layer over :mod:`exo_ros.tuning_service` (pure logic) and :mod:`exo_tuner`.
+A thin ROS layer over :mod:`exo_tuner.service` (the tuning pipeline, no ROS).
 Workflow: ``ros2 param set /tuner <setting> <value>`` then ``ros2 service call /tuner/tune
 std_srvs/srv/Trigger``. Full description: ``docs/tuning-service.md``.
 
@@ -15,7 +15,7 @@ Interfaces
     At least once per iteration: ``state``, ``joint``, ``iteration``, ``iterations``,
     ``best_cost``, ``evaluations``, ``elapsed``; a final message with the run's status.
 
-Parameters: the settings of :data:`exo_ros.tuning_service.SETTINGS` (``algorithm``,
+Parameters: the settings of :data:`exo_tuner.service.SETTINGS` (``algorithm``,
 ``objective``, ``reference``, ``joints``, ``population``, ``iterations``, ``seed``,
 ``ms_max``, ``push``, ``t_final``, ``step``, ``results_dir``, ``service_timeout``,
 ``scheduler``), validated on every set (a bad value is rejected with the field and the allowed
@@ -55,18 +55,16 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, topics
-from exo_ros import tuning_service as ts
 from exo_ros.nodes import STOP, stop_signal_name
 from exo_ros.nodes.common import EXIT_CONFIG, EXIT_OK, ExoNode
 from exo_sim.errors import ConfigError
+from exo_tuner import service as ts
 
 #: Progress topic (relative to the node: ``/tuner/progress``).
 PROGRESS_TOPIC = "~/progress"
 PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
-#: Statuses for which the Trigger response is ``success = True``.
-SUCCESS_STATUSES = ("pushed", "tuned")
 
 
 #: How long the warm-up waits for ``plant_sim``'s parameters (which robot to warm), s.
@@ -187,7 +185,7 @@ class TunerNode(ExoNode):
         return out
 
     def make_setter(self, timeout: float):
-        """A :data:`exo_ros.tuning_service.Setter` over ``/<node>/set_parameters_atomically``.
+        """A :data:`exo_tuner.service.Setter` over ``/<node>/set_parameters_atomically``.
 
         Atomic: the PID node validates and applies the six gains as one set (with
         ``set_parameters`` each gain is checked on its own, against the other gains still
@@ -246,7 +244,7 @@ class TunerNode(ExoNode):
                 summary = ts.build_summary("error", f"{kind}{exc}; nothing pushed")
                 detail = "" if not kind else "\n" + traceback.format_exc()
                 self.get_logger().error(f"tune failed: {kind}{exc}{detail}")
-            response.success = summary["status"] in SUCCESS_STATUSES
+            response.success = summary["status"] in ts.SUCCESS_STATUSES
             response.message = json.dumps(summary, allow_nan=False)
             self.publish_progress({"state": summary["status"], "message": summary["message"],
                                    "evaluations": summary.get("evaluations"),
@@ -281,13 +279,13 @@ class TunerNode(ExoNode):
                                "(is plant_sim running?)") from exc
         info = ts.plant_info_from_params(plant_values)
         joints = ts.check_joints(settings, info)
-        needed = [j for j in info.joints if j in info.controlled and any(
-            j in ts.problem_joints(info.robot, jt) for jt in joints)]
+        needed = ts.gains_needed(info, joints)
         in_use: dict[str, np.ndarray] = {}
         pid_params: dict[str, dict[str, Any]] = {}
         for j in needed:
             node = topics.pid_node_name(j)
-            names = [topics.gain_param(j, g) for g in ts.GAIN_NAMES] + list(ts.PID_CONFIG_PARAMS)
+            names = [topics.gain_param(j, g) for g in topics.GAIN_NAMES]
+            names += list(ts.PID_CONFIG_PARAMS)
             try:
                 values = self.get_remote_params(node, names, timeout)
             except TimeoutError as exc:
@@ -310,42 +308,12 @@ class TunerNode(ExoNode):
         outcome = ts.run_tuning(settings, info, joints, in_use,
                                 on_progress=self.publish_progress, should_stop=self.should_stop,
                                 pid_params=pid_params)
-        common = dict(settings=settings, info=info, outcome=outcome)
-        if outcome.cancelled or self.should_stop():
-            summary = ts.build_summary("cancelled", "cancelled by ~/cancel: nothing pushed",
-                                       **common)
-            return self._save(settings, summary, None)
-        checks = ts.pre_push_checks(outcome, settings.ms_max, settings.objective)
-        new = {j: r.gains for j, r in outcome.joints.items() if r.gains is not None}
-        failed = ts.failed_checks(checks)
-        if failed:
-            why = "; ".join(f"{c.joint}: {c.check} failed ({c.detail})" for c in failed)
-            summary = ts.build_summary("checks_failed", f"not pushed: {why}", checks=checks,
-                                       **common)
-            return self._save(settings, summary, new)
-        if not settings.push:
-            summary = ts.build_summary("tuned", "every check passed; push = false: nothing "
-                                       "pushed", checks=checks, **common)
-            return self._save(settings, summary, new)
-        if self.should_stop():
-            summary = ts.build_summary("cancelled", "cancelled before the push: nothing "
-                                       "pushed", checks=checks, **common)
-            return self._save(settings, summary, new)
-        targets = [ts.PushTarget(topics.pid_node_name(j), j, ts.gains_to_params(j, new[j]),
-                                 ts.gains_to_params(j, in_use[j])) for j in joints]
-        gone = [t.node for t in targets
-                if not self._client(t.node, "set_parameters", SetParameters).service_is_ready()]
-        if gone:
-            report = ts.PushReport(failed={n: "set_parameters service not available"
-                                           for n in gone})
-            summary = ts.build_summary("push_failed", "not pushed: " + report.describe(),
-                                       checks=checks, push=report, **common)
-            return self._save(settings, summary, new)
-        report = ts.push_all_or_nothing(targets, self.make_setter(timeout))
-        status = "pushed" if report.ok else "push_failed"
-        summary = ts.build_summary(status, report.describe(), checks=checks, push=report,
-                                   **common)
-        return self._save(settings, summary, new)
+        summary, gains = ts.conclude_run(
+            settings, info, outcome, joints, in_use, should_stop=self.should_stop,
+            available=lambda node: self._client(node, "set_parameters",
+                                                SetParameters).service_is_ready(),
+            setter=self.make_setter(timeout))
+        return self._save(settings, summary, gains)
 
     def _save(self, settings: ts.TunerSettings, summary: dict[str, Any],
               gains: dict[str, np.ndarray] | None) -> dict[str, Any]:
