@@ -1,6 +1,8 @@
 # Two commands do all the set-up on a fresh clone:
 #   make demo   - the main job (creates/reuses .venv by itself)
 #   make test   - the whole test suite: ruff, then pytest (creates/reuses .venv by itself)
+#   make unit   - the unit tests only (`pytest -m unit`: no process, no DDS; under 2 min)
+#   make lint   - ruff check, ruff format --check and mypy on exo_sim and exo_tuner
 #
 # The venv is (re)installed when pyproject.toml, setup.py or one of the files installed as
 # data (the `ros2 run` layout in ros/, exo_ros/config, exo_ros/launch) is newer than the stamp.
@@ -16,7 +18,7 @@ INSTALL_DEPS := pyproject.toml setup.py ros/package.xml ros/resource/exo_ros \
 	$(wildcard ros/lib/exo_ros/*) $(wildcard exo_ros/config/*.yaml) \
 	$(wildcard exo_ros/launch/*.launch.py) $(wildcard exo_ros/urdf/*.urdf)
 
-.PHONY: demo test lint bench clean venv
+.PHONY: demo test unit lint bench clean venv
 
 $(STAMP): $(INSTALL_DEPS)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -37,8 +39,17 @@ test: $(STAMP)
 	timeout --signal=INT --kill-after=60 $(TEST_TIMEOUT) \
 		$(BIN)/python -m pytest -q --durations=15 $(ARGS)
 
+# Markers: tests/conftest.py marks every test `unit` or `graph` (real processes / DDS) from
+# what it uses; `make unit` runs the unit ones, `make test ARGS="-m graph"` the others.
+unit: $(STAMP)
+	$(BIN)/python -m pytest -q -m unit $(ARGS)
+
+# mypy: [tool.mypy] in pyproject.toml. `ruff format --check` covers the packages without ROS;
+# the rest of the code is not formatted by ruff (yet).
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check exo_sim exo_tuner
+	$(BIN)/mypy exo_sim exo_tuner
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

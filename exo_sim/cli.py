@@ -211,11 +211,12 @@ def run(args: argparse.Namespace) -> tuple[dict, list[JointMetrics]]:
             rows.append(step_metrics(res.t, res.q[0, :, j], r[:, j], q0[j], name))
         info.update(step_rad=size, duration=duration)
     else:
+        ref: GaitReference | ExerciseReference
         if args.reference == "gait":
-            ref = GaitReference(args.gait_f)
+            ref = gait = GaitReference(args.gait_f)
             q0 = np.zeros(plant.n_joints)  # eqs. 41-44 start at 0
-            duration = args.duration or 3 * 2 * np.pi / ref.f
-            info.update(f=ref.f)
+            duration = args.duration or 3 * 2 * np.pi / gait.f
+            info.update(f=gait.f)
         else:
             q0 = np.zeros(plant.n_joints)
             q0[names.index(ex.joint)] = np.deg2rad(args.q_start_deg)

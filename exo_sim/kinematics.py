@@ -21,10 +21,13 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from typing import cast
 
 import numpy as np
 
 from exo_sim.errors import ConfigError
+
+Vec3 = tuple[float, float, float]
 
 __all__ = [
     "Joint",
@@ -137,7 +140,7 @@ def _limit(field: str, el: ET.Element | None, key: str, default: float) -> float
     if el is None or el.get(key) is None:
         return default
     try:
-        value = float(el.get(key))
+        value = float(cast(str, el.get(key)))  # not None: checked above
     except ValueError as exc:
         raise ConfigError(field, f"= {el.get(key)!r} is not a number") from exc
     if np.isnan(value):
@@ -197,7 +200,8 @@ def parse_urdf(text: str) -> KinematicTree:
         axis = axis / norm if norm > 0 else axis
         lim = el.find("limit")
         joints.append(Joint(
-            jname, jtype, parent.get("link"), child.get("link"), xyz, rpy,
+            jname, jtype, parent.get("link", ""), child.get("link", ""),
+            cast(Vec3, xyz), cast(Vec3, rpy),  # _floats gave 3 values
             (float(axis[0]), float(axis[1]), float(axis[2])),
             _limit(f"{where}.limit.lower", lim, "lower", -np.inf),
             _limit(f"{where}.limit.upper", lim, "upper", np.inf),
@@ -307,7 +311,7 @@ def joint_transforms_batch(tree: KinematicTree, names, q) -> list[tuple[str, str
     col = {name: i for i, name in enumerate(names)}
     n = q.shape[0]
     out = []
-    for joint, t, rot in tree._constants:  # noqa: SLF001 - the tree's own cache
+    for joint, t, rot in tree._constants:  # the tree's own cache
         if joint.type == "fixed":
             continue
         if joint.name not in col:
@@ -364,7 +368,7 @@ def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
 
 def fixed_transforms(tree: KinematicTree) -> list[tuple[str, str, tuple, tuple]]:
     """``(parent, child, translation, rotation)`` of every fixed joint (``/tf_static``)."""
-    return [(j.parent, j.child, t, rot) for j, t, rot in tree._constants  # noqa: SLF001
+    return [(j.parent, j.child, t, rot) for j, t, rot in tree._constants
             if j.type == "fixed"]
 
 

@@ -36,8 +36,14 @@ from exo_sim.errors import ConfigError, check_choice, check_finite, check_range
 #: re-exports it; parameter names ``gains.<joint>.<name>``, gains YAML keys).
 GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
 #: Allowed closed ranges of each gain; N must in addition be > 0.
-GAIN_BOUNDS = {"kp": (0.0, 1e4), "ki": (0.0, 1e4), "kd": (0.0, 1e4), "b": (0.0, 1.0),
-               "c": (0.0, 1.0), "n": (0.0, 1e5)}
+GAIN_BOUNDS = {
+    "kp": (0.0, 1e4),
+    "ki": (0.0, 1e4),
+    "kd": (0.0, 1e4),
+    "b": (0.0, 1.0),
+    "c": (0.0, 1.0),
+    "n": (0.0, 1e5),
+}
 ANTI_WINDUP = ("clamping", "back_calculation", "none")
 AW_NONE, AW_CLAMPING, AW_BACK_CALCULATION = 0, 1, 2
 _AW_CODE = {"none": AW_NONE, "clamping": AW_CLAMPING, "back_calculation": AW_BACK_CALCULATION}
@@ -111,8 +117,23 @@ def pid_step(g, cfg, s, r, y, dt, terms):
     """
     i_term = s[S_I]
     u, v, p_term, d_term, ed, i_next = pid_law(
-        g[G_KP], g[G_KI], g[G_KD], g[G_B], g[G_C], g[G_N], cfg[CFG_U_MIN], cfg[CFG_U_MAX],
-        int(cfg[CFG_AW]), cfg[CFG_TT], i_term, s[S_D], s[S_ED], r, y, dt)
+        g[G_KP],
+        g[G_KI],
+        g[G_KD],
+        g[G_B],
+        g[G_C],
+        g[G_N],
+        cfg[CFG_U_MIN],
+        cfg[CFG_U_MAX],
+        int(cfg[CFG_AW]),
+        cfg[CFG_TT],
+        i_term,
+        s[S_D],
+        s[S_ED],
+        r,
+        y,
+        dt,
+    )
     s[S_I] = i_next
     s[S_D] = d_term
     s[S_ED] = ed
@@ -176,8 +197,9 @@ def validate_gains(gains, joint: str = "joint") -> np.ndarray:
     else:
         arr = np.asarray(check_finite(f"gains.{joint}", gains), dtype=float).reshape(-1)
         if arr.shape != (6,):
-            raise ConfigError(f"gains.{joint}", f"has {arr.size} values, expected 6 "
-                                                f"({', '.join(GAIN_NAMES)})")
+            raise ConfigError(
+                f"gains.{joint}", f"has {arr.size} values, expected 6 ({', '.join(GAIN_NAMES)})"
+            )
     for name, value in zip(GAIN_NAMES, arr, strict=True):
         lo, hi = GAIN_BOUNDS[name]
         field = f"gains.{joint}.{name}"
@@ -192,8 +214,9 @@ def import_control(what: str):
     try:
         import control
     except ImportError:
-        raise ImportError(f"{what} needs python-control, an optional dependency: "
-                          "pip install 'exo-stack[control]'") from None
+        raise ImportError(
+            f"{what} needs python-control, an optional dependency: pip install 'exo-stack[control]'"
+        ) from None
     return control
 
 
@@ -221,7 +244,7 @@ class PIDGains:
         return cls(*(float(v) for v in validate_gains(values, joint)))
 
     @classmethod
-    def from_filtered(cls, Kp: float, Ki: float, Kd: float, N: float) -> PIDGains:  # noqa: N803
+    def from_filtered(cls, Kp: float, Ki: float, Kd: float, N: float) -> PIDGains:
         """From the LLE filtered PID ``Kp + Ki/s + Kd s/(s+N)`` (``001_…`` eq. 12).
 
         This is the only place the conversion happens: ``Kd' = Kd/N``, ``b = c = 1``.
@@ -259,7 +282,7 @@ class PIDConfig:
     u_min: float = -12.0
     u_max: float = 12.0
     anti_windup: str = "clamping"
-    Tt: float = 0.0  # noqa: N815
+    Tt: float = 0.0
 
     def __post_init__(self) -> None:
         for field in ("u_min", "u_max"):  # ±inf allowed (no saturation), NaN is not
@@ -270,17 +293,30 @@ class PIDConfig:
             raise ConfigError("u_min", f"= {self.u_min} must be below u_max = {self.u_max}")
         # a stopped (ESTOP, held) controller outputs 0: the limits must let it through
         if self.u_min > 0.0:
-            raise ConfigError("u_min", f"= {self.u_min} is outside the allowed range [-inf, 0]: "
-                                       "the output limits must contain 0 (u_min <= 0 <= u_max)")
+            raise ConfigError(
+                "u_min",
+                f"= {self.u_min} is outside the allowed range [-inf, 0]: "
+                "the output limits must contain 0 (u_min <= 0 <= u_max)",
+            )
         if self.u_max < 0.0:
-            raise ConfigError("u_max", f"= {self.u_max} is outside the allowed range [0, inf]: "
-                                       "the output limits must contain 0 (u_min <= 0 <= u_max)")
+            raise ConfigError(
+                "u_max",
+                f"= {self.u_max} is outside the allowed range [0, inf]: "
+                "the output limits must contain 0 (u_min <= 0 <= u_max)",
+            )
         check_choice("anti_windup", self.anti_windup, ANTI_WINDUP)
         check_range("Tt", self.Tt, 0.0, 1e4)
 
     @classmethod
-    def for_joint(cls, u_min: float, u_max: float, u_limit: float, anti_windup: str = "clamping",
-                  Tt: float = 0.0, joint: str = "joint") -> PIDConfig:  # noqa: N803
+    def for_joint(
+        cls,
+        u_min: float,
+        u_max: float,
+        u_limit: float,
+        anti_windup: str = "clamping",
+        Tt: float = 0.0,
+        joint: str = "joint",
+    ) -> PIDConfig:
         """Output limits of a joint's controller: ``-u_limit <= u_min <= 0 <= u_max <= u_limit``.
 
         Zero inside the limits lets a stopped (ESTOP, held) controller output 0; limits beyond
@@ -303,17 +339,23 @@ class PIDConfig:
             Naming ``u_min`` or ``u_max``, the value and the allowed range.
         """
         lim = float(u_limit)
-        why = (f"-{lim:g} <= u_min <= 0 <= u_max <= {lim:g}: the output limits must contain 0 "
-               f"and lie within the input limit of {joint}")
+        why = (
+            f"-{lim:g} <= u_min <= 0 <= u_max <= {lim:g}: the output limits must contain 0 "
+            f"and lie within the input limit of {joint}"
+        )
         for field, value, lo, hi in (("u_min", u_min, -lim, 0.0), ("u_max", u_max, 0.0, lim)):
-            if isinstance(value, bool) or not isinstance(value, int | float | np.number) \
-                    or not lo <= value <= hi:
-                raise ConfigError(field, f"= {value!r} is outside the allowed range "
-                                         f"[{lo:g}, {hi:g}] ({why})")
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float | np.number)
+                or not lo <= value <= hi
+            ):
+                raise ConfigError(
+                    field, f"= {value!r} is outside the allowed range [{lo:g}, {hi:g}] ({why})"
+                )
         return cls(float(u_min), float(u_max), anti_windup, Tt)
 
     @classmethod
-    def symmetric(cls, u_max: float, anti_windup: str = "clamping", Tt: float = 0.0) -> PIDConfig:  # noqa: N803
+    def symmetric(cls, u_max: float, anti_windup: str = "clamping", Tt: float = 0.0) -> PIDConfig:
         """Limits ``±u_max``."""
         return cls(-float(u_max), float(u_max), anti_windup, Tt)
 
@@ -346,8 +388,9 @@ class PIDController:
     joint : joint name, used in error messages (``gains.<joint>.kp``).
     """
 
-    def __init__(self, gains, dt: float = 1e-3, config: PIDConfig | None = None,
-                 joint: str = "joint") -> None:
+    def __init__(
+        self, gains, dt: float = 1e-3, config: PIDConfig | None = None, joint: str = "joint"
+    ) -> None:
         self.joint = joint
         self.dt = check_range("dt", dt, 1e-9, 10.0)
         self.config = config if config is not None else PIDConfig()
@@ -380,8 +423,15 @@ class PIDController:
         """Controller output for reference ``r`` and measurement ``y`` at this step."""
         u = pid_step(self._g, self._cfg, self._s, float(r), float(y), self.dt, self._terms)
         t = self._terms
-        return PIDOutput(float(t[T_P]), float(t[T_I]), float(t[T_D]), float(t[T_V]), float(u),
-                         bool(t[T_SAT] != 0.0), float(r) - float(y))
+        return PIDOutput(
+            float(t[T_P]),
+            float(t[T_I]),
+            float(t[T_D]),
+            float(t[T_V]),
+            float(u),
+            bool(t[T_SAT] != 0.0),
+            float(r) - float(y),
+        )
 
     def step_u(self, r: float, y: float) -> float:
         """Fast :meth:`step`: same kernel and state update, returns only ``u``.
@@ -404,4 +454,3 @@ class PIDController:
     def last_terms(self) -> list[float]:
         """``[P, I, D, v (unsaturated), u, saturated (0/1)]`` of the last step."""
         return self._terms.tolist()
-

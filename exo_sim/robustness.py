@@ -256,7 +256,7 @@ def _loop_matrix(A, B, C, g_set, mask, joint: int | None) -> np.ndarray:
 
 
 def closed_loop_poles(plant: Plant, gains, q0=None, *, linear=None, joint=None,
-                      controlled=None) -> np.ndarray:
+                      controlled=None) -> np.ndarray | list[np.ndarray]:
     """Eigenvalues of the linearised loop of ``joint`` (default: of every controlled joint):
     an array for one gain set, a list of arrays for a batch (the number of controller states
     depends on which gains are zero)."""

@@ -15,5 +15,12 @@ from . import problems
 from .api import ALGORITHM_NAMES, minimise, parse_algorithm, tune
 from .optimisers import IntermediateResult, OptimiseResult
 
-__all__ = ["ALGORITHM_NAMES", "IntermediateResult", "OptimiseResult", "minimise",
-           "parse_algorithm", "problems", "tune"]
+__all__ = [
+    "ALGORITHM_NAMES",
+    "IntermediateResult",
+    "OptimiseResult",
+    "minimise",
+    "parse_algorithm",
+    "problems",
+    "tune",
+]

@@ -8,8 +8,19 @@ from exo_sim.errors import ConfigError, check_choice
 from .optimisers import ALGORITHMS, PUBLISHED_SETTINGS, OptimiseResult
 
 #: Every accepted algorithm name, variants written ``name[variant]``.
-ALGORITHM_NAMES = ("abc", "pso", "abbo", "abbo[printed]", "abbo[blend]", "ga", "bbo",
-                   "bbo_c", "bbo_c_alpha", "bbo_c_alpha[printed]", "bbo_c_alpha[blend]")
+ALGORITHM_NAMES = (
+    "abc",
+    "pso",
+    "abbo",
+    "abbo[printed]",
+    "abbo[blend]",
+    "ga",
+    "bbo",
+    "bbo_c",
+    "bbo_c_alpha",
+    "bbo_c_alpha[printed]",
+    "bbo_c_alpha[blend]",
+)
 
 
 def parse_algorithm(name: str) -> tuple[str, str | None]:
@@ -21,9 +32,20 @@ def parse_algorithm(name: str) -> tuple[str, str | None]:
     return name, None
 
 
-def minimise(objective, bounds, algorithm: str = "abbo", *, iterations: int | None = None,
-             population: int | None = None, seed=None, rng=None, max_nfev: int | None = None,
-             callback=None, verify=None, **settings) -> OptimiseResult:
+def minimise(
+    objective,
+    bounds,
+    algorithm: str = "abbo",
+    *,
+    iterations: int | None = None,
+    population: int | None = None,
+    seed=None,
+    rng=None,
+    max_nfev: int | None = None,
+    callback=None,
+    verify=None,
+    **settings,
+) -> OptimiseResult:
     """Minimise a batched objective with one of the algorithms.
 
     Parameters
@@ -54,31 +76,59 @@ def minimise(objective, bounds, algorithm: str = "abbo", *, iterations: int | No
     it_def, pop_def = PUBLISHED_SETTINGS[base]
     if variant is not None:
         if "variant" in settings and settings["variant"] != variant:
-            raise ConfigError("variant", f"= {settings['variant']!r} contradicts "
-                              f"algorithm = {algorithm!r}")
+            raise ConfigError(
+                "variant", f"= {settings['variant']!r} contradicts algorithm = {algorithm!r}"
+            )
         settings["variant"] = variant
     fn = ALGORITHMS[base]
     try:
-        return fn(objective, bounds, iterations=it_def if iterations is None else iterations,
-                  population=pop_def if population is None else population,
-                  max_nfev=max_nfev, rng=seed if rng is None else rng, callback=callback,
-                  verify=verify, **settings)
+        return fn(
+            objective,
+            bounds,
+            iterations=it_def if iterations is None else iterations,
+            population=pop_def if population is None else population,
+            max_nfev=max_nfev,
+            rng=seed if rng is None else rng,
+            callback=callback,
+            verify=verify,
+            **settings,
+        )
     except TypeError as exc:
-        raise ConfigError("settings", f"= {sorted(settings)} not accepted by {base}: {exc}"
-                          ) from exc
+        raise ConfigError(
+            "settings", f"= {sorted(settings)} not accepted by {base}: {exc}"
+        ) from exc
 
 
-def tune(problem, algorithm: str = "abbo", *, iterations: int | None = None,
-         population: int | None = None, seed=None, rng=None, max_nfev: int | None = None,
-         callback=None, **settings) -> OptimiseResult:
+def tune(
+    problem,
+    algorithm: str = "abbo",
+    *,
+    iterations: int | None = None,
+    population: int | None = None,
+    seed=None,
+    rng=None,
+    max_nfev: int | None = None,
+    callback=None,
+    **settings,
+) -> OptimiseResult:
     """Tune the PID gains of ``problem`` (see :func:`exo_tuner.problems.make_problem`).
 
     Same parameters as :func:`minimise`; every would-be best is checked with
     ``problem.is_stable`` (linearised loop), so an unstable candidate is never reported.
     The result's ``gains`` holds the best ``[Kp, Ki, Kd, b, c, N]``.
     """
-    res = minimise(problem.objective, problem.bounds, algorithm, iterations=iterations,
-                   population=population, seed=seed, rng=rng, max_nfev=max_nfev,
-                   callback=callback, verify=getattr(problem, "is_stable", None), **settings)
+    res = minimise(
+        problem.objective,
+        problem.bounds,
+        algorithm,
+        iterations=iterations,
+        population=population,
+        seed=seed,
+        rng=rng,
+        max_nfev=max_nfev,
+        callback=callback,
+        verify=getattr(problem, "is_stable", None),
+        **settings,
+    )
     res.gains = problem.gains(res.x)
     return res

@@ -22,8 +22,7 @@ from .optimisers.base import check_int
 from .stats import anova_p, summary
 
 #: Columns of 000_ Table 8 (smaller is better) used by the normalised average.
-TABLE8_COLUMNS = ("cost", "overshoot", "rise_time", "settling_time", "disturbance_overshoot",
-                  "ms")
+TABLE8_COLUMNS = ("cost", "overshoot", "rise_time", "settling_time", "disturbance_overshoot", "ms")
 
 
 @dataclass
@@ -66,25 +65,35 @@ class CompareResult:
     settings: dict
 
 
-def normalised_averages(rows: dict[str, dict[str, float]],
-                        columns: Sequence[str] = TABLE8_COLUMNS) -> dict[str, float]:
+def normalised_averages(
+    rows: dict[str, dict[str, float]], columns: Sequence[str] = TABLE8_COLUMNS
+) -> dict[str, float]:
     """Eq. 23 normalised average of each row over ``columns`` (those finite in every row)."""
     from exo_sim.metrics import normalised_average
 
     names = list(rows)
-    cols = [c for c in columns
-            if all(np.isfinite(rows[n].get(c, np.nan)) for n in names)]
+    cols = [c for c in columns if all(np.isfinite(rows[n].get(c, np.nan)) for n in names)]
     if not names or not cols:
         return {n: float("nan") for n in names}
     table = np.array([[rows[n][c] for c in cols] for n in names], dtype=float)
     return dict(zip(names, map(float, normalised_average(table)), strict=True))
 
 
-def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0,
-            iterations: int | None = None, population: int | None = None,
-            max_nfev: int | None = None, metrics: bool = True,
-            progress: Callable[[str, int, object], object] | None = None,
-            settings: dict | None = None, executor=None, quiet: bool = True) -> CompareResult:
+def compare(
+    problem,
+    algorithms: Sequence[str],
+    *,
+    runs: int = 10,
+    seed: int = 0,
+    iterations: int | None = None,
+    population: int | None = None,
+    max_nfev: int | None = None,
+    metrics: bool = True,
+    progress: Callable[[str, int, object], object] | None = None,
+    settings: dict | None = None,
+    executor=None,
+    quiet: bool = True,
+) -> CompareResult:
     """Run every algorithm ``runs`` times on ``problem``.
 
     Parameters
@@ -135,39 +144,77 @@ def compare(problem, algorithms: Sequence[str], *, runs: int = 10, seed: int = 0
         parse_algorithm(a)
     settings = settings or {}
     t0 = time.perf_counter()
-    tasks = [Task(problem, algo, seed + r, iterations, population, max_nfev,
-                  tuple(sorted(dict(settings.get(algo, {})).items())), metrics)
-             for algo in algorithms for r in range(runs)]
+    tasks = [
+        Task(
+            problem,
+            algo,
+            seed + r,
+            iterations,
+            population,
+            max_nfev,
+            tuple(sorted(dict(settings.get(algo, {})).items())),
+            metrics,
+        )
+        for algo in algorithms
+        for r in range(runs)
+    ]
     on_it = None
     if progress is not None:
+
         def on_it(i, info):
             return progress(tasks[i].algorithm, tasks[i].seed - seed, info)
+
     executor = executor or SerialExecutor()
-    sweep = run_tasks(tasks, executor, quiet=quiet or executor.name == "serial",
-                      on_iteration=on_it, label="compare")
+    sweep = run_tasks(
+        tasks,
+        executor,
+        quiet=quiet or executor.name == "serial",
+        on_iteration=on_it,
+        label="compare",
+    )
     if sweep.failed:
         bad = sweep.failed[0]
-        raise RuntimeError(f"{len(sweep.failed)} of {len(tasks)} runs failed; the first: "
-                           f"{bad.task}\n{bad.error}")
-    records = {algo: [record_of(r) for r in sweep.results if r.task["algorithm"] == algo]
-               for algo in algorithms}
+        raise RuntimeError(
+            f"{len(sweep.failed)} of {len(tasks)} runs failed; the first: {bad.task}\n{bad.error}"
+        )
+    records = {
+        algo: [record_of(r) for r in sweep.results if r.task["algorithm"] == algo]
+        for algo in algorithms
+    }
     prob = problem.build() if hasattr(problem, "build") else problem
     desc = prob.describe() if hasattr(prob, "describe") else {}
-    return summarise(desc, records, dict(runs=runs, seed=seed, iterations=iterations,
-                                         population=population, max_nfev=max_nfev,
-                                         executor=executor.name,
-                                         wall_time=time.perf_counter() - t0))
+    return summarise(
+        desc,
+        records,
+        dict(
+            runs=runs,
+            seed=seed,
+            iterations=iterations,
+            population=population,
+            max_nfev=max_nfev,
+            executor=executor.name,
+            wall_time=time.perf_counter() - t0,
+        ),
+    )
 
 
 def record_of(res) -> RunRecord:
     """The :class:`RunRecord` of a finished :class:`exo_tuner.sweep.TaskResult`."""
-    return RunRecord(res.task["algorithm"], int(res.task["seed"]), res.x, res.cost, res.gains,
-                     res.history, res.nfev, res.wall_time, res.convergence_iteration,
-                     dict(res.metrics))
+    return RunRecord(
+        res.task["algorithm"],
+        int(res.task["seed"]),
+        res.x,
+        res.cost,
+        res.gains,
+        res.history,
+        res.nfev,
+        res.wall_time,
+        res.convergence_iteration,
+        dict(res.metrics),
+    )
 
 
-def summarise(problem: dict, records: dict[str, list[RunRecord]],
-              settings: dict) -> CompareResult:
+def summarise(problem: dict, records: dict[str, list[RunRecord]], settings: dict) -> CompareResult:
     """Statistics of the runs of each algorithm on one problem (the ``compare`` protocol).
 
     Parameters
@@ -181,49 +228,73 @@ def summarise(problem: dict, records: dict[str, list[RunRecord]],
     """
     out = []
     for algo, recs in records.items():
-        hist = [np.asarray(rec.history, dtype=float) for rec in recs]
-        same = len({h.shape for h in hist}) == 1
-        hist = np.array(hist, dtype=float) if hist and same else np.zeros((0, 0))
-        met_names = sorted({k for rec in recs for k, v in rec.metrics.items()
-                            if isinstance(v, float)})
-        out.append(AlgorithmSummary(
-            algorithm=algo, runs=recs, cost=summary([rec.cost for rec in recs]),
-            convergence_iteration=summary([np.nan if rec.convergence_iteration is None
-                                           else rec.convergence_iteration
-                                           for rec in recs]),
-            metrics={m: summary([rec.metrics.get(m, np.nan) for rec in recs])
-                     for m in met_names},
-            mean_curve=np.mean(np.where(np.isfinite(hist), hist, np.nan), axis=0)
-            if hist.ndim == 2 and hist.size else np.array([])))
+        runs = [np.asarray(rec.history, dtype=float) for rec in recs]
+        same = len({h.shape for h in runs}) == 1
+        hist = np.array(runs, dtype=float) if runs and same else np.zeros((0, 0))
+        met_names = sorted(
+            {k for rec in recs for k, v in rec.metrics.items() if isinstance(v, float)}
+        )
+        out.append(
+            AlgorithmSummary(
+                algorithm=algo,
+                runs=recs,
+                cost=summary([rec.cost for rec in recs]),
+                convergence_iteration=summary(
+                    [
+                        np.nan if rec.convergence_iteration is None else rec.convergence_iteration
+                        for rec in recs
+                    ]
+                ),
+                metrics={
+                    m: summary([rec.metrics.get(m, np.nan) for rec in recs]) for m in met_names
+                },
+                mean_curve=np.mean(np.where(np.isfinite(hist), hist, np.nan), axis=0)
+                if hist.ndim == 2 and hist.size
+                else np.array([]),
+            )
+        )
     p_cost = anova_p([[rec.cost for rec in s.runs] for s in out])
     common = set.intersection(*(set(s.metrics) for s in out)) if out else set()
-    p_met = {m: anova_p([[rec.metrics[m] for rec in s.runs] for s in out])
-             for m in sorted(common)}
-    rows = {s.algorithm: {"cost": s.cost["mean"],
-                          **{m: v["mean"] for m, v in s.metrics.items()}} for s in out}
+    p_met = {m: anova_p([[rec.metrics[m] for rec in s.runs] for s in out]) for m in sorted(common)}
+    rows = {
+        s.algorithm: {"cost": s.cost["mean"], **{m: v["mean"] for m, v in s.metrics.items()}}
+        for s in out
+    }
     norm = normalised_averages(rows)
-    return CompareResult(problem=problem, algorithms=out, anova_p_cost=p_cost, anova_p=p_met,
-                         normalised_average=norm, settings=settings)
+    return CompareResult(
+        problem=problem,
+        algorithms=out,
+        anova_p_cost=p_cost,
+        anova_p=p_met,
+        normalised_average=norm,
+        settings=settings,
+    )
 
 
 def format_table(res: CompareResult) -> str:
     """Plain-text summary: mean ± sd of cost and the main metrics, p-values."""
     cols = ("overshoot", "settling_time", "ae", "rmse", "ms")
-    head = f"{'algorithm':22s} {'cost mean ± sd':>24s} {'iter80':>7s} " + " ".join(
-        f"{c:>18s}" for c in cols) + f" {'norm.avg':>9s}"
+    head = (
+        f"{'algorithm':22s} {'cost mean ± sd':>24s} {'iter80':>7s} "
+        + " ".join(f"{c:>18s}" for c in cols)
+        + f" {'norm.avg':>9s}"
+    )
     lines = [head]
     for s in res.algorithms:
         cells = []
         for c in cols:
             m = s.metrics.get(c)
             cells.append(f"{m['mean']:9.4g} ± {m['sd']:<6.2g}" if m else f"{'-':>18s}")
-        lines.append(f"{s.algorithm:22s} {s.cost['mean']:12.6g} ± {s.cost['sd']:<9.3g} "
-                     f"{s.convergence_iteration['mean']:7.1f} " + " ".join(cells)
-                     + f" {res.normalised_average.get(s.algorithm, np.nan):9.4f}")
+        lines.append(
+            f"{s.algorithm:22s} {s.cost['mean']:12.6g} ± {s.cost['sd']:<9.3g} "
+            f"{s.convergence_iteration['mean']:7.1f} "
+            + " ".join(cells)
+            + f" {res.normalised_average.get(s.algorithm, np.nan):9.4f}"
+        )
     lines.append(f"one-way ANOVA p-value (final cost): {res.anova_p_cost:.4g}")
-    for m in ("ae", "rmse"):
-        if m in res.anova_p:
-            lines.append(f"one-way ANOVA p-value ({m}): {res.anova_p[m]:.4g}")
+    for name in ("ae", "rmse"):
+        if name in res.anova_p:
+            lines.append(f"one-way ANOVA p-value ({name}): {res.anova_p[name]:.4g}")
     return "\n".join(lines)
 
 
@@ -239,10 +310,16 @@ class ObjectiveRow:
     normalised_average: float = float("nan")
 
 
-def compare_objectives(make, algorithms: Sequence[str], objectives: Sequence[str], *,
-                       seed: int = 0, iterations: int | None = None,
-                       population: int | None = None,
-                       columns: Sequence[str] = TABLE8_COLUMNS) -> list[ObjectiveRow]:
+def compare_objectives(
+    make,
+    algorithms: Sequence[str],
+    objectives: Sequence[str],
+    *,
+    seed: int = 0,
+    iterations: int | None = None,
+    population: int | None = None,
+    columns: Sequence[str] = TABLE8_COLUMNS,
+) -> list[ObjectiveRow]:
     """``000_…`` Table 8: tune once per (algorithm, objective), then normalise (eq. 23) every
     metric column over **all** the controllers of the table and average each row.
 
@@ -261,14 +338,20 @@ def compare_objectives(make, algorithms: Sequence[str], objectives: Sequence[str
     for obj in objectives:
         prob = make(obj)
         for algo in algorithms:
-            res = minimise(prob.objective, prob.bounds, algo, iterations=iterations,
-                           population=population, seed=seed,
-                           verify=getattr(prob, "is_stable", None))
+            res = minimise(
+                prob.objective,
+                prob.bounds,
+                algo,
+                iterations=iterations,
+                population=population,
+                seed=seed,
+                verify=getattr(prob, "is_stable", None),
+            )
             met = prob.metrics(res.x) if res.success else {}
-            rows.append(ObjectiveRow(algo, obj, res.x, prob.gains(res.x) if res.success
-                                     else None, met))
-    norm = normalised_averages({f"{r.algorithm}/{r.objective}": r.metrics for r in rows},
-                               columns)
+            rows.append(
+                ObjectiveRow(algo, obj, res.x, prob.gains(res.x) if res.success else None, met)
+            )
+    norm = normalised_averages({f"{r.algorithm}/{r.objective}": r.metrics for r in rows}, columns)
     for r in rows:
         r.normalised_average = norm[f"{r.algorithm}/{r.objective}"]
     return rows

@@ -58,8 +58,9 @@ def gains_to_params(joint: str, gains) -> dict[str, float]:
     return {f"gains.{joint}.{name}": float(v) for name, v in zip(GAIN_NAMES, g, strict=True)}
 
 
-def ros_params_dict(gains_by_joint: Mapping[str, object],
-                    extra: Mapping[str, object] | None = None) -> dict:
+def ros_params_dict(
+    gains_by_joint: Mapping[str, object], extra: Mapping[str, object] | None = None
+) -> dict:
     """ROS 2 parameters mapping ``{pid_<joint>: {ros__parameters: {...}}}``.
 
     Parameters
@@ -80,8 +81,9 @@ def ros_params_dict(gains_by_joint: Mapping[str, object],
     return out
 
 
-def write_ros_params(path, gains_by_joint: Mapping[str, object],
-                     extra: Mapping[str, object] | None = None) -> Path:
+def write_ros_params(
+    path, gains_by_joint: Mapping[str, object], extra: Mapping[str, object] | None = None
+) -> Path:
     """Write :func:`ros_params_dict` to ``path`` as YAML; return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

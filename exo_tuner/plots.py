@@ -17,8 +17,9 @@ def _plt():
     return plt
 
 
-def plot_convergence(curves: Mapping[str, object], path, *, title: str = "",
-                     log: bool = True) -> Path:
+def plot_convergence(
+    curves: Mapping[str, object], path, *, title: str = "", log: bool = True
+) -> Path:
     """Best cost per iteration.
 
     ``curves`` maps a label to one history ``(nit,)`` or several runs ``(runs, nit)``; several
@@ -49,8 +50,7 @@ def plot_convergence(curves: Mapping[str, object], path, *, title: str = "",
     return path
 
 
-def plot_response(problem, candidates: Mapping[str, np.ndarray], path, *,
-                  title: str = "") -> Path:
+def plot_response(problem, candidates: Mapping[str, np.ndarray], path, *, title: str = "") -> Path:
     """Tuned joint's position against its reference (top) and controller output (bottom)
     for each labelled design vector in ``candidates``."""
     plt = _plt()

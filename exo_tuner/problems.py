@@ -24,11 +24,16 @@ so none of them can be reported as the best.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from exo_msgs_py.topics import ROBOT_JOINTS
 from exo_sim.errors import ConfigError, check_choice, check_range
+
+if TYPE_CHECKING:
+    from exo_sim.plants.base import Plant
+    from exo_sim.references.gait_data import GaitDataReference
 
 ROBOTS = ("lle", "rax1")
 OBJECTIVES = ("ise", "iae", "itse", "itae", "rmse")
@@ -47,8 +52,10 @@ LLE_BOUNDS = np.array([[0.0, 100.0], [0.0, 100.0], [0.0, 100.0], [1.0, 1000.0]])
 #: 001_ Table 8, eq. 12 form (Kp, Ki, Kd, N): held gains of the joint not being tuned.
 LLE_TABLE8 = {"hip": (0.633, 3.8251, 6.9418, 38.6768), "knee": (0.3141, 1.3625, 2.7641, 68.1906)}
 #: 000_ Tables 6-7, ABC-PID with IAE, [Kp, Ki, Kd, b, c]: held gains of the other RAX-1 joint.
-RAX1_ABC_IAE = {"j1": (10.0, 9.9485, 5.8094, 0.9521, 0.9198),
-                "j2": (7.229, 10.0, 0.5594, 0.9999, 0.7415)}
+RAX1_ABC_IAE = {
+    "j1": (10.0, 9.9485, 5.8094, 0.9521, 0.9198),
+    "j2": (7.229, 10.0, 0.5594, 0.9999, 0.7415),
+}
 DEFAULTS = {"lle": dict(step=0.5, t_final=3.0), "rax1": dict(step=1.0, t_final=2.0)}
 
 
@@ -99,7 +106,7 @@ class TuningProblem:
     joint: str
     objective_name: str
     reference: str
-    plant: object
+    plant: Plant
     variables: tuple[str, ...]
     bounds: np.ndarray
     hold_gains: np.ndarray
@@ -123,9 +130,12 @@ class TuningProblem:
         """MATLAB-form gains ``[Kp, Ki, Kd, b, c, N]`` of one design vector."""
         x = np.asarray(x, dtype=float).reshape(-1)
         if x.size != len(self.variables):
-            raise ConfigError("x", f"has {x.size} values, expected {len(self.variables)} "
-                              f"({', '.join(self.variables)})")
-        return lle_gains(x) if self.robot == "lle" else rax1_gains(x, self.n_filter)
+            raise ConfigError(
+                "x",
+                f"has {x.size} values, expected {len(self.variables)} "
+                f"({', '.join(self.variables)})",
+            )
+        return lle_gains(x) if self.robot == "lle" else rax1_gains(x, cast(float, self.n_filter))
 
     def gains_batch(self, X) -> np.ndarray:
         """(n, n_joints, 6) gains for the closed loop: held gains plus each candidate."""
@@ -163,8 +173,11 @@ class TuningProblem:
         Ms :meth:`sensitivity_peaks` gives)."""
         from exo_sim import robustness
 
-        return float(robustness.growth_rate(self.plant, self.gains_batch(x)[0],
-                                            linear=self._linear(), joint=self.joint))
+        return float(
+            robustness.growth_rate(
+                self.plant, self.gains_batch(x)[0], linear=self._linear(), joint=self.joint
+            )
+        )
 
     def is_stable(self, x) -> bool:
         """Whether the tuned joint's linearised loop of candidate ``x`` is stable
@@ -172,8 +185,11 @@ class TuningProblem:
         exactly where this holds."""
         from exo_sim import robustness
 
-        return bool(robustness.closed_loop_stable(self.plant, self.gains_batch(x)[0],
-                                                  linear=self._linear(), joint=self.joint))
+        return bool(
+            robustness.closed_loop_stable(
+                self.plant, self.gains_batch(x)[0], linear=self._linear(), joint=self.joint
+            )
+        )
 
     def sensitivity_peaks(self, X) -> np.ndarray:
         """Ms of each candidate (:func:`exo_sim.robustness.sensitivity_peak`): the tuned
@@ -182,8 +198,10 @@ class TuningProblem:
         from exo_sim import robustness
 
         G = self.gains_batch(np.atleast_2d(np.asarray(X, dtype=float)))
-        return np.asarray(robustness.sensitivity_peak(self.plant, self.joint, G,
-                                                      linear=self._linear()), dtype=float)
+        return np.asarray(
+            robustness.sensitivity_peak(self.plant, self.joint, G, linear=self._linear()),
+            dtype=float,
+        )
 
     def objective(self, X) -> np.ndarray:
         """Costs ``(n,)`` of a population ``(n, D)``; ``inf`` where unstable or infeasible.
@@ -236,8 +254,10 @@ class TuningProblem:
 
         j = self.joint_index
         c = self.costs(x)
-        out = {k: float(np.asarray(v)[0, j]) if np.ndim(v) == 2 else bool(np.asarray(v)[0])
-               for k, v in c.as_dict().items()}
+        out = {
+            k: float(np.asarray(v)[0, j]) if np.ndim(v) == 2 else bool(np.asarray(v)[0])
+            for k, v in c.as_dict().items()
+        }
         out["cost"] = float(self.objective(np.atleast_2d(x))[0])
         out["growth_rate"] = self.growth_rate(x)
         if disturbance and self.reference == "step":
@@ -246,8 +266,9 @@ class TuningProblem:
             d = np.zeros_like(r2)
             step = self.r[-1, j] - self.plant.positions(self.x0)[j]
             d[n:, j] = np.sign(step) * 0.1 * self.plant.limits[j].u_max
-            c2 = simulate_costs(self.plant, self.gains_batch(x), r2, self.dt, self.x0,
-                                disturbance=d)
+            c2 = simulate_costs(
+                self.plant, self.gains_batch(x), r2, self.dt, self.x0, disturbance=d
+            )
             size = abs(step)
             out["disturbance_overshoot"] = float(100.0 * c2.disturbance_peak[0, j] / size)
         if ms:
@@ -256,12 +277,22 @@ class TuningProblem:
 
     def describe(self) -> dict:
         """JSON-friendly description of the problem."""
-        return dict(robot=self.robot, joint=self.joint, objective=self.objective_name,
-                    reference=self.reference, variables=list(self.variables),
-                    bounds=self.bounds.tolist(), dt=self.dt, t_final=self.r.shape[0] * self.dt,
-                    ms_max=self.ms_max, n_filter=self.n_filter,
-                    hold_gains=self.hold_gains.tolist(), plant=self.plant.name,
-                    joint_names=list(self.plant.joint_names), **self.settings)
+        return dict(
+            robot=self.robot,
+            joint=self.joint,
+            objective=self.objective_name,
+            reference=self.reference,
+            variables=list(self.variables),
+            bounds=self.bounds.tolist(),
+            dt=self.dt,
+            t_final=self.r.shape[0] * self.dt,
+            ms_max=self.ms_max,
+            n_filter=self.n_filter,
+            hold_gains=self.hold_gains.tolist(),
+            plant=self.plant.name,
+            joint_names=list(self.plant.joint_names),
+            **self.settings,
+        )
 
 
 def _lle_joint(joint: str) -> str:
@@ -270,12 +301,25 @@ def _lle_joint(joint: str) -> str:
     return check_choice("joint", joint, LLE_JOINTS)
 
 
-def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: str = "step",
-                 model: str | None = None, bounds=None, ms_max: float | None = None,
-                 dt: float = 1e-3, t_final: float | None = None, step: float | None = None,
-                 hold_gains=None, inductance: str = "mH", exercise: str | None = None,
-                 form: str = "sine", gait_file: str | None = None,
-                 stride_time: float = 2.0) -> TuningProblem:
+def make_problem(
+    robot: str,
+    joint: str,
+    objective: str = "iae",
+    *,
+    reference: str = "step",
+    model: str | None = None,
+    bounds=None,
+    ms_max: float | None = None,
+    dt: float = 1e-3,
+    t_final: float | None = None,
+    step: float | None = None,
+    hold_gains=None,
+    inductance: str = "mH",
+    exercise: str | None = None,
+    form: str = "sine",
+    gait_file: str | None = None,
+    stride_time: float = 2.0,
+) -> TuningProblem:
     """Build a tuning problem.
 
     Parameters
@@ -323,11 +367,12 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
     objective = check_choice("objective", objective, OBJECTIVES)
     reference = check_choice("reference", reference, REFERENCES)
     dt = float(check_range("dt", dt, 1e-5, 0.1))
-    gait_data = None
+    gait_data: GaitDataReference | None = None
     if reference == "gait_data":
         if robot != "lle":
-            raise ConfigError("reference", "= 'gait_data' is an LLE gait; RAX-1 takes one of "
-                              "step, exercise")
+            raise ConfigError(
+                "reference", "= 'gait_data' is an LLE gait; RAX-1 takes one of step, exercise"
+            )
         from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
 
         gait_data = GaitDataReference(gait_data_curves(gait_file or ""), stride_time)
@@ -342,14 +387,17 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         joint = _lle_joint(joint)
         model = check_choice("model", model or "nonlinear", ("nonlinear",))
         if reference == "exercise":
-            raise ConfigError("reference", "= 'exercise' is a RAX-1 shoulder exercise; the LLE "
-                              "takes one of step, gait, gait_data")
+            raise ConfigError(
+                "reference",
+                "= 'exercise' is a RAX-1 shoulder exercise; the LLE "
+                "takes one of step, gait, gait_data",
+            )
         side, kind = joint.split("_")
         # no end stops: they act only beyond the ROM, where a tuning run has already failed,
         # and would change the costs of such candidates (docs/models.md)
         plant = make_plant("lle_leg", side=side, inductance=inductance, end_stops=False)
         default_bounds = LLE_BOUNDS
-        variables = ("kp", "ki", "kd", "n")
+        variables: tuple[str, ...] = ("kp", "ki", "kd", "n")
         hold = np.array([lle_gains(LLE_TABLE8[k]) for k in ("hip", "knee")])
         n_filter = None
         settings["inductance"] = inductance
@@ -357,10 +405,12 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         joint = check_choice("joint", joint, RAX1_JOINTS)
         model = check_choice("model", model or "linear", ("linear", "nonlinear"))
         if reference == "gait":
-            raise ConfigError("reference", "= 'gait' is the LLE gait; RAX-1 takes one of step, "
-                              "exercise")
-        plant = (make_plant("rax1_linear") if model == "linear"
-                 else make_plant("rax1", end_stops=False))  # as the LLE's (docs/models.md)
+            raise ConfigError(
+                "reference", "= 'gait' is the LLE gait; RAX-1 takes one of step, exercise"
+            )
+        plant = (
+            make_plant("rax1_linear") if model == "linear" else make_plant("rax1", end_stops=False)
+        )  # as the LLE's (docs/models.md)
         default_bounds = RAX1_BOUNDS[joint]
         variables = ("kp", "ki", "kd", "b", "c")
         hold = np.array([rax1_gains(RAX1_ABC_IAE[k], RAX1_N[k]) for k in RAX1_JOINTS])
@@ -369,20 +419,26 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
     if hold_gains is not None:
         hold = np.array(hold_gains, dtype=float)
         if hold.shape != (plant.n_joints, 6):
-            raise ConfigError("hold_gains", f"has shape {hold.shape}, expected "
-                              f"({plant.n_joints}, 6)")
+            raise ConfigError(
+                "hold_gains", f"has shape {hold.shape}, expected ({plant.n_joints}, 6)"
+            )
     j = plant.joint_names.index(joint)
     if bounds is None:
         b = default_bounds.copy()
     else:
         b = np.asarray(bounds, dtype=float)
         if b.shape != default_bounds.shape:
-            raise ConfigError("bounds", f"has shape {b.shape}, expected {default_bounds.shape} "
-                              f"for ({', '.join(variables)})")
+            raise ConfigError(
+                "bounds",
+                f"has shape {b.shape}, expected {default_bounds.shape} "
+                f"for ({', '.join(variables)})",
+            )
         for i, name in enumerate(variables):
             if not (np.isfinite(b[i]).all() and 0.0 <= b[i, 0] < b[i, 1]):
-                raise ConfigError(f"bounds.{name}", f"= {tuple(b[i])} must satisfy "
-                                  "0 <= low < high (gains are >= 0, eq. 26)")
+                raise ConfigError(
+                    f"bounds.{name}",
+                    f"= {tuple(b[i])} must satisfy 0 <= low < high (gains are >= 0, eq. 26)",
+                )
         if robot == "lle" and b[3, 0] <= 0:
             raise ConfigError("bounds.n", f"= {tuple(b[3])} must have low > 0 (N > 0)")
     x0 = plant.initial_state()
@@ -407,6 +463,7 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         cols = [LLE_JOINTS.index(name) for name in plant.joint_names]
         r = np.ascontiguousarray(pos[:, cols])
     elif reference == "gait_data":
+        gait_data = cast("GaitDataReference", gait_data)  # set above for this reference
         pos, _ = gait_data.sample(t)
         cols = [LLE_JOINTS.index(name) for name in plant.joint_names]
         r = np.ascontiguousarray(pos[:, cols])
@@ -419,7 +476,19 @@ def make_problem(robot: str, joint: str, objective: str = "iae", *, reference: s
         ref = ExerciseReference(exo, tuple(q0), plant.joint_names)
         r = np.ascontiguousarray(ref.sample(t)[0])
         settings.update(exercise=ex, form=form)
-    return TuningProblem(robot=robot, joint=joint, objective_name=objective,
-                         reference=reference, plant=plant, variables=variables, bounds=b,
-                         hold_gains=hold, r=r, dt=dt, x0=x0, ms_max=ms_max, n_filter=n_filter,
-                         settings=settings)
+    return TuningProblem(
+        robot=robot,
+        joint=joint,
+        objective_name=objective,
+        reference=reference,
+        plant=plant,
+        variables=variables,
+        bounds=b,
+        hold_gains=hold,
+        r=r,
+        dt=dt,
+        x0=x0,
+        ms_max=ms_max,
+        n_filter=n_filter,
+        settings=settings,
+    )

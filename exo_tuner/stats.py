@@ -42,11 +42,16 @@ def summary(values) -> dict[str, float]:
     f = v[np.isfinite(v)]
     if f.size == 0:
         nan = float("nan")
-        return dict(mean=nan, sd=nan, min=nan, median=nan, max=nan, n=0,
-                    n_failed=int(v.size))
-    return dict(mean=float(f.mean()), sd=float(f.std(ddof=1)) if f.size > 1 else 0.0,
-                min=float(f.min()), median=float(np.median(f)), max=float(f.max()),
-                n=int(f.size), n_failed=int(v.size - f.size))
+        return dict(mean=nan, sd=nan, min=nan, median=nan, max=nan, n=0, n_failed=int(v.size))
+    return dict(
+        mean=float(f.mean()),
+        sd=float(f.std(ddof=1)) if f.size > 1 else 0.0,
+        min=float(f.min()),
+        median=float(np.median(f)),
+        max=float(f.max()),
+        n=int(f.size),
+        n_failed=int(v.size - f.size),
+    )
 
 
 def anova_p(groups) -> float:

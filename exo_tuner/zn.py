@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -105,7 +106,7 @@ def growth_ratio(y: np.ndarray) -> np.ndarray:
 def oscillation_period(y: np.ndarray, dt: float) -> float:
     """Mean spacing (s) of the upward mean crossings in the second half of ``y``; ``nan``
     with fewer than two crossings."""
-    z = y[y.size // 2:]
+    z = y[y.size // 2 :]
     z = z - z.mean()
     i = np.nonzero((z[:-1] < 0) & (z[1:] >= 0))[0]
     if i.size < 2:
@@ -114,9 +115,16 @@ def oscillation_period(y: np.ndarray, dt: float) -> float:
     return float(np.mean(np.diff(tc)))
 
 
-def find_ultimate(response: Callable[[np.ndarray], np.ndarray], dt: float, *,
-                  k_min: float = 1e-3, k_max: float = 1e4, n_grid: int = 16,
-                  rtol: float = 1e-4, max_rounds: int = 12) -> UltimateResult:
+def find_ultimate(
+    response: Callable[[np.ndarray], np.ndarray],
+    dt: float,
+    *,
+    k_min: float = 1e-3,
+    k_max: float = 1e4,
+    n_grid: int = 16,
+    rtol: float = 1e-4,
+    max_rounds: int = 12,
+) -> UltimateResult:
     """Find ``Ku`` and ``Tu`` of a P-controlled loop.
 
     Parameters
@@ -151,13 +159,25 @@ def find_ultimate(response: Callable[[np.ndarray], np.ndarray], dt: float, *,
     n_sim = n_grid
     unstable = g >= 1.0
     if unstable[0]:
-        return UltimateResult(False, None, None,
-                              f"the P loop is not stable even at K = {k_min:g} (growth ratio "
-                              f"{g[0]:.4g}); no stability boundary, Ku does not exist", rng, n_sim)
+        return UltimateResult(
+            False,
+            None,
+            None,
+            f"the P loop is not stable even at K = {k_min:g} (growth ratio "
+            f"{g[0]:.4g}); no stability boundary, Ku does not exist",
+            rng,
+            n_sim,
+        )
     if not unstable.any():
-        return UltimateResult(False, None, None,
-                              f"the P loop is stable for every K up to {k_max:g} (growth ratio "
-                              f"{g[-1]:.4g}); Ku does not exist in the searched range", rng, n_sim)
+        return UltimateResult(
+            False,
+            None,
+            None,
+            f"the P loop is stable for every K up to {k_max:g} (growth ratio "
+            f"{g[-1]:.4g}); Ku does not exist in the searched range",
+            rng,
+            n_sim,
+        )
     i = int(np.argmax(unstable))
     lo, hi, glo, ghi = ks[i - 1], ks[i], g[i - 1], g[i]
     for _ in range(max_rounds):
@@ -183,15 +203,37 @@ def find_ultimate(response: Callable[[np.ndarray], np.ndarray], dt: float, *,
     n_sim += 1
     tu = oscillation_period(y, dt)
     if not np.isfinite(tu):
-        return UltimateResult(False, ku, None, f"stability boundary near K = {ku:.6g} but no "
-                              "sustained oscillation to measure Tu (lengthen t_final)", rng, n_sim)
-    return UltimateResult(True, ku, tu, f"Ku = {ku:.6g} bracketed to [{lo:.6g}, {hi:.6g}], "
-                          f"Tu = {tu:.6g} s from the mean crossings at Ku", rng, n_sim)
+        return UltimateResult(
+            False,
+            ku,
+            None,
+            f"stability boundary near K = {ku:.6g} but no "
+            "sustained oscillation to measure Tu (lengthen t_final)",
+            rng,
+            n_sim,
+        )
+    return UltimateResult(
+        True,
+        ku,
+        tu,
+        f"Ku = {ku:.6g} bracketed to [{lo:.6g}, {hi:.6g}], "
+        f"Tu = {tu:.6g} s from the mean crossings at Ku",
+        rng,
+        n_sim,
+    )
 
 
-def p_response(plant, joint: str, *, dt: float = 1e-3, t_final: float = 60.0,
-               step: float = 0.01, hold_gains=None, n_filter: float = 100.0,
-               x0=None) -> Callable[[np.ndarray], np.ndarray]:
+def p_response(
+    plant,
+    joint: str,
+    *,
+    dt: float = 1e-3,
+    t_final: float = 60.0,
+    step: float = 0.01,
+    hold_gains=None,
+    n_filter: float = 100.0,
+    x0=None,
+) -> Callable[[np.ndarray], np.ndarray]:
     """Build ``response(K)`` for :func:`find_ultimate` on one joint of ``plant``.
 
     The joint gets ``u = K (r − y)`` and a step of ``step`` rad from its initial position;
@@ -230,18 +272,29 @@ def p_response(plant, joint: str, *, dt: float = 1e-3, t_final: float = 60.0,
     return response
 
 
-def ziegler_nichols(plant, joint: str, *, dt: float = 1e-3, t_final: float = 60.0,
-                    step: float = 0.01, hold_gains=None, n_filter: float = 100.0,
-                    k_min: float = 1e-3, k_max: float = 1e4, rtol: float = 1e-4) -> ZNResult:
+def ziegler_nichols(
+    plant,
+    joint: str,
+    *,
+    dt: float = 1e-3,
+    t_final: float = 60.0,
+    step: float = 0.01,
+    hold_gains=None,
+    n_filter: float = 100.0,
+    k_min: float = 1e-3,
+    k_max: float = 1e4,
+    rtol: float = 1e-4,
+) -> ZNResult:
     """Ziegler-Nichols on one joint of ``plant``: ``Ku``, ``Tu`` and the classic gains.
 
     See :func:`p_response` and :func:`find_ultimate` for the parameters. ``gains`` is
     ``None`` when ``Ku`` does not exist; nothing is invented.
     """
-    resp = p_response(plant, joint, dt=dt, t_final=t_final, step=step, hold_gains=hold_gains,
-                      n_filter=n_filter)
+    resp = p_response(
+        plant, joint, dt=dt, t_final=t_final, step=step, hold_gains=hold_gains, n_filter=n_filter
+    )
     ult = find_ultimate(resp, dt, k_min=k_min, k_max=k_max, rtol=rtol)
     if not ult.exists:
         return ZNResult(ult, None)
-    kp, ki, kd = zn_gains(ult.ku, ult.tu)
+    kp, ki, kd = zn_gains(cast(float, ult.ku), cast(float, ult.tu))  # set when it exists
     return ZNResult(ult, np.array([kp, ki, kd, 1.0, 1.0, n_filter]))

@@ -24,6 +24,17 @@ The fixture :func:`ros_env` returns a copy of the environment for ``subprocess``
 module changes nothing (``bench/bench_recorder.py`` imports it the way
 ``bench/bench_graph.py`` imports ``tests/graph_helpers.py``, and honours ``ROS_DOMAIN_ID``).
 
+Markers ``unit`` and ``graph`` (registered in ``pyproject.toml``): every test gets one at
+collection (:func:`pytest_collection_modifyitems`), from what its code uses
+(:func:`uses_graph`): ``graph`` if the test, one of its fixtures, or a function or class of
+``tests/``, ``bench/`` or ``scripts/`` it refers to (followed transitively) starts a process
+(``subprocess``, ``multiprocessing``, a Dask ``LocalCluster``, the graph helpers'
+``NodeGroup`` / ``run_node``) or a DDS participant (``rclpy.init``, ``rclpy.create_node``,
+``GraphClient``, the ``ros_env`` fixture); ``unit`` otherwise. A test may set either marker
+itself; then it is kept. ``make unit`` runs ``pytest -m unit``. A test classified ``unit``
+that still starts a process or calls ``rclpy.init`` (through code of the packages) is named
+at the end of the session, so that the rule can be told (mark it ``graph``).
+
 Safety net: at the end of the session, any process that a test started and left running
 (a direct child of the pytest process) gets SIGTERM, then SIGKILL, and is reported, so that
 a failed DDS test does not leave nodes behind on the shared machine.
@@ -32,15 +43,17 @@ a failed DDS test does not leave nodes behind on the shared machine.
 from __future__ import annotations
 
 import fcntl
+import inspect
 import os
 import random
 import signal
 import sys
 import tempfile
 import time
+import types
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import pytest
 
@@ -169,6 +182,141 @@ def pytest_configure(config: pytest.Config) -> None:
     remove_stale_fastdds_segments()
 
 
+
+
+# --- markers: unit / graph -------------------------------------------------------------------
+TESTS_DIR = Path(__file__).resolve().parent
+#: Code whose functions the rule follows: the tests and the repository's tools they import.
+FOLLOWED_DIRS = (TESTS_DIR, TESTS_DIR.parent / "bench", TESTS_DIR.parent / "scripts")
+#: Names whose use means: the code starts a process or a DDS participant.
+GRAPH_NAMES = frozenset({
+    "subprocess", "Popen", "multiprocessing", "ProcessPoolExecutor", "LocalCluster", "fork",
+    "NodeGroup", "GraphClient", "run_node", "isolate_this_process", "create_node",
+})  # fmt: skip
+#: Fixtures that only a graph test needs.
+GRAPH_FIXTURES = frozenset({"ros_env", "ros_domain_id"})
+
+
+def _code_names(code: types.CodeType) -> set[str]:
+    """Global and attribute names used by ``code`` and its nested functions/comprehensions."""
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _code_names(const)
+    return names
+
+
+def _in_tests(obj: Any) -> bool:
+    try:
+        path = Path(inspect.getfile(obj)).resolve()
+    except (TypeError, OSError):
+        return False
+    return any(path.is_relative_to(d) for d in FOLLOWED_DIRS)
+
+
+def uses_graph(obj: Any, _seen: set[int] | None = None) -> bool:
+    """True if the function or class ``obj`` starts a process or a DDS participant, itself or
+    through the functions and classes of ``tests/`` it refers to (followed transitively)."""
+    seen = set() if _seen is None else _seen
+    if id(obj) in seen:
+        return False
+    seen.add(id(obj))
+    obj = inspect.unwrap(obj)
+    inner = getattr(getattr(obj, "hypothesis", None), "inner_test", None)
+    if inner is not None:  # a @given test: its body
+        obj = inner
+    if inspect.isclass(obj):
+        members = [v for v in vars(obj).values() if inspect.isfunction(v)
+                   or isinstance(v, (staticmethod, classmethod, property))]
+        funcs = [getattr(m, "__func__", None) or getattr(m, "fget", None) or m
+                 for m in members]
+        return any(uses_graph(f, seen) for f in funcs if f is not None)
+    code = getattr(obj, "__code__", None)
+    if code is None:
+        return False
+    names = _code_names(code)
+    if names & GRAPH_NAMES or ("rclpy" in names and "init" in names):
+        return True
+    glob = getattr(obj, "__globals__", {})
+    for name in names:
+        ref = glob.get(name)
+        if isinstance(ref, types.ModuleType) and ref.__name__.split(".")[0] == "rclpy" \
+                and "init" in names:
+            return True
+        if (inspect.isfunction(ref) or inspect.isclass(ref)) and _in_tests(ref) \
+                and uses_graph(ref, seen):
+            return True
+    return False
+
+
+def _fixture_funcs(item: pytest.Item) -> list[Any]:
+    info = getattr(item, "_fixtureinfo", None)
+    out = []
+    for name in getattr(item, "fixturenames", ()):
+        if name == "_unit_tests_start_no_process":  # the watch below, not the test's
+            continue
+        for fdef in (info.name2fixturedefs.get(name, ()) if info is not None else ()):
+            out.append((name, fdef.func))
+    return out
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test ``unit`` or ``graph`` (unless it carries one of them already)."""
+    for item in items:
+        if item.get_closest_marker("unit") or item.get_closest_marker("graph"):
+            continue
+        fixtures = _fixture_funcs(item)
+        graph = any(n in GRAPH_FIXTURES for n, _ in fixtures) or uses_graph(
+            getattr(item, "function", None) or item.obj
+        ) or any(_in_tests(f) and uses_graph(f) for _, f in fixtures)
+        item.add_marker(pytest.mark.graph if graph else pytest.mark.unit)
+
+
+_MISCLASSIFIED: dict[str, str] = {}
+
+
+@pytest.fixture(autouse=True)
+def _unit_tests_start_no_process(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Note a ``unit`` test that starts a process or calls ``rclpy.init`` (reported at the end
+    of the session: the marker rule missed it)."""
+    if request.node.get_closest_marker("unit") is None:
+        yield
+        return
+    import subprocess
+
+    real_popen_init = subprocess.Popen.__init__
+    name = request.node.nodeid
+
+    def popen_init(self, *args: Any, **kwargs: Any) -> None:
+        _MISCLASSIFIED.setdefault(name, "starts a process")
+        real_popen_init(self, *args, **kwargs)
+
+    rclpy = sys.modules.get("rclpy")
+    real_init = getattr(rclpy, "init", None)
+
+    def rclpy_init(*args: Any, **kwargs: Any) -> Any:
+        _MISCLASSIFIED.setdefault(name, "calls rclpy.init")
+        return real_init(*args, **kwargs)
+
+    subprocess.Popen.__init__ = popen_init  # type: ignore[method-assign]
+    if real_init is not None:
+        rclpy.init = rclpy_init
+    try:
+        yield
+    finally:
+        subprocess.Popen.__init__ = real_popen_init  # type: ignore[method-assign]
+        if real_init is not None:
+            rclpy.init = real_init
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Name the ``unit`` tests that started a process or a participant anyway."""
+    if _MISCLASSIFIED:
+        terminalreporter.write_line(
+            "marked unit but started a process or rclpy (mark them graph, or extend "
+            "tests/conftest.py GRAPH_NAMES):", yellow=True)
+        for nodeid, what in sorted(_MISCLASSIFIED.items()):
+            terminalreporter.write_line(f"  {nodeid}: {what}", yellow=True)
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:

@@ -306,7 +306,7 @@ class GraphClient:
         while not self._stop and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - context shut down under us
+            except Exception:  # context shut down under us
                 if self._stop:
                     return
                 raise

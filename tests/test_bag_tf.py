@@ -251,7 +251,7 @@ def test_add_tf_refuses_a_bag_without_joint_states(tmp_path, capsys):
 def test_recorded_lle_graph_bag_has_one_tf_per_joint_state(tmp_path):
     """The bundled LLE graph (plant_sim, 4 PID nodes, trajectory; lockstep) and the recorder,
     each in its own process over DDS."""
-    from graph_helpers import NodeGroup, isolated_env  # noqa: PLC0415
+    from graph_helpers import NodeGroup, isolated_env
 
     config = Path(__file__).resolve().parents[1] / "exo_ros" / "config"
     common = {"robot": "lle", "rate_hz": 1000.0, "mode": "lockstep"}

@@ -237,11 +237,11 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
     """Lockstep LLE graph (plant_sim, two PID nodes, tuner with ``reference: gait_data``):
     the tuner pushes its gains; then the trajectory node in ``mode: gait_data`` with the same
     file drives the session, whose recorded IAE equals the tuner's predicted cost."""
-    from graph_helpers import GraphClient, NodeGroup, isolated_env  # noqa: PLC0415
-    from std_msgs.msg import Float64MultiArray  # noqa: PLC0415
-    from test_tuner_node import Calls, wait_graph  # noqa: PLC0415
+    from graph_helpers import GraphClient, NodeGroup, isolated_env
+    from std_msgs.msg import Float64MultiArray
+    from test_tuner_node import Calls, wait_graph
 
-    from exo_sim.pid import GAIN_NAMES  # noqa: PLC0415
+    from exo_sim.pid import GAIN_NAMES
 
     gcd = str(write_gcd(tmp_path / "normal_test.gcd"))
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
@@ -288,7 +288,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
 
 
 def test_trajectory_node_refuses_a_bad_gait_file(tmp_path):
-    from graph_helpers import run_node  # noqa: PLC0415
+    from graph_helpers import run_node
 
     bad = hip_deg(PCT)
     bad[3] = np.nan

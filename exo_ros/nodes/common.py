@@ -144,7 +144,7 @@ class ExoNode(Node):
         def cb(msg: Any) -> None:
             try:
                 value = validate(msg)
-            except Exception as exc:  # ConfigError/DroppedMessage, or a converter choking
+            except Exception as exc:  # noqa: BLE001 - ConfigError/DroppedMessage, or a converter choking
                 self.dropped[topic] += 1
                 verdict = verdict_of(exc)
                 if self.drops.record(topic, verdict):  # log the first drop of each reason
@@ -223,7 +223,7 @@ class ExoNode(Node):
         try:
             statuses = list(self._make_status())
             statuses.append(counters_status(self.get_name(), self.drops))
-        except Exception as exc:  # a diagnostics bug must not stop control
+        except Exception as exc:  # noqa: BLE001 - a diagnostics bug must not stop control
             statuses = [
                 convert.diagnostic_status(
                     self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
@@ -461,7 +461,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             code = node.exit_code
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
-        except Exception:  # noqa: BLE001 - see _stopped_by_signal
+        except Exception:  # see _stopped_by_signal
             if not _stopped_by_signal():
                 raise
             # a publish or a callback racing the signal handler's context shutdown (rclpy

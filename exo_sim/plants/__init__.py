@@ -22,6 +22,6 @@ def make_plant(name: str, **kw) -> Plant:
         return LLE(**kw)
     if name == "lle_leg":
         return LLELeg(**kw)
-    from exo_sim.plants import rax1  # noqa: PLC0415
+    from exo_sim.plants import rax1
 
     return rax1.RAX1Nonlinear(**kw) if name == "rax1" else rax1.RAX1Linear(**kw)

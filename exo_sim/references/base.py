@@ -23,7 +23,10 @@ __all__ = ["Reference", "as_time", "reference_array"]
 class Reference(Protocol):
     """Anything with ``joint_names`` and ``sample(t) -> (pos, vel)``."""
 
-    joint_names: tuple[str, ...]
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Joint names, in the order of ``sample``'s columns (read-only: frozen dataclasses)."""
+        ...
 
     def sample(self, t) -> tuple[np.ndarray, np.ndarray]:
         """Positions (rad) and velocities (rad/s) at time ``t`` (s)."""

@@ -51,6 +51,7 @@ import importlib.util
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -355,7 +356,7 @@ class GaitDataReference:
         v_max = v_plant if self.v_max is None else self.v_max
         set_(self, "v_max", check_range("v_max", v_max, 1e-3, v_plant))
         set_(self, "blend_v_max", check_range("blend_v_max", self.blend_v_max, 1e-3,
-                                              self.v_max))
+                                              cast(float, self.v_max)))
         q0 = np.atleast_1d(np.asarray(self.q_start, dtype=float))
         if q0.shape != (4,) or not np.all(np.isfinite(q0)):
             raise ConfigError("q_start", f"= {self.q_start!r} must be 4 finite positions, rad")
@@ -373,7 +374,7 @@ class GaitDataReference:
         # peak speed of the cycle per unit stride frequency (rad per cycle), on a fine grid
         fine = np.linspace(x[0], x[-1], 4001)
         peak_per_cycle = max(float(np.max(np.abs(s(fine, 1)))) for s in splines)
-        t_min = peak_per_cycle / self.v_max
+        t_min = peak_per_cycle / cast(float, self.v_max)  # set in __post_init__
         lo = max(STRIDE_TIME_RANGE[0], t_min)
         stride = check_range("stride_time", self.stride_time, *STRIDE_TIME_RANGE)
         if stride < t_min:

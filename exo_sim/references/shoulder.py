@@ -125,7 +125,7 @@ class ShoulderExercise:
         set_(self, "v_max", check_range("v_max", self.v_max, *V_MAX_RANGE))
         if self.repetitions is not None:
             reps = self.repetitions
-            whole = isinstance(reps, float) and reps.is_integer()
+            whole = isinstance(reps, float) and float(reps).is_integer()
             ok = isinstance(reps, (int, np.integer)) or whole
             if not ok or not 1 <= reps <= MAX_REPETITIONS:
                 raise ConfigError(

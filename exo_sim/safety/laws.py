@@ -109,7 +109,7 @@ def _limit_one(
     if (out >= hi and vel > 0) or (out <= lo and vel < 0):
         vel = 0.0
     if rate and not clamped:
-        vel = _sign(out - prev) * v_max
+        vel = _sign(out - prev) * v_max  # type: ignore[operator]  # rate: prev is set
     return out, vel, clamped or not math.isfinite(pos), rate
 
 

@@ -93,7 +93,7 @@ class ReferenceLimiter:
             if vel is None
             else np.asarray(vel, dtype=float).reshape(pos_a.shape).tolist()
         )
-        prev = self._prev or [None] * len(ps)
+        prev = self._prev or [None] * len(ps)  # type: ignore[list-item]  # None: no previous
         res = [
             _limit_one(t, p, v, q, self._t_prev, lo, hi, vm)
             for p, v, q, lo, hi, vm in zip(

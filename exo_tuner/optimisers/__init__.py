@@ -1,5 +1,7 @@
 """Population optimisers with one API (see :mod:`.base`)."""
 
+from collections.abc import Callable
+
 from .abbo import abbo, abbo_schedule, blend_migration, printed_migration
 from .abc import abc, abc_fitness, scout_index
 from .base import IntermediateResult, OptimiseResult, as_bounds
@@ -8,7 +10,7 @@ from .ga import ga
 from .pso import inertia_schedule, pso
 
 #: name -> (function, default settings); ``variant`` chosen by ``name[variant]`` or kwarg.
-ALGORITHMS = {
+ALGORITHMS: dict[str, Callable[..., OptimiseResult]] = {
     "abc": abc,
     "pso": pso,
     "abbo": abbo,
@@ -30,7 +32,22 @@ PUBLISHED_SETTINGS = {
 }
 
 __all__ = [
-    "ALGORITHMS", "PUBLISHED_SETTINGS", "IntermediateResult", "OptimiseResult", "abbo",
-    "abbo_schedule", "abc", "abc_fitness", "as_bounds", "bbo", "bbo_c", "bbo_c_alpha",
-    "blend_migration", "ga", "inertia_schedule", "printed_migration", "pso", "scout_index",
+    "ALGORITHMS",
+    "PUBLISHED_SETTINGS",
+    "IntermediateResult",
+    "OptimiseResult",
+    "abbo",
+    "abbo_schedule",
+    "abc",
+    "abc_fitness",
+    "as_bounds",
+    "bbo",
+    "bbo_c",
+    "bbo_c_alpha",
+    "blend_migration",
+    "ga",
+    "inertia_schedule",
+    "printed_migration",
+    "pso",
+    "scout_index",
 ]

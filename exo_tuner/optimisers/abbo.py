@@ -38,17 +38,30 @@ def printed_migration(xi: np.ndarray, xk: np.ndarray, a: float) -> np.ndarray:
     return w * ((xk + a1) - (xi - a2))
 
 
-def blend_migration(gen: np.random.Generator, xi: np.ndarray, xk: np.ndarray, a: float,
-                    alpha_max: float = 0.5) -> np.ndarray:
+def blend_migration(
+    gen: np.random.Generator, xi: np.ndarray, xk: np.ndarray, a: float, alpha_max: float = 0.5
+) -> np.ndarray:
     """BLX-α blend of ``x_i`` and ``x_k`` with ``α = alpha_max · (1 − a)``."""
     return blx(gen, xi, xk, alpha_max * (1.0 - a))
 
 
-def abbo(objective, bounds, *, iterations: int = 400, population: int = 40,
-         max_nfev: int | None = None, rng=None, callback=None, verify=None,
-         variant: str = "printed",
-         elite_frac: float = 0.2, mutation_prob: float = 0.1, mutation: str = "printed",
-         alpha_max: float = 0.5, nonnegative: bool = True) -> OptimiseResult:
+def abbo(
+    objective,
+    bounds,
+    *,
+    iterations: int = 400,
+    population: int = 40,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    variant: str = "printed",
+    elite_frac: float = 0.2,
+    mutation_prob: float = 0.1,
+    mutation: str = "printed",
+    alpha_max: float = 0.5,
+    nonnegative: bool = True,
+) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with ABBO.
 
     Parameters
@@ -77,13 +90,28 @@ def abbo(objective, bounds, *, iterations: int = 400, population: int = 40,
     variant = check_choice("variant", variant, ("printed", "blend"))
     alpha_max = check_float("alpha_max", alpha_max, 0.0, 10.0)
     if variant == "printed":
+
         def op(gen, xi, xk, a):
             return printed_migration(xi, xk, a)
     else:
+
         def op(gen, xi, xk, a):
             return blend_migration(gen, xi, xk, a, alpha_max)
-    return bbo_engine(objective, bounds, migration=op, name=f"abbo[{variant}]",
-                      iterations=iterations, population=population, max_nfev=max_nfev,
-                      rng=rng, callback=callback, verify=verify, elite_frac=elite_frac,
-                      mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
-                      settings={"variant": variant, "alpha_max": alpha_max})
+
+    return bbo_engine(
+        objective,
+        bounds,
+        migration=op,
+        name=f"abbo[{variant}]",
+        iterations=iterations,
+        population=population,
+        max_nfev=max_nfev,
+        rng=rng,
+        callback=callback,
+        verify=verify,
+        elite_frac=elite_frac,
+        mutation_prob=mutation_prob,
+        mutation=mutation,
+        nonnegative=nonnegative,
+        settings={"variant": variant, "alpha_max": alpha_max},
+    )

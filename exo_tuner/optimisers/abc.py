@@ -62,9 +62,19 @@ def scout_index(trials: np.ndarray, limit: int) -> int | None:
     return i if trials[i] > limit else None
 
 
-def abc(objective, bounds, *, iterations: int = 150, population: int = 20,
-        max_nfev: int | None = None, rng=None, callback=None, verify=None, limit: int = 72,
-        a: float = 1.0) -> OptimiseResult:
+def abc(
+    objective,
+    bounds,
+    *,
+    iterations: int = 150,
+    population: int = 20,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    limit: int = 72,
+    a: float = 1.0,
+) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with the artificial bee colony.
 
     Parameters
@@ -98,8 +108,7 @@ def abc(objective, bounds, *, iterations: int = 150, population: int = 20,
     sn = colony // 2
     gen = as_rng(rng)
     tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
-    settings = dict(iterations=iterations, population=colony, food_sources=sn, limit=limit,
-                    a=a)
+    settings = dict(iterations=iterations, population=colony, food_sources=sn, limit=limit, a=a)
     message = "maximum iterations reached"
     all_idx = np.arange(sn)
     try:

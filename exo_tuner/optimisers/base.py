@@ -190,9 +190,15 @@ class Tracker:
         See the module docstring.
     """
 
-    def __init__(self, objective: Objective, lo: np.ndarray, hi: np.ndarray,
-                 max_nfev: int | None, callback: Callable | None,
-                 verify: Callable[[np.ndarray], bool] | None = None) -> None:
+    def __init__(
+        self,
+        objective: Objective,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        max_nfev: int | None,
+        callback: Callable | None,
+        verify: Callable[[np.ndarray], bool] | None = None,
+    ) -> None:
         if not callable(objective):
             raise ConfigError("objective", f"= {objective!r} is not callable")
         if callback is not None and not callable(callback):
@@ -229,8 +235,11 @@ class Tracker:
         np.clip(X, self.lo, self.hi, out=X)
         costs = np.asarray(self.objective(X), dtype=float).reshape(-1)
         if costs.shape[0] != X.shape[0]:
-            raise ConfigError("objective", f"returned {costs.shape[0]} costs for {X.shape[0]} "
-                              "candidates, expected one cost per candidate")
+            raise ConfigError(
+                "objective",
+                f"returned {costs.shape[0]} costs for {X.shape[0]} "
+                "candidates, expected one cost per candidate",
+            )
         costs = np.where(np.isfinite(costs), costs, np.inf)
         self.nfev += X.shape[0]
         while True:
@@ -252,9 +261,13 @@ class Tracker:
         if self.callback is None:
             return False
         info = IntermediateResult(
-            iteration=len(self.history), x=self.best_x.copy(), cost=self.best_cost,
-            nfev=self.nfev, elapsed=time.perf_counter() - self.t0,
-            history=np.asarray(self.history))
+            iteration=len(self.history),
+            x=self.best_x.copy(),
+            cost=self.best_cost,
+            nfev=self.nfev,
+            elapsed=time.perf_counter() - self.t0,
+            history=np.asarray(self.history),
+        )
         try:
             stop = bool(self.callback(info))
         except StopIteration:
@@ -269,15 +282,24 @@ class Tracker:
         if not success:
             message += "; no candidate had a finite cost"
         return OptimiseResult(
-            x=self.best_x.copy(), cost=self.best_cost, history=np.asarray(self.history),
-            nfev=self.nfev, nit=len(self.history), wall_time=time.perf_counter() - self.t0,
-            algorithm=algorithm, success=success, message=self.stop_message or message,
-            settings=settings if self.verify is None else {**settings,
-                                                           "rejected_by_verify": self.n_rejected})
+            x=self.best_x.copy(),
+            cost=self.best_cost,
+            history=np.asarray(self.history),
+            nfev=self.nfev,
+            nit=len(self.history),
+            wall_time=time.perf_counter() - self.t0,
+            algorithm=algorithm,
+            success=success,
+            message=self.stop_message or message,
+            settings=settings
+            if self.verify is None
+            else {**settings, "rejected_by_verify": self.n_rejected},
+        )
 
 
-def uniform_population(rng: np.random.Generator, n: int, lo: np.ndarray,
-                       hi: np.ndarray) -> np.ndarray:
+def uniform_population(
+    rng: np.random.Generator, n: int, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
     """``n`` candidates drawn uniformly in the box: ``lo + rand * (hi - lo)``."""
     return lo + rng.random((n, lo.size)) * (hi - lo)
 

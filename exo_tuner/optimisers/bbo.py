@@ -94,11 +94,24 @@ def rates(n: int) -> tuple[np.ndarray, np.ndarray]:
     return mu, 1.0 - mu
 
 
-def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iterations: int,
-               population: int, max_nfev: int | None, rng, callback, elite_frac: float,
-               verify=None,
-               mutation_prob: float, mutation: str, nonnegative: bool,
-               settings: dict) -> OptimiseResult:
+def bbo_engine(
+    objective,
+    bounds,
+    *,
+    migration: MigrationOp,
+    name: str,
+    iterations: int,
+    population: int,
+    max_nfev: int | None,
+    rng,
+    callback,
+    elite_frac: float,
+    verify=None,
+    mutation_prob: float,
+    mutation: str,
+    nonnegative: bool,
+    settings: dict,
+) -> OptimiseResult:
     """Run the BBO loop of the module docstring with the given migration operator."""
     lo, hi = as_bounds(bounds)
     iterations = check_int("iterations", iterations, 1)
@@ -108,13 +121,22 @@ def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iteratio
     mutation = check_choice("mutation", mutation, MUTATIONS)
     n_elite = int(round(elite_frac * n))
     if n_elite >= n:
-        raise ConfigError("elite_frac", f"= {elite_frac} leaves no habitat to migrate "
-                          f"(population {n}); allowed range [0, {(n - 1) / n:.3g}]")
+        raise ConfigError(
+            "elite_frac",
+            f"= {elite_frac} leaves no habitat to migrate "
+            f"(population {n}); allowed range [0, {(n - 1) / n:.3g}]",
+        )
     gen = as_rng(rng)
     tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
-    settings = dict(iterations=iterations, population=n, elite_frac=elite_frac,
-                    mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
-                    **settings)
+    settings = dict(
+        iterations=iterations,
+        population=n,
+        elite_frac=elite_frac,
+        mutation_prob=mutation_prob,
+        mutation=mutation,
+        nonnegative=nonnegative,
+        **settings,
+    )
     mu, lam = rates(n)
     message = "maximum iterations reached"
     d = lo.size
@@ -153,11 +175,21 @@ def bbo_engine(objective, bounds, *, migration: MigrationOp, name: str, iteratio
     return tr.result(name, message, settings)
 
 
-def bbo(objective, bounds, *, iterations: int = 400, population: int = 40,
-        max_nfev: int | None = None, rng=None, callback=None, verify=None,
-        elite_frac: float = 0.2,
-        mutation_prob: float = 0.1, mutation: str = "uniform",
-        nonnegative: bool = False) -> OptimiseResult:
+def bbo(
+    objective,
+    bounds,
+    *,
+    iterations: int = 400,
+    population: int = 40,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    elite_frac: float = 0.2,
+    mutation_prob: float = 0.1,
+    mutation: str = "uniform",
+    nonnegative: bool = False,
+) -> OptimiseResult:
     """Simon's BBO: migration copies the emigrant's value, uniform mutation.
 
     Parameters
@@ -178,18 +210,41 @@ def bbo(objective, bounds, *, iterations: int = 400, population: int = 40,
     -------
     OptimiseResult
     """
-    return bbo_engine(objective, bounds, migration=_copy, name="bbo", iterations=iterations,
-                      population=population, max_nfev=max_nfev, rng=rng, callback=callback,
-                      verify=verify,
-                      elite_frac=elite_frac, mutation_prob=mutation_prob, mutation=mutation,
-                      nonnegative=nonnegative, settings={"migration": "copy"})
+    return bbo_engine(
+        objective,
+        bounds,
+        migration=_copy,
+        name="bbo",
+        iterations=iterations,
+        population=population,
+        max_nfev=max_nfev,
+        rng=rng,
+        callback=callback,
+        verify=verify,
+        elite_frac=elite_frac,
+        mutation_prob=mutation_prob,
+        mutation=mutation,
+        nonnegative=nonnegative,
+        settings={"migration": "copy"},
+    )
 
 
-def bbo_c(objective, bounds, *, iterations: int = 400, population: int = 40,
-          max_nfev: int | None = None, rng=None, callback=None, verify=None,
-          elite_frac: float = 0.2,
-          mutation_prob: float = 0.1, mutation: str = "printed", alpha1: float = 0.1,
-          nonnegative: bool = True) -> OptimiseResult:
+def bbo_c(
+    objective,
+    bounds,
+    *,
+    iterations: int = 400,
+    population: int = 40,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    elite_frac: float = 0.2,
+    mutation_prob: float = 0.1,
+    mutation: str = "printed",
+    alpha1: float = 0.1,
+    nonnegative: bool = True,
+) -> OptimiseResult:
     """BBO-C (``001_…`` Table 6): arithmetic migration ``x_i + α1 (x_k − x_i)``.
 
     Same parameters as :func:`bbo`, plus ``alpha1`` (Table 6: 0.1).
@@ -199,19 +254,43 @@ def bbo_c(objective, bounds, *, iterations: int = 400, population: int = 40,
     def op(gen, xi, xk, a):
         return _arithmetic(gen, xi, xk, a, alpha1)
 
-    return bbo_engine(objective, bounds, migration=op, name="bbo_c", iterations=iterations,
-                      population=population, max_nfev=max_nfev, rng=rng, callback=callback,
-                      verify=verify,
-                      elite_frac=elite_frac, mutation_prob=mutation_prob, mutation=mutation,
-                      nonnegative=nonnegative,
-                      settings={"migration": "arithmetic", "alpha1": alpha1})
+    return bbo_engine(
+        objective,
+        bounds,
+        migration=op,
+        name="bbo_c",
+        iterations=iterations,
+        population=population,
+        max_nfev=max_nfev,
+        rng=rng,
+        callback=callback,
+        verify=verify,
+        elite_frac=elite_frac,
+        mutation_prob=mutation_prob,
+        mutation=mutation,
+        nonnegative=nonnegative,
+        settings={"migration": "arithmetic", "alpha1": alpha1},
+    )
 
 
-def bbo_c_alpha(objective, bounds, *, iterations: int = 400, population: int = 40,
-                max_nfev: int | None = None, rng=None, callback=None, verify=None,
-                variant: str = "printed", elite_frac: float = 0.2, mutation_prob: float = 0.1,
-                mutation: str = "printed", alpha1: float = 0.1, omega: float = 1.2,
-                nonnegative: bool = True) -> OptimiseResult:
+def bbo_c_alpha(
+    objective,
+    bounds,
+    *,
+    iterations: int = 400,
+    population: int = 40,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    variant: str = "printed",
+    elite_frac: float = 0.2,
+    mutation_prob: float = 0.1,
+    mutation: str = "printed",
+    alpha1: float = 0.1,
+    omega: float = 1.2,
+    nonnegative: bool = True,
+) -> OptimiseResult:
     """BBO-C-α (``001_…`` Table 6), constant parameters.
 
     Parameters
@@ -227,13 +306,28 @@ def bbo_c_alpha(objective, bounds, *, iterations: int = 400, population: int = 4
     alpha1 = check_float("alpha1", alpha1, 0.0, 10.0)
     omega = check_float("omega", omega, 0.0, 10.0)
     if variant == "printed":
+
         def op(gen, xi, xk, a):
             return _printed_const(gen, xi, xk, a, alpha1, omega)
     else:
+
         def op(gen, xi, xk, a):
             return blx(gen, xi, xk, alpha1)
-    return bbo_engine(objective, bounds, migration=op, name=f"bbo_c_alpha[{variant}]",
-                      iterations=iterations, population=population, max_nfev=max_nfev,
-                      rng=rng, callback=callback, verify=verify, elite_frac=elite_frac,
-                      mutation_prob=mutation_prob, mutation=mutation, nonnegative=nonnegative,
-                      settings={"variant": variant, "alpha1": alpha1, "omega": omega})
+
+    return bbo_engine(
+        objective,
+        bounds,
+        migration=op,
+        name=f"bbo_c_alpha[{variant}]",
+        iterations=iterations,
+        population=population,
+        max_nfev=max_nfev,
+        rng=rng,
+        callback=callback,
+        verify=verify,
+        elite_frac=elite_frac,
+        mutation_prob=mutation_prob,
+        mutation=mutation,
+        nonnegative=nonnegative,
+        settings={"variant": variant, "alpha1": alpha1, "omega": omega},
+    )

@@ -31,11 +31,22 @@ from .base import (
 from .bbo import blx
 
 
-def ga(objective, bounds, *, iterations: int = 400, population: int = 40,
-       max_nfev: int | None = None, rng=None, callback=None, verify=None,
-       crossover_prob: float = 0.1,
-       mutation_prob: float = 0.1, n_elite: int = 2, sigma: float = 0.1,
-       tournament: int = 2) -> OptimiseResult:
+def ga(
+    objective,
+    bounds,
+    *,
+    iterations: int = 400,
+    population: int = 40,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    crossover_prob: float = 0.1,
+    mutation_prob: float = 0.1,
+    n_elite: int = 2,
+    sigma: float = 0.1,
+    tournament: int = 2,
+) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with a real-coded GA.
 
     Parameters
@@ -72,9 +83,15 @@ def ga(objective, bounds, *, iterations: int = 400, population: int = 40,
         raise ConfigError("n_elite", f"= {n_elite} leaves no child (population {n})")
     gen = as_rng(rng)
     tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
-    settings = dict(iterations=iterations, population=n, crossover_prob=crossover_prob,
-                    mutation_prob=mutation_prob, n_elite=n_elite, sigma=sigma,
-                    tournament=tournament)
+    settings = dict(
+        iterations=iterations,
+        population=n,
+        crossover_prob=crossover_prob,
+        mutation_prob=mutation_prob,
+        n_elite=n_elite,
+        sigma=sigma,
+        tournament=tournament,
+    )
     d = lo.size
     m = n - n_elite
     message = "maximum iterations reached"

@@ -30,10 +30,22 @@ def inertia_schedule(iterations: int, w_max: float = 0.9, w_min: float = 0.4) ->
     return w_max - (w_max - w_min) * np.arange(iterations) / (iterations - 1)
 
 
-def pso(objective, bounds, *, iterations: int = 150, population: int = 20,
-        max_nfev: int | None = None, rng=None, callback=None, verify=None, w_max: float = 0.9,
-        w_min: float = 0.4, c1: float = 2.0, c2: float = 2.0,
-        v_max_frac: float = 0.2) -> OptimiseResult:
+def pso(
+    objective,
+    bounds,
+    *,
+    iterations: int = 150,
+    population: int = 20,
+    max_nfev: int | None = None,
+    rng=None,
+    callback=None,
+    verify=None,
+    w_max: float = 0.9,
+    w_min: float = 0.4,
+    c1: float = 2.0,
+    c2: float = 2.0,
+    v_max_frac: float = 0.2,
+) -> OptimiseResult:
     """Minimise ``objective`` over ``bounds`` with PSO.
 
     Parameters
@@ -65,8 +77,15 @@ def pso(objective, bounds, *, iterations: int = 150, population: int = 20,
     v_max_frac = check_float("v_max_frac", v_max_frac, 1e-6, 10.0)
     gen = as_rng(rng)
     tr = Tracker(objective, lo, hi, max_nfev, callback, verify)
-    settings = dict(iterations=iterations, population=n, w_max=w_max, w_min=w_min, c1=c1,
-                    c2=c2, v_max_frac=v_max_frac)
+    settings = dict(
+        iterations=iterations,
+        population=n,
+        w_max=w_max,
+        w_min=w_min,
+        c1=c1,
+        c2=c2,
+        v_max_frac=v_max_frac,
+    )
     vmax = v_max_frac * (hi - lo)
     ws = inertia_schedule(iterations, w_max, w_min)
     message = "maximum iterations reached"

@@ -255,12 +255,12 @@ def pid_configs_for(
     return out, warnings
 
 
-def gains_to_params(joint: str, gains: Sequence[float]) -> dict[str, float]:
+def gains_to_params(joint: str, gains: Sequence[float] | np.ndarray) -> dict[str, float]:
     """``{'gains.<joint>.kp': ..., ...}`` of (6,) gains."""
     return {f"gains.{joint}.{g}": float(v) for g, v in zip(GAIN_NAMES, gains, strict=True)}
 
 
-def gains_dict(gains: Sequence[float]) -> dict[str, float]:
+def gains_dict(gains: Sequence[float] | np.ndarray) -> dict[str, float]:
     """``{'kp': ..., ..., 'n': ...}``."""
     return {g: float(v) for g, v in zip(GAIN_NAMES, gains, strict=True)}
 
@@ -345,17 +345,17 @@ def _apply_initial_state(prob, info: PlantInfo) -> None:
 
         q_legs = np.zeros(4)
         q_legs[[0, 1] if prob.plant.joint_names[0].startswith("left") else [2, 3]] = q0
-        ref = GaitDataReference(
+        gait = GaitDataReference(
             gait_data_curves(prob.settings["gait_file"]),
             prob.settings["stride_time"],
             q_start=tuple(q_legs),
         )
-        cols = [ref.joint_names.index(j) for j in prob.plant.joint_names]
-        prob.r = np.ascontiguousarray(ref.sample(prob.t)[0][:, cols])
+        cols = [gait.joint_names.index(j) for j in prob.plant.joint_names]
+        prob.r = np.ascontiguousarray(gait.sample(prob.t)[0][:, cols])
     # gait: the reference does not depend on the start
 
 
-def design_vector(prob, gains: Sequence[float]) -> np.ndarray | None:
+def design_vector(prob, gains: Sequence[float] | np.ndarray) -> np.ndarray | None:
     """The design vector of ``prob`` whose gains are exactly ``gains`` (6,), or None.
 
     LLE: ``[Kp, Ki, Kd·N, N]`` when ``b = c = 1``; RAX-1: ``[Kp, Ki, Kd, b, c]`` when ``N`` is

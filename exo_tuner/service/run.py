@@ -301,7 +301,7 @@ def run_searches_remote(
                     continue
                 try:
                     out[joint] = f.result()
-                except Exception as exc:  # noqa: BLE001 - reported as the call's error
+                except Exception as exc:  # reported as the call's error
                     raise ConfigError(
                         "scheduler",
                         f"= {settings.scheduler!r}: the search of "

@@ -82,7 +82,8 @@ def build_summary(
             )
         out["joints"] = joints
         costs = [r.metrics.get("cost") for r in outcome.joints.values()]
-        out["cost"] = float(sum(costs)) if costs and all(c is not None for c in costs) else None
+        known = [c for c in costs if c is not None]
+        out["cost"] = float(sum(known)) if costs and len(known) == len(costs) else None
         out["evaluations"] = outcome.nfev
         out["wall_time"] = outcome.wall_time
         out["problems"] = outcome.problems

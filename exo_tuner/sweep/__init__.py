@@ -17,6 +17,18 @@ from .runner import SweepRun, run_tasks
 from .store import ResultStore, write_json_atomic
 from .tasks import ProblemSpec, Task, TaskResult, run_task
 
-__all__ = ["EXECUTORS", "DaskExecutor", "ProblemSpec", "ResultStore", "SerialExecutor",
-           "SweepRun", "Task", "TaskResult", "available_cores", "make_executor", "run_task",
-           "run_tasks", "write_json_atomic"]
+__all__ = [
+    "EXECUTORS",
+    "DaskExecutor",
+    "ProblemSpec",
+    "ResultStore",
+    "SerialExecutor",
+    "SweepRun",
+    "Task",
+    "TaskResult",
+    "available_cores",
+    "make_executor",
+    "run_task",
+    "run_tasks",
+    "write_json_atomic",
+]

@@ -77,8 +77,9 @@ class SerialExecutor:
     def describe(self) -> str:
         return "serial (this process)"
 
-    def run(self, tasks: Sequence[Task], on_result: OnResult,
-            on_iteration: OnIteration | None = None) -> None:
+    def run(
+        self, tasks: Sequence[Task], on_result: OnResult, on_iteration: OnIteration | None = None
+    ) -> None:
         """Run ``tasks``; ``on_iteration(task_index, IntermediateResult)`` after every
         iteration (returning True stops that task's run)."""
         for i, task in enumerate(tasks):
@@ -108,8 +109,11 @@ def numba_threads_by_host(workers: dict[str, dict], cores: dict[str, int]) -> di
 
 def _check_scheduler(address: str) -> str:
     if not isinstance(address, str) or "://" not in address and ":" not in address:
-        raise ConfigError("scheduler", f"= {address!r} is not a scheduler address "
-                          "(expected tcp://host:port, e.g. tcp://10.0.0.5:8786)")
+        raise ConfigError(
+            "scheduler",
+            f"= {address!r} is not a scheduler address "
+            "(expected tcp://host:port, e.g. tcp://10.0.0.5:8786)",
+        )
     return address if "://" in address else f"tcp://{address}"
 
 
@@ -132,25 +136,34 @@ class DaskExecutor:
 
     name = "dask"
 
-    def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
-                 numba_threads: int | None = None, dashboard: bool = True,
-                 timeout: float = 30.0) -> None:
+    def __init__(
+        self,
+        workers: int | None = None,
+        scheduler: str | None = None,
+        *,
+        numba_threads: int | None = None,
+        dashboard: bool = True,
+        timeout: float = 30.0,
+    ) -> None:
         if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
-            raise ConfigError("workers", f"= {workers!r} is outside the allowed range "
-                              "[1, inf)")
+            raise ConfigError("workers", f"= {workers!r} is outside the allowed range [1, inf)")
         if workers is not None and scheduler:
-            raise ConfigError("workers", "cannot be combined with scheduler: the cluster's "
-                              "workers are set where the cluster is started")
+            raise ConfigError(
+                "workers",
+                "cannot be combined with scheduler: the cluster's "
+                "workers are set where the cluster is started",
+            )
         if numba_threads is not None and int(numba_threads) < 1:
-            raise ConfigError("numba_threads", f"= {numba_threads!r} is outside the allowed "
-                              "range [1, inf)")
+            raise ConfigError(
+                "numba_threads", f"= {numba_threads!r} is outside the allowed range [1, inf)"
+            )
         self.workers = None if workers is None else int(workers)
         self.scheduler = _check_scheduler(scheduler) if scheduler else None
         self.numba_threads = numba_threads
         self.dashboard = dashboard
         self.timeout = timeout
-        self.cluster = None
-        self.client = None
+        self.cluster: Any = None  # distributed.LocalCluster (distributed has no types)
+        self.client: Any = None  # distributed.Client
         self.threads_by_host: dict[str, int] = {}
 
     # -- life cycle -----------------------------------------------------------------------
@@ -173,23 +186,32 @@ class DaskExecutor:
             n = self.workers or available_cores()
             per = self.numba_threads or max(1, available_cores() // n)
             self.cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
                 dashboard_address="127.0.0.1:0" if self.dashboard else None,
-                env={"NUMBA_NUM_THREADS": str(per)})
+                env={"NUMBA_NUM_THREADS": str(per)},
+            )
             self.client = Client(self.cluster, timeout=self.timeout)
         else:
             try:
                 self.client = Client(self.scheduler, timeout=self.timeout)
             except OSError as exc:
-                raise ConfigError("scheduler", f"= {self.scheduler!r}: cannot connect within "
-                                  f"{self.timeout:g} s ({exc})") from exc
+                raise ConfigError(
+                    "scheduler",
+                    f"= {self.scheduler!r}: cannot connect within {self.timeout:g} s ({exc})",
+                ) from exc
             try:
                 self.client.wait_for_workers(1, timeout=self.timeout)
             except TimeoutError as exc:
                 self.close()
-                raise ConfigError("scheduler", f"= {self.scheduler!r} has no worker after "
-                                  f"{self.timeout:g} s (start some with `dask worker "
-                                  f"{self.scheduler}`)") from exc
+                raise ConfigError(
+                    "scheduler",
+                    f"= {self.scheduler!r} has no worker after "
+                    f"{self.timeout:g} s (start some with `dask worker "
+                    f"{self.scheduler}`)",
+                ) from exc
         info = self.client.scheduler_info(n_workers=-1)["workers"]
         cores = self.client.run(available_cores)
         self.threads_by_host = numba_threads_by_host(info, cores)
@@ -233,8 +255,9 @@ class DaskExecutor:
         return f"dask ({where}, {self.n_workers} workers, numba threads per task {threads})"
 
     # -- running ----------------------------------------------------------------------------
-    def run(self, tasks: Sequence[Task], on_result: OnResult,
-            on_iteration: OnIteration | None = None) -> None:
+    def run(
+        self, tasks: Sequence[Task], on_result: OnResult, on_iteration: OnIteration | None = None
+    ) -> None:
         """Submit every task and hand each result over as it completes.
 
         ``on_iteration`` is not called (iterations run on the workers). A task whose future
@@ -246,8 +269,9 @@ class DaskExecutor:
         self.start()
         futures = {}
         for task in tasks:
-            f = self.client.submit(run_task, task, key=f"exo-task-{task.key}-"
-                                   f"{uuid.uuid4().hex[:8]}", retries=0)
+            f = self.client.submit(
+                run_task, task, key=f"exo-task-{task.key}-{uuid.uuid4().hex[:8]}", retries=0
+            )
             futures[f.key] = (f, task)
         try:
             for f in as_completed([f for f, _ in futures.values()]):
@@ -255,8 +279,11 @@ class DaskExecutor:
                 try:
                     res = f.result()
                 except Exception as exc:  # noqa: BLE001 - reported as the task's failure
-                    res = TaskResult(key=task.key, task=task.describe(),
-                                     error="".join(traceback.format_exception(exc)))
+                    res = TaskResult(
+                        key=task.key,
+                        task=task.describe(),
+                        error="".join(traceback.format_exception(exc)),
+                    )
                 f.release()
                 on_result(res)
         finally:
@@ -265,9 +292,15 @@ class DaskExecutor:
                     f.cancel()
 
 
-def make_executor(name: str = "serial", *, workers: int | None = None,
-                  scheduler: str | None = None, n_tasks: int | None = None,
-                  dashboard: bool = True, numba_threads: int | None = None):
+def make_executor(
+    name: str = "serial",
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    n_tasks: int | None = None,
+    dashboard: bool = True,
+    numba_threads: int | None = None,
+):
     """An executor by name: ``serial``, ``dask`` or ``auto`` (``dask`` when a scheduler is
     given or the sweep has at least :data:`AUTO_DASK_MIN_TASKS` tasks and this machine
     more than one core).
@@ -288,5 +321,6 @@ def make_executor(name: str = "serial", *, workers: int | None = None,
         if workers is not None:
             raise ConfigError("workers", "needs executor = dask")
         return SerialExecutor()
-    return DaskExecutor(workers=workers, scheduler=scheduler, dashboard=dashboard,
-                        numba_threads=numba_threads)
+    return DaskExecutor(
+        workers=workers, scheduler=scheduler, dashboard=dashboard, numba_threads=numba_threads
+    )

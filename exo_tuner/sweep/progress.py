@@ -29,8 +29,16 @@ class SweepProgress:
         Least interval between two lines, s (the last task always prints).
     """
 
-    def __init__(self, total: int, skipped: int = 0, *, quiet: bool = False,
-                 every: float = 2.0, stream: TextIO | None = None, label: str = "sweep"):
+    def __init__(
+        self,
+        total: int,
+        skipped: int = 0,
+        *,
+        quiet: bool = False,
+        every: float = 2.0,
+        stream: TextIO | None = None,
+        label: str = "sweep",
+    ):
         self.total, self.skipped, self.quiet, self.every = total, skipped, quiet, every
         self.stream = stream or sys.stderr
         self.label = label
@@ -82,8 +90,10 @@ class SweepProgress:
         if not result.ok:
             self.failed += 1
             first = (result.error or "").strip().splitlines()[-1:] or [""]
-            self.say(f"{self.label}: task failed: {result.task.get('algorithm')} seed "
-                     f"{result.task.get('seed')}: {first[0]}")
+            self.say(
+                f"{self.label}: task failed: {result.task.get('algorithm')} seed "
+                f"{result.task.get('seed')}: {first[0]}"
+            )
         now = time.perf_counter()
         last = self.skipped + self.done >= self.total
         if now - self.last >= self.every or last:

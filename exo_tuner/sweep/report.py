@@ -37,19 +37,25 @@ def cells(spec: SweepSpec, run: SweepRun):
                 ps = spec.problem_spec(j, obj)
                 per = {}
                 for algo in spec.algorithms:
-                    per[algo] = [by_key[t.key] for t in run.tasks
-                                 if t.problem == ps and t.algorithm == algo
-                                 and t.iterations == b.iterations
-                                 and t.population == b.population
-                                 and t.max_nfev == b.max_nfev]
+                    per[algo] = [
+                        by_key[t.key]
+                        for t in run.tasks
+                        if t.problem == ps
+                        and t.algorithm == algo
+                        and t.iterations == b.iterations
+                        and t.population == b.population
+                        and t.max_nfev == b.max_nfev
+                    ]
                 yield f"{spec.robot}_{j}_{obj}_{b.label}", b, ps, per
 
 
 def _pad(histories: Sequence[np.ndarray]) -> np.ndarray:
     """Runs of unequal length (an evaluation cap) padded with their last value."""
     n = max(h.size for h in histories)
-    return np.array([np.concatenate([h, np.full(n - h.size, h[-1] if h.size else np.nan)])
-                     for h in histories], dtype=float)
+    return np.array(
+        [np.concatenate([h, np.full(n - h.size, h[-1] if h.size else np.nan)]) for h in histories],
+        dtype=float,
+    )
 
 
 def write_report(spec: SweepSpec, run: SweepRun, out_dir, *, plots: bool = True) -> dict:
@@ -58,32 +64,43 @@ def write_report(spec: SweepSpec, run: SweepRun, out_dir, *, plots: bool = True)
     from exo_tuner.compare import format_table, record_of, summarise
 
     out = Path(out_dir)
-    md = [f"# Sweep {spec.source or ''}".rstrip(), "",
-          f"{len(run.tasks)} tasks: {run.ran} run now on {run.executor}, {run.skipped} "
-          f"finished earlier; {len(run.failed)} failed; {run.nfev:,} evaluations. "
-          f"Runs: {spec.runs} per algorithm, seeds {spec.seed}…{spec.seed + spec.runs - 1}.",
-          ""]
+    md = [
+        f"# Sweep {spec.source or ''}".rstrip(),
+        "",
+        f"{len(run.tasks)} tasks: {run.ran} run now on {run.executor}, {run.skipped} "
+        f"finished earlier; {len(run.failed)} failed; {run.nfev:,} evaluations. "
+        f"Runs: {spec.runs} per algorithm, seeds {spec.seed}…{spec.seed + spec.runs - 1}.",
+        "",
+    ]
     rows, anova_rows, results = [], [], {}
     figdir = out / "convergence"
     for name, b, ps, per in cells(spec, run):
         records = {a: [record_of(r) for r in rs if r.ok] for a, rs in per.items()}
         records = {a: rs for a, rs in records.items() if rs}
         failed = {a: sum(not r.ok for r in rs) for a, rs in per.items()}
-        md += [f"## {spec.robot} {ps.joint}, {ps.objective}, {ps.reference}, budget "
-               f"{b.label}", ""]
+        md += [f"## {spec.robot} {ps.joint}, {ps.objective}, {ps.reference}, budget {b.label}", ""]
         if not records:
             md += ["every task of this cell failed (see Failures)", ""]
             continue
-        res = summarise(ps.build().describe(), records,
-                        dict(runs=spec.runs, seed=spec.seed, **b.__dict__))
+        res = summarise(
+            ps.build().describe(), records, dict(runs=spec.runs, seed=spec.seed, **b.__dict__)
+        )
         results[name] = res
         md += ["```", format_table(res), "```", ""]
         for s in res.algorithms:
-            row = dict(cell=name, joint=ps.joint, objective=ps.objective,
-                       budget=b.label, algorithm=s.algorithm, runs=len(s.runs),
-                       failed=failed[s.algorithm], cost_mean=s.cost["mean"],
-                       cost_sd=s.cost["sd"], iter80_mean=s.convergence_iteration["mean"],
-                       normalised_average=res.normalised_average.get(s.algorithm))
+            row = dict(
+                cell=name,
+                joint=ps.joint,
+                objective=ps.objective,
+                budget=b.label,
+                algorithm=s.algorithm,
+                runs=len(s.runs),
+                failed=failed[s.algorithm],
+                cost_mean=s.cost["mean"],
+                cost_sd=s.cost["sd"],
+                iter80_mean=s.convergence_iteration["mean"],
+                normalised_average=res.normalised_average.get(s.algorithm),
+            )
             for m in TABLE_METRICS:
                 v = s.metrics.get(m, {})
                 row[f"{m}_mean"], row[f"{m}_sd"] = v.get("mean"), v.get("sd")
@@ -91,27 +108,44 @@ def write_report(spec: SweepSpec, run: SweepRun, out_dir, *, plots: bool = True)
         anova_rows.append(dict(cell=name, measure="cost", p=res.anova_p_cost))
         anova_rows += [dict(cell=name, measure=m, p=p) for m, p in res.anova_p.items()]
         if plots:
-            curves = {a: _pad([np.asarray(r.history, dtype=float) for r in rs])
-                      for a, rs in records.items()}
+            curves = {
+                a: _pad([np.asarray(r.history, dtype=float) for r in rs])
+                for a, rs in records.items()
+            }
             from exo_tuner.plots import plot_convergence
 
-            plot_convergence(curves, figdir / f"{name}.png",
-                             title=f"{spec.robot} {ps.joint} {ps.objective}, {b.label}, "
-                             f"{spec.runs} runs")
+            plot_convergence(
+                curves,
+                figdir / f"{name}.png",
+                title=f"{spec.robot} {ps.joint} {ps.objective}, {b.label}, {spec.runs} runs",
+            )
     if run.failed:
         md += ["## Failures", ""]
         for r in run.failed:
-            md += [f"### {r.task.get('algorithm')} seed {r.task.get('seed')} "
-                   f"(task {r.key})", "", "settings: `" + str(io.to_jsonable(r.task)) + "`",
-                   "", "```", (r.error or "").rstrip(), "```", ""]
+            md += [
+                f"### {r.task.get('algorithm')} seed {r.task.get('seed')} (task {r.key})",
+                "",
+                "settings: `" + str(io.to_jsonable(r.task)) + "`",
+                "",
+                "```",
+                (r.error or "").rstrip(),
+                "```",
+                "",
+            ]
     (out / "summary.md").write_text("\n".join(md) + "\n")
     _csv(out / "summary.csv", rows)
     _csv(out / "anova.csv", anova_rows)
-    summary = dict(sweep=spec.as_dict(), tasks=len(run.tasks), ran=run.ran,
-                   skipped=run.skipped, executor=run.executor, evaluations=run.nfev,
-                   wall_time=run.wall_time,
-                   failed=[dict(key=r.key, task=r.task, error=r.error) for r in run.failed],
-                   cells=results)
+    summary = dict(
+        sweep=spec.as_dict(),
+        tasks=len(run.tasks),
+        ran=run.ran,
+        skipped=run.skipped,
+        executor=run.executor,
+        evaluations=run.nfev,
+        wall_time=run.wall_time,
+        failed=[dict(key=r.key, task=r.task, error=r.error) for r in run.failed],
+        cells=results,
+    )
     write_json_atomic(out / "summary.json", io.to_jsonable(summary))
     return summary
 
@@ -122,5 +156,9 @@ def _csv(path: Path, rows: list[dict]) -> None:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for r in rows:
-            w.writerow({k: ("" if v is None or (isinstance(v, float) and not np.isfinite(v))
-                            else v) for k, v in r.items()})
+            w.writerow(
+                {
+                    k: ("" if v is None or (isinstance(v, float) and not np.isfinite(v)) else v)
+                    for k, v in r.items()
+                }
+            )

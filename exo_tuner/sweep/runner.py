@@ -32,9 +32,16 @@ class SweepRun:
         return sum(r.nfev for r in self.results)
 
 
-def run_tasks(tasks: Sequence[Task], executor, *, out_dir=None, quiet: bool = False,
-              progress: SweepProgress | None = None, on_iteration=None,
-              label: str = "sweep") -> SweepRun:
+def run_tasks(
+    tasks: Sequence[Task],
+    executor,
+    *,
+    out_dir=None,
+    quiet: bool = False,
+    progress: SweepProgress | None = None,
+    on_iteration=None,
+    label: str = "sweep",
+) -> SweepRun:
     """Run ``tasks`` (duplicates by :attr:`Task.key` once) and return their results.
 
     Parameters
@@ -66,9 +73,11 @@ def run_tasks(tasks: Sequence[Task], executor, *, out_dir=None, quiet: bool = Fa
     prog = progress or SweepProgress(len(unique), len(done), quiet=quiet, label=label)
     for n in notes:
         prog.say(f"{label}: {n}")
-    if done:
-        prog.say(f"{label}: skipped {len(done)} of {len(unique)} tasks already finished in "
-                 f"{store.dir}; running the {len(todo)} missing")
+    if done and store is not None:
+        prog.say(
+            f"{label}: skipped {len(done)} of {len(unique)} tasks already finished in "
+            f"{store.dir}; running the {len(todo)} missing"
+        )
     if todo:
         if hasattr(executor, "start"):
             executor.start()
@@ -87,10 +96,18 @@ def run_tasks(tasks: Sequence[Task], executor, *, out_dir=None, quiet: bool = Fa
 
     it = None
     if on_iteration is not None:
+
         def it(i, info):
             return on_iteration(index[id(todo[i])], info)
+
     executor.run(todo, on_result, it)
-    return SweepRun(tasks=list(tasks), results=[done[t.key] for t in tasks],
-                    skipped=len(unique) - len(todo), ran=len(todo), notes=notes,
-                    wall_time=time.perf_counter() - t0, executor=executor.name,
-                    dashboard=getattr(executor, "dashboard_link", None))
+    return SweepRun(
+        tasks=list(tasks),
+        results=[done[t.key] for t in tasks],
+        skipped=len(unique) - len(todo),
+        ran=len(todo),
+        notes=notes,
+        wall_time=time.perf_counter() - t0,
+        executor=executor.name,
+        dashboard=getattr(executor, "dashboard_link", None),
+    )

@@ -32,13 +32,27 @@ from exo_sim.errors import ConfigError, check_choice
 
 from .tasks import ProblemSpec, Task
 
-KEYS = ("robot", "joints", "algorithms", "objectives", "reference", "runs", "seed",
-        "budgets", "model", "dt", "t_final", "inductance", "ms_max", "step", "settings",
-        "metrics")
+KEYS = (
+    "robot",
+    "joints",
+    "algorithms",
+    "objectives",
+    "reference",
+    "runs",
+    "seed",
+    "budgets",
+    "model",
+    "dt",
+    "t_final",
+    "inductance",
+    "ms_max",
+    "step",
+    "settings",
+    "metrics",
+)
 BUDGET_KEYS = ("iterations", "population", "max_nfev")
 #: Allowed range of each budget entry.
-BUDGET_RANGE = {"iterations": (1, 1_000_000), "population": (2, 100_000),
-                "max_nfev": (1, 10**10)}
+BUDGET_RANGE = {"iterations": (1, 1_000_000), "population": (2, 100_000), "max_nfev": (1, 10**10)}
 
 
 @dataclass(frozen=True)
@@ -84,15 +98,35 @@ class SweepSpec:
                     spec = self.problem_spec(j, obj)
                     for algo in self.algorithms:
                         s = tuple(sorted(self.settings.get(algo, {}).items()))
-                        out += [Task(spec, algo, self.seed + r, b.iterations, b.population,
-                                     b.max_nfev, s, self.metrics) for r in range(self.runs)]
+                        out += [
+                            Task(
+                                spec,
+                                algo,
+                                self.seed + r,
+                                b.iterations,
+                                b.population,
+                                b.max_nfev,
+                                s,
+                                self.metrics,
+                            )
+                            for r in range(self.runs)
+                        ]
         return out
 
     def as_dict(self) -> dict[str, Any]:
-        return dict(robot=self.robot, joints=self.joints, algorithms=self.algorithms,
-                    objectives=self.objectives, reference=self.reference, runs=self.runs,
-                    seed=self.seed, budgets=[b.__dict__ for b in self.budgets],
-                    settings=self.settings, metrics=self.metrics, **self.problem)
+        return dict(
+            robot=self.robot,
+            joints=self.joints,
+            algorithms=self.algorithms,
+            objectives=self.objectives,
+            reference=self.reference,
+            runs=self.runs,
+            seed=self.seed,
+            budgets=[b.__dict__ for b in self.budgets],
+            settings=self.settings,
+            metrics=self.metrics,
+            **self.problem,
+        )
 
 
 def _int(name: str, v: Any, lo: int, hi: int) -> int:
@@ -128,8 +162,9 @@ def parse_sweep(data: Any, source: str = "") -> SweepSpec:
     from exo_tuner.problems import LLE_JOINTS, OBJECTIVES, RAX1_JOINTS, REFERENCES, ROBOTS
 
     if not isinstance(data, dict):
-        raise ConfigError("sweep", f"must be a mapping of {', '.join(KEYS)}; got "
-                          f"{type(data).__name__}")
+        raise ConfigError(
+            "sweep", f"must be a mapping of {', '.join(KEYS)}; got {type(data).__name__}"
+        )
     for k in data:
         if k not in KEYS:
             raise ConfigError(str(k), f"is not a sweep field (one of {', '.join(KEYS)})")
@@ -141,8 +176,10 @@ def parse_sweep(data: Any, source: str = "") -> SweepSpec:
     joints = _list("joints", data["joints"])
     for i, j in enumerate(joints):
         if j not in robot_joints:
-            raise ConfigError(f"joints[{i}]", f"= {j!r} is not a joint of {robot} (one of "
-                              f"{', '.join(robot_joints)})")
+            raise ConfigError(
+                f"joints[{i}]",
+                f"= {j!r} is not a joint of {robot} (one of {', '.join(robot_joints)})",
+            )
     algorithms = _list("algorithms", data["algorithms"])
     for i, a in enumerate(algorithms):
         check_choice(f"algorithms[{i}]", a, ALGORITHM_NAMES)
@@ -156,49 +193,79 @@ def parse_sweep(data: Any, source: str = "") -> SweepSpec:
     if isinstance(raw_b, dict):
         raw_b = [raw_b]
     if not isinstance(raw_b, list) or not raw_b:
-        raise ConfigError("budgets", f"= {raw_b!r} must be a non-empty list of mappings of "
-                          f"{', '.join(BUDGET_KEYS)}")
+        raise ConfigError(
+            "budgets",
+            f"= {raw_b!r} must be a non-empty list of mappings of {', '.join(BUDGET_KEYS)}",
+        )
     budgets = []
     for i, b in enumerate(raw_b):
         if b is None:
             b = {}
         if not isinstance(b, dict):
-            raise ConfigError(f"budgets[{i}]", f"= {b!r} must be a mapping of "
-                              f"{', '.join(BUDGET_KEYS)}")
+            raise ConfigError(
+                f"budgets[{i}]", f"= {b!r} must be a mapping of {', '.join(BUDGET_KEYS)}"
+            )
         for k in b:
             if k not in BUDGET_KEYS:
-                raise ConfigError(f"budgets[{i}].{k}", "is not a budget field (one of "
-                                  f"{', '.join(BUDGET_KEYS)})")
-        budgets.append(Budget(**{k: _int(f"budgets[{i}].{k}", v, *BUDGET_RANGE[k])
-                                 for k, v in b.items() if v is not None}))
+                raise ConfigError(
+                    f"budgets[{i}].{k}", f"is not a budget field (one of {', '.join(BUDGET_KEYS)})"
+                )
+        budgets.append(
+            Budget(
+                **{
+                    k: _int(f"budgets[{i}].{k}", v, *BUDGET_RANGE[k])
+                    for k, v in b.items()
+                    if v is not None
+                }
+            )
+        )
     if len(set(budgets)) != len(budgets):
         raise ConfigError("budgets", "lists a budget twice")
-    problem = {k: data[k] for k in ("model", "dt", "t_final", "inductance", "ms_max", "step")
-               if data.get(k) is not None}
+    problem = {
+        k: data[k]
+        for k in ("model", "dt", "t_final", "inductance", "ms_max", "step")
+        if data.get(k) is not None
+    }
     settings = data.get("settings") or {}
     if not isinstance(settings, dict):
         raise ConfigError("settings", f"= {settings!r} must map an algorithm to its settings")
     for a, s in settings.items():
         if a not in algorithms:
-            raise ConfigError(f"settings.{a}", f"is not one of the sweep's algorithms "
-                              f"({', '.join(algorithms)})")
+            raise ConfigError(
+                f"settings.{a}", f"is not one of the sweep's algorithms ({', '.join(algorithms)})"
+            )
         if not isinstance(s, dict):
             raise ConfigError(f"settings.{a}", f"= {s!r} must be a mapping of settings")
         base, _ = parse_algorithm(a)
         params = inspect.signature(ALGORITHMS[base]).parameters
-        allowed = [p for p, v in params.items() if v.kind == v.KEYWORD_ONLY and p not in
-                   ("iterations", "population", "max_nfev", "rng", "callback", "verify")]
+        allowed = [
+            p
+            for p, v in params.items()
+            if v.kind == v.KEYWORD_ONLY
+            and p not in ("iterations", "population", "max_nfev", "rng", "callback", "verify")
+        ]
         for k in s:
             if k not in allowed:
-                raise ConfigError(f"settings.{a}.{k}", f"is not a setting of {base} (one of "
-                                  f"{', '.join(allowed)})")
+                raise ConfigError(
+                    f"settings.{a}.{k}", f"is not a setting of {base} (one of {', '.join(allowed)})"
+                )
     metrics = data.get("metrics", True)
     if not isinstance(metrics, bool):
         raise ConfigError("metrics", f"= {metrics!r} must be true or false")
-    spec = SweepSpec(robot=robot, joints=list(joints), algorithms=list(algorithms),
-                     objectives=list(objectives), reference=reference, runs=runs, seed=seed,
-                     budgets=budgets, problem=problem, settings=settings, metrics=metrics,
-                     source=source)
+    spec = SweepSpec(
+        robot=robot,
+        joints=list(joints),
+        algorithms=list(algorithms),
+        objectives=list(objectives),
+        reference=reference,
+        runs=runs,
+        seed=seed,
+        budgets=budgets,
+        problem=problem,
+        settings=settings,
+        metrics=metrics,
+        source=source,
+    )
     # build every problem now: its own checks (t_final, dt, reference of the robot, ...)
     for j in joints:
         for o in objectives:

@@ -75,9 +75,18 @@ class ProblemSpec:
 def _build_problem(spec: ProblemSpec):
     from exo_tuner.problems import make_problem
 
-    return make_problem(spec.robot, spec.joint, spec.objective, reference=spec.reference,
-                        model=spec.model, dt=spec.dt, t_final=spec.t_final,
-                        inductance=spec.inductance, ms_max=spec.ms_max, step=spec.step)
+    return make_problem(
+        spec.robot,
+        spec.joint,
+        spec.objective,
+        reference=spec.reference,
+        model=spec.model,
+        dt=spec.dt,
+        t_final=spec.t_final,
+        inductance=spec.inductance,
+        ms_max=spec.ms_max,
+        step=spec.step,
+    )
 
 
 @dataclass(frozen=True)
@@ -112,8 +121,7 @@ class Task:
     metrics: bool = True
 
     def budget(self) -> dict[str, int | None]:
-        return dict(iterations=self.iterations, population=self.population,
-                    max_nfev=self.max_nfev)
+        return dict(iterations=self.iterations, population=self.population, max_nfev=self.max_nfev)
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly description (what a result file records and resume matches)."""
@@ -124,10 +132,15 @@ class Task:
             prob = p.describe()
         else:
             prob = {"object": type(p).__name__}
-        return dict(format=RESULT_FORMAT, problem=_plain(prob), algorithm=self.algorithm,
-                    seed=int(self.seed), **self.budget(),
-                    settings={k: _plain(v) for k, v in self.settings},
-                    metrics=bool(self.metrics))
+        return dict(
+            format=RESULT_FORMAT,
+            problem=_plain(prob),
+            algorithm=self.algorithm,
+            seed=int(self.seed),
+            **self.budget(),
+            settings={k: _plain(v) for k, v in self.settings},
+            metrics=bool(self.metrics),
+        )
 
     @property
     def key(self) -> str:
@@ -139,8 +152,10 @@ class Task:
     def label(self) -> str:
         p = self.problem
         prob = p.label if isinstance(p, ProblemSpec) else type(p).__name__
-        return (f"{prob} {self.algorithm} seed {self.seed} "
-                f"{self.population or '-'}x{self.iterations or '-'}")
+        return (
+            f"{prob} {self.algorithm} seed {self.seed} "
+            f"{self.population or '-'}x{self.iterations or '-'}"
+        )
 
 
 @dataclass
@@ -195,8 +210,10 @@ class TaskResult:
             if kw.get(name) is not None:
                 kw[name] = np.array([_unfloat(v) for v in kw[name]], dtype=float)
         kw["cost"] = _unfloat(kw.get("cost", "inf"))
-        kw["metrics"] = {k: _unfloat(v) if isinstance(v, (str, float)) else v
-                         for k, v in (kw.get("metrics") or {}).items()}
+        kw["metrics"] = {
+            k: _unfloat(v) if isinstance(v, (str, float)) else v
+            for k, v in (kw.get("metrics") or {}).items()
+        }
         return cls(**kw)
 
 
@@ -242,7 +259,7 @@ def _apply_numba_threads() -> None:
     import numba
 
     # set_num_threads is per calling thread: a Dask task thread must set it itself
-    numba.set_num_threads(min(_WORKER_NUMBA_THREADS, numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(min(_WORKER_NUMBA_THREADS, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
 
 
 def _worker_name() -> str:
@@ -276,23 +293,33 @@ def run_task(task: Task, callback: Callable | None = None) -> TaskResult:
     from exo_tuner.stats import convergence_iteration
 
     t0 = time.perf_counter()
-    out = TaskResult(key=task.key, task=task.describe(), host=socket.gethostname(),
-                     worker=_worker_name())
+    out = TaskResult(
+        key=task.key, task=task.describe(), host=socket.gethostname(), worker=_worker_name()
+    )
     try:
         _apply_numba_threads()
         p = task.problem
         prob = p.build() if isinstance(p, ProblemSpec) else p
-        res = minimise(prob.objective, prob.bounds, task.algorithm, iterations=task.iterations,
-                       population=task.population, seed=task.seed, max_nfev=task.max_nfev,
-                       callback=callback, verify=getattr(prob, "is_stable", None),
-                       **dict(task.settings))
+        res = minimise(
+            prob.objective,
+            prob.bounds,
+            task.algorithm,
+            iterations=task.iterations,
+            population=task.population,
+            seed=task.seed,
+            max_nfev=task.max_nfev,
+            callback=callback,
+            verify=getattr(prob, "is_stable", None),
+            **dict(task.settings),
+        )
         out.x = np.asarray(res.x, dtype=float)
         out.cost = float(res.cost)
         out.history = np.asarray(res.history, dtype=float)
         out.nfev, out.nit = int(res.nfev), int(res.nit)
         out.success, out.message = bool(res.success), str(res.message)
-        out.convergence_iteration = (convergence_iteration(res.history)
-                                     if np.isfinite(res.history).any() else None)
+        out.convergence_iteration = (
+            convergence_iteration(res.history) if np.isfinite(res.history).any() else None
+        )
         out.gains = prob.gains(res.x) if hasattr(prob, "gains") else None
         if task.metrics and hasattr(prob, "metrics"):
             out.metrics = dict(prob.metrics(res.x))
