@@ -33,9 +33,12 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/exo-demo $(ARGS)
 
-# ruff first (fast), then every test; any failure, error or timeout fails the target.
+# ruff and mypy first (fast: mypy ~1 min cold, seconds with its cache), then every test; any
+# failure, error or timeout fails the target. (`ruff format --check` joins once the whole of
+# exo_sim is formatted; `make lint` runs it already.)
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy exo_sim exo_tuner
 	timeout --signal=INT --kill-after=60 $(TEST_TIMEOUT) \
 		$(BIN)/python -m pytest -q --durations=15 $(ARGS)
 

@@ -192,17 +192,24 @@ FOLLOWED_DIRS = (TESTS_DIR, TESTS_DIR.parent / "bench", TESTS_DIR.parent / "scri
 GRAPH_NAMES = frozenset({
     "subprocess", "Popen", "multiprocessing", "ProcessPoolExecutor", "LocalCluster", "fork",
     "NodeGroup", "GraphClient", "run_node", "isolate_this_process", "create_node",
+    "executable",  # sys.executable: a command line for a child Python
+    "DaskExecutor", "GraphRunner",  # exo_tuner.sweep's cluster, exo_ros.launcher's processes
 })  # fmt: skip
+#: String constants that select a process-starting path (``--executor dask``).
+GRAPH_STRINGS = frozenset({"dask"})
 #: Fixtures that only a graph test needs.
 GRAPH_FIXTURES = frozenset({"ros_env", "ros_domain_id"})
 
 
 def _code_names(code: types.CodeType) -> set[str]:
-    """Global and attribute names used by ``code`` and its nested functions/comprehensions."""
+    """Global and attribute names used by ``code`` and its nested functions/comprehensions,
+    and its string constants."""
     names = set(code.co_names)
     for const in code.co_consts:
         if isinstance(const, types.CodeType):
             names |= _code_names(const)
+        elif isinstance(const, str) and const in GRAPH_STRINGS:
+            names.add(const)
     return names
 
 
@@ -235,7 +242,7 @@ def uses_graph(obj: Any, _seen: set[int] | None = None) -> bool:
     if code is None:
         return False
     names = _code_names(code)
-    if names & GRAPH_NAMES or ("rclpy" in names and "init" in names):
+    if names & (GRAPH_NAMES | GRAPH_STRINGS) or ("rclpy" in names and "init" in names):
         return True
     glob = getattr(obj, "__globals__", {})
     for name in names:
@@ -246,6 +253,12 @@ def uses_graph(obj: Any, _seen: set[int] | None = None) -> bool:
         if (inspect.isfunction(ref) or inspect.isclass(ref)) and _in_tests(ref) \
                 and uses_graph(ref, seen):
             return True
+        if isinstance(ref, types.ModuleType) and _in_tests(ref):  # e.g. a bench/ module
+            for attr in names:
+                sub = getattr(ref, attr, None)
+                if (inspect.isfunction(sub) or inspect.isclass(sub)) and _in_tests(sub) \
+                        and uses_graph(sub, seen):
+                    return True
     return False
 
 
@@ -298,13 +311,23 @@ def _unit_tests_start_no_process(request: pytest.FixtureRequest) -> Iterator[Non
         _MISCLASSIFIED.setdefault(name, "calls rclpy.init")
         return real_init(*args, **kwargs)
 
+    import multiprocessing.process as mp_process
+
+    real_start = mp_process.BaseProcess.start
+
+    def process_start(self: Any) -> None:
+        _MISCLASSIFIED.setdefault(name, "starts a multiprocessing process")
+        real_start(self)
+
     subprocess.Popen.__init__ = popen_init  # type: ignore[method-assign]
+    mp_process.BaseProcess.start = process_start  # type: ignore[method-assign]
     if real_init is not None:
         rclpy.init = rclpy_init
     try:
         yield
     finally:
         subprocess.Popen.__init__ = real_popen_init  # type: ignore[method-assign]
+        mp_process.BaseProcess.start = real_start  # type: ignore[method-assign]
         if real_init is not None:
             rclpy.init = real_init
 
