@@ -9,7 +9,7 @@ the 2-DOF PID (setpoint weights b, c do not enter the loop)::
 realised as ``ż1 = e``, ``ż2 = −N z2 + e``, ``u = (Kp + Kd N) e + Ki z1 − Kd N² z2``.
 
 This module is the project's **one** implementation of Ms and of loop stability
-(``exo_tuner.problems``, ``exo_sim.safety`` and ``exo_ros.tuning_service`` call it).
+(``exo_tuner.problems``, ``exo_sim.safety`` and ``exo_tuner.service`` call it).
 
 * Controlled joints: a joint is closed by its PID unless it has no controller — its gains
   row is ``None``, it is left out by ``controlled``, or Kp = Ki = Kd = 0 (C ≡ 0, the same
@@ -256,7 +256,7 @@ def _loop_matrix(A, B, C, g_set, mask, joint: int | None) -> np.ndarray:
 
 
 def closed_loop_poles(plant: Plant, gains, q0=None, *, linear=None, joint=None,
-                      controlled=None) -> np.ndarray:
+                      controlled=None) -> np.ndarray | list[np.ndarray]:
     """Eigenvalues of the linearised loop of ``joint`` (default: of every controlled joint):
     an array for one gain set, a list of arrays for a batch (the number of controller states
     depends on which gains are zero)."""

@@ -237,11 +237,11 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
     """Lockstep LLE graph (plant_sim, two PID nodes, tuner with ``reference: gait_data``):
     the tuner pushes its gains; then the trajectory node in ``mode: gait_data`` with the same
     file drives the session, whose recorded IAE equals the tuner's predicted cost."""
-    from graph_helpers import GraphClient, NodeGroup, isolated_env  # noqa: PLC0415
-    from std_msgs.msg import Float64MultiArray  # noqa: PLC0415
-    from test_tuner_node import Calls, wait_graph  # noqa: PLC0415
+    from graph_helpers import GraphClient, NodeGroup, isolated_env
+    from std_msgs.msg import Float64MultiArray
+    from test_tuner_node import Calls, wait_graph
 
-    from exo_ros import tuning_service as ts  # noqa: PLC0415
+    from exo_sim.pid import GAIN_NAMES
 
     gcd = str(write_gcd(tmp_path / "normal_test.gcd"))
     with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g, \
@@ -254,7 +254,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
         for j in JOINTS:
             params = {"robot": "lle", "joint": j, "rate_hz": RATE}
             params.update({f"gains.{j}.{n}": float(v)
-                           for n, v in zip(ts.GAIN_NAMES, WEAK[j], strict=True)})
+                           for n, v in zip(GAIN_NAMES, WEAK[j], strict=True)})
             g.start("pid_controller", params, name=f"pid_{j}")
         g.start("tuner", {"results_dir": str(tmp_path / "results"), "service_timeout": 3.0,
                           "reference": "gait_data", "gait_file": gcd, "stride_time": 1.5,
@@ -267,7 +267,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
         assert summary["settings"]["reference"] == "gait_data"
         js = summary["joints"][TUNED]
         assert js["cost"] < js["cost_in_use"]
-        assert k.gains_of(TUNED) == [js["gains"][n] for n in ts.GAIN_NAMES]
+        assert k.gains_of(TUNED) == [js["gains"][n] for n in GAIN_NAMES]
 
         t0 = time.monotonic()
         g.start("trajectory", {"robot": "lle", "rate_hz": RATE, "mode": "gait_data",
@@ -288,7 +288,7 @@ def test_tuning_against_gait_data_end_to_end_in_the_graph(tmp_path):
 
 
 def test_trajectory_node_refuses_a_bad_gait_file(tmp_path):
-    from graph_helpers import run_node  # noqa: PLC0415
+    from graph_helpers import run_node
 
     bad = hip_deg(PCT)
     bad[3] = np.nan

@@ -33,6 +33,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR, apply_discovery_default
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_ros.nodes import (
     STOP,
@@ -41,7 +42,6 @@ from exo_ros.nodes import (
     stop_signal_name,
 )
 from exo_sim.errors import ConfigError
-from exo_sim.safety import apply_discovery_default
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -119,11 +119,13 @@ class ExoNode(Node):
         return float(check_range(name, value, lo, hi))
 
     def param_rate(self) -> float:
-        """Declare ``rate_hz`` (default 1000, range (0, 20000])."""
+        """Declare ``rate_hz`` (default 1000, range ``(0, topics.RATE_HZ_MAX]``)."""
         rate = self.param(topics.PARAM_RATE_HZ, topics.DEFAULT_RATE_HZ, "control rate, Hz")
         rate = float(rate)
-        if not (0.0 < rate <= 20000.0):
-            raise ConfigError("rate_hz", f"= {rate} is outside the allowed range (0, 20000]")
+        if not (0.0 < rate <= topics.RATE_HZ_MAX):
+            raise ConfigError(
+                "rate_hz", f"= {rate} is outside the allowed range (0, {topics.RATE_HZ_MAX:g}]"
+            )
         return rate
 
     # -- message hooks --------------------------------------------------------------------
@@ -142,7 +144,7 @@ class ExoNode(Node):
         def cb(msg: Any) -> None:
             try:
                 value = validate(msg)
-            except Exception as exc:  # ConfigError/DroppedMessage, or a converter choking
+            except Exception as exc:  # noqa: BLE001 - ConfigError/DroppedMessage, or a converter choking
                 self.dropped[topic] += 1
                 verdict = verdict_of(exc)
                 if self.drops.record(topic, verdict):  # log the first drop of each reason
@@ -221,7 +223,7 @@ class ExoNode(Node):
         try:
             statuses = list(self._make_status())
             statuses.append(counters_status(self.get_name(), self.drops))
-        except Exception as exc:  # a diagnostics bug must not stop control
+        except Exception as exc:  # noqa: BLE001 - a diagnostics bug must not stop control
             statuses = [
                 convert.diagnostic_status(
                     self.get_name(), convert.LEVEL_ERROR, f"diagnostics failed: {exc}"
@@ -473,7 +475,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
         freeze_heap()
         if localhost_default:
             node.get_logger().info(
-                "ROS_AUTOMATIC_DISCOVERY_RANGE unset: discovery is localhost-only "
+                f"{DISCOVERY_RANGE_VAR} unset: discovery is localhost-only "
                 "(set SUBNET or ROS_STATIC_PEERS to run across machines, docs/safety.md)"
             )
         executor = make_executor(opts.executor)
@@ -486,7 +488,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             code = node.exit_code
         except (KeyboardInterrupt, ExternalShutdownException):
             code = EXIT_OK
-        except Exception:  # noqa: BLE001 - see _stopped_by_signal
+        except Exception:  # see _stopped_by_signal
             if not _stopped_by_signal():
                 raise
             # a publish or a callback racing the signal handler's context shutdown (rclpy
