@@ -39,10 +39,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from graph_helpers import NodeGroup, isolated_env, write_params_file  # noqa: E402
+from exo_ros.node_group import NodeGroup, isolated_env, write_params_file  # noqa: E402
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"

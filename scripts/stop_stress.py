@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import signal
 import subprocess
 import sys
 import threading
@@ -31,6 +30,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from exo_ros.process_group import StopSequence, stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -128,19 +129,11 @@ def one_round(env: dict[str, str], feeder: Feeder, args, log: Path) -> dict:
             time.sleep(0.01)
         time.sleep(random.uniform(0.0, args.jitter))  # land at a random point of the loop
         t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        termed = killed = False
-        try:
-            rc = proc.wait(args.term_after)
-        except subprocess.TimeoutExpired:
-            termed = True
-            proc.send_signal(signal.SIGTERM)
-            try:
-                rc = proc.wait(args.kill_after)
-            except subprocess.TimeoutExpired:
-                killed = True
-                proc.kill()
-                rc = proc.wait()
+        # the one stop sequence (exo_ros.process_group), signalling the node only
+        stages = stop_processes([proc], StopSequence(args.term_after, args.kill_after),
+                                group=False)
+        rc = proc.returncode
+        termed, killed = stages >= 2, stages >= 3
         dt = time.monotonic() - t0
     return {"ok": True, "stop_s": dt, "rc": rc, "termed": termed, "killed": killed}
 

@@ -1,7 +1,9 @@
-"""Helpers to run the node graph in real processes over DDS, for tests and benchmarks.
+"""Helpers to run the node graph in real processes over DDS, for tests.
 
-Everything here is general: any node module of ``exo_ros.nodes`` (or any command) can be
-started, any topic collected, any node's parameters set.
+The processes are :mod:`exo_ros.node_group`'s (re-exported here: :class:`NodeGroup`,
+:func:`isolated_env`, :func:`write_params_file`, ...), the harness the benchmarks use too;
+this file adds :class:`GraphClient`, an rclpy node of the test process that collects topics and
+calls parameter services.
 
 Isolation: :func:`isolated_env` returns an environment with ``ROS_DOMAIN_ID`` (the one the
 test session claimed in ``tests/conftest.py`` if set, else a random id in [100, 200]),
@@ -20,12 +22,6 @@ Example
 
 from __future__ import annotations
 
-import os
-import random
-import signal
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from collections import defaultdict
@@ -33,247 +29,33 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import yaml
+from exo_ros.node_group import (
+    NodeGroup,
+    NodeProcess,
+    isolate_this_process,
+    isolated_env,
+    param_value,
+    ros_args,
+    run_node,
+    write_params_file,
+)
+from exo_ros.node_group import node_module_command as node_command
+
+__all__ = [
+    "REPO_ROOT",
+    "GraphClient",
+    "NodeGroup",
+    "NodeProcess",
+    "isolate_this_process",
+    "isolated_env",
+    "node_command",
+    "param_value",
+    "ros_args",
+    "run_node",
+    "write_params_file",
+]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-# --- environment ---------------------------------------------------------------------------
-def isolated_env(domain_id: int | None = None, base: Mapping[str, str] | None = None) -> dict:
-    """Return an environment for ROS subprocesses, isolated on one domain, localhost only.
-
-    Parameters
-    ----------
-    domain_id : int, optional
-        Domain to use; default: ``ROS_DOMAIN_ID`` of ``base`` if it is in [100, 200], else a
-        random id in [100, 200].
-    base : mapping, optional
-        Environment to start from (default ``os.environ``).
-    """
-    env = dict(os.environ if base is None else base)
-    if domain_id is None:
-        cur = env.get("ROS_DOMAIN_ID", "")
-        domain_id = int(cur) if cur.isdigit() and 100 <= int(cur) <= 200 else None
-    if domain_id is None:
-        domain_id = random.SystemRandom().randint(100, 200)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_STATIC_PEERS", None)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        prefixes.insert(0, sys.prefix)
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(prefixes)
-    env["PYTHONUNBUFFERED"] = "1"
-    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    pp = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-    if str(REPO_ROOT) not in pp:
-        env["PYTHONPATH"] = os.pathsep.join([str(REPO_ROOT), *pp])
-    return env
-
-
-def isolate_this_process(domain_id: int | None = None) -> dict:
-    """Apply :func:`isolated_env` to ``os.environ`` (before rclpy is initialised); return it."""
-    env = isolated_env(domain_id)
-    os.environ.update(env)
-    return env
-
-
-# --- parameters ----------------------------------------------------------------------------
-def param_value(value: Any) -> str:
-    """Format ``value`` for ``--ros-args -p name:=value`` (YAML; floats keep a dot)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(param_value(v) for v in value) + "]"
-    if isinstance(value, str):
-        return yaml.safe_dump(value, default_style="'").strip().removesuffix("...").strip()
-    return str(value)
-
-
-def ros_args(
-    params: Mapping[str, Any] | None = None,
-    *,
-    name: str | None = None,
-    params_files: Iterable[str | Path] = (),
-) -> list[str]:
-    """Return ``['--ros-args', '-r', '__node:=name', '-p', 'k:=v', '--params-file', f, ...]``."""
-    out = ["--ros-args"]
-    if name:
-        out += ["-r", f"__node:={name}"]
-    for f in params_files:
-        out += ["--params-file", str(f)]
-    for k, v in (params or {}).items():
-        out += ["-p", f"{k}:={param_value(v)}"]
-    return out
-
-
-def write_params_file(path: str | Path, params_by_node: Mapping[str, Mapping[str, Any]]) -> Path:
-    """Write a ROS params YAML ``{node: {ros__parameters: {...}}}`` (``/**`` allowed)."""
-    path = Path(path)
-    doc = {node: {"ros__parameters": dict(p)} for node, p in params_by_node.items()}
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
-
-
-# --- processes -----------------------------------------------------------------------------
-class NodeProcess:
-    """One node running in its own process; stdout+stderr go to a log file."""
-
-    def __init__(self, label: str, cmd: list[str], env: Mapping[str, str], log_dir: Path):
-        self.label = label
-        self.cmd = list(cmd)
-        self.log_path = Path(log_dir) / f"{label}.log"
-        self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(
-            self.cmd,
-            env=dict(env),
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            cwd=str(REPO_ROOT),
-            start_new_session=True,
-        )
-
-    @property
-    def pid(self) -> int:
-        """Process id."""
-        return self.proc.pid
-
-    def poll(self) -> int | None:
-        """Return the exit code, or None while running."""
-        return self.proc.poll()
-
-    def wait(self, timeout: float) -> int:
-        """Wait for exit; raise ``TimeoutError`` with the log tail if it does not exit."""
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired as exc:
-            raise TimeoutError(
-                f"{self.label} did not exit within {timeout} s; log tail:\n{self.tail()}"
-            ) from exc
-
-    def output(self) -> str:
-        """Return everything the process wrote so far."""
-        self._log.flush()
-        return self.log_path.read_text(errors="replace")
-
-    def tail(self, n: int = 40) -> str:
-        """Return the last ``n`` log lines."""
-        return "\n".join(self.output().splitlines()[-n:])
-
-    def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL (this process only); return the exit code."""
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            if self.proc.poll() is not None:
-                break
-            try:
-                self.proc.send_signal(sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.proc.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                continue
-        rc = self.proc.wait()
-        self._log.close()
-        return rc
-
-
-def node_command(node: str, module: str | None = None) -> list[str]:
-    """Command that runs node module ``exo_ros.nodes.<node>`` with this interpreter."""
-    return [sys.executable, "-m", module or f"exo_ros.nodes.{node}"]
-
-
-class NodeGroup:
-    """Start several node processes; stop them all (each by its pid) on exit.
-
-    Parameters
-    ----------
-    env : mapping, optional
-        Environment (default :func:`isolated_env`).
-    log_dir : path, optional
-        Where the per-node logs go (default: a fresh temporary directory).
-    """
-
-    def __init__(self, env: Mapping[str, str] | None = None, log_dir: str | Path | None = None):
-        self.env = dict(env) if env is not None else isolated_env()
-        self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="exo_graph_"))
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.procs: dict[str, NodeProcess] = {}
-
-    def start(
-        self,
-        node: str,
-        params: Mapping[str, Any] | None = None,
-        *,
-        name: str | None = None,
-        params_files: Iterable[str | Path] = (),
-        extra_args: Iterable[str] = (),
-        cmd: list[str] | None = None,
-    ) -> NodeProcess:
-        """Start ``exo_ros.nodes.<node>`` (or ``cmd``) as process labelled ``name or node``."""
-        label = name or node
-        if label in self.procs:
-            raise ValueError(f"a process labelled {label!r} is already running")
-        argv = (cmd or node_command(node)) + list(extra_args)
-        argv += ros_args(params, name=name, params_files=params_files)
-        p = NodeProcess(label, argv, self.env, self.log_dir)
-        self.procs[label] = p
-        return p
-
-    def __getitem__(self, label: str) -> NodeProcess:
-        return self.procs[label]
-
-    def wait_exit(self, label: str, timeout: float) -> int:
-        """Wait for process ``label`` to exit; raise with every log tail if it does not."""
-        try:
-            return self.procs[label].wait(timeout)
-        except TimeoutError as exc:
-            raise TimeoutError(f"{exc}\n{self.logs()}") from exc
-
-    def check_alive(self, exclude: Iterable[str] = ()) -> None:
-        """Raise ``RuntimeError`` with its log if any process (but ``exclude``) has exited."""
-        exclude = set(exclude)
-        for label, p in self.procs.items():
-            if label not in exclude and p.poll() is not None:
-                raise RuntimeError(f"{label} exited with {p.poll()}:\n{p.tail()}")
-
-    def logs(self, n: int = 20) -> str:
-        """Return the last ``n`` lines of every log."""
-        return "\n".join(f"--- {k} ---\n{p.tail(n)}" for k, p in self.procs.items())
-
-    def stop_all(self) -> dict[str, int]:
-        """Stop every process (SIGINT first); return ``{label: exit code}``."""
-        return {label: p.stop() for label, p in self.procs.items()}
-
-    def __enter__(self) -> NodeGroup:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop_all()
-
-
-def run_node(
-    node: str,
-    params: Mapping[str, Any] | None = None,
-    *,
-    env: Mapping[str, str] | None = None,
-    timeout: float = 30.0,
-    name: str | None = None,
-    params_files: Iterable[str | Path] = (),
-) -> subprocess.CompletedProcess:
-    """Run one node to completion and return its ``CompletedProcess`` (text output)."""
-    argv = node_command(node) + ros_args(params, name=name, params_files=params_files)
-    return subprocess.run(
-        argv,
-        env=dict(env) if env is not None else isolated_env(),
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=str(REPO_ROOT),
-    )
 
 
 # --- in-process client: collect topics, call parameter services ------------------------------

@@ -29,6 +29,7 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from exo_msgs_py import topics
 from exo_ros import launcher
 from exo_ros.launcher import (
     CONFIG_DIR,
@@ -62,7 +63,7 @@ def test_every_ready_config_is_bundled_and_valid() -> None:
         assert names[0] == "plant_sim"
         assert "trajectory" in names
         robot = cfg.global_parameters["robot"]
-        joints = launcher.ROBOT_JOINTS[robot]
+        joints = topics.ROBOT_JOINTS[robot]
         assert sorted(n for n in names if n.startswith("pid_")) == sorted(
             f"pid_{j}" for j in joints
         )
