@@ -8,6 +8,7 @@ recorder, the tuner, the launcher and the tests import them from here (see
 from __future__ import annotations
 
 from exo_sim.errors import ConfigError, check_choice
+from exo_sim.pid import GAIN_NAMES  # the gain vector layout, defined with the PID law
 
 # --- topics -------------------------------------------------------------------------------
 CLOCK = "/clock"
@@ -47,7 +48,6 @@ NODE_ROBOTS: tuple[str, ...] = ("lle", "rax1", "rax1_linear")
 ALL_JOINTS: tuple[str, ...] = ("left_hip", "left_knee", "right_hip", "right_knee", "j1", "j2")
 
 # --- parameter names ----------------------------------------------------------------------
-GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
 PARAM_ROBOT = "robot"
 PARAM_RATE_HZ = "rate_hz"
 PARAM_MODE = "mode"
@@ -59,6 +59,9 @@ MODES: tuple[str, ...] = ("lockstep", "realtime")
 #: The ``trajectory`` node's ``mode`` (its reference kind, not the stepping mode).
 TRAJECTORY_MODES: tuple[str, ...] = ("exercise", "gait", "gait_data")
 DEFAULT_RATE_HZ = 1000.0
+#: Largest control rate any node, the launcher or the tuner accepts, Hz; the allowed range of
+#: ``rate_hz`` is ``(0, RATE_HZ_MAX]``.
+RATE_HZ_MAX = 20000.0
 
 
 def joint_names(robot: str) -> tuple[str, ...]:

@@ -32,7 +32,9 @@ from numba import njit
 
 from exo_sim.errors import ConfigError, check_choice, check_finite, check_range
 
-GAIN_NAMES = ("kp", "ki", "kd", "b", "c", "n")
+#: Names of the gain vector's entries, in order: the one definition (``exo_msgs_py.topics``
+#: re-exports it; parameter names ``gains.<joint>.<name>``, gains YAML keys).
+GAIN_NAMES: tuple[str, ...] = ("kp", "ki", "kd", "b", "c", "n")
 #: Allowed closed ranges of each gain; N must in addition be > 0.
 GAIN_BOUNDS = {"kp": (0.0, 1e4), "ki": (0.0, 1e4), "kd": (0.0, 1e4), "b": (0.0, 1.0),
                "c": (0.0, 1.0), "n": (0.0, 1e5)}

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from exo_msgs_py.network import apply_discovery_default
 from exo_sim.errors import ConfigError
 from exo_sim.safety import (
     CommandWatchdogs,
@@ -29,7 +30,6 @@ from exo_sim.safety import (
     TrackingErrorMonitor,
     Watchdog,
     WatchdogStatus,
-    apply_discovery_default,
     clamp_to_rom,
     default_command_timeout,
     loop_growth_rate,

@@ -129,12 +129,12 @@ def test_every_name_of_the_former_module_is_importable():
         "ReferenceLimiter", "LimitMonitor", "TrackingErrorMonitor", "WatchdogStatus",
         "Watchdog", "CommandWatchdogs", "SafetyState", "EstopStateMachine", "RampIn",
         "PlantSupervisor", "ControllerGuard", "default_command_timeout",
-        "default_state_timeout", "apply_discovery_default", "pid_loop_matrix",
+        "default_state_timeout", "pid_loop_matrix",
         "loop_growth_rate", "plant_loop_growth_rate", "GRAPH", "DEFAULT_HARD_MARGIN",
         "DEFAULT_VELOCITY_FAULT_FACTOR", "DEFAULT_TRACKING_THRESHOLD",
         "DEFAULT_TRACKING_WINDOW", "DEFAULT_TRACKING_RELEASE", "DEFAULT_RAMP_TIME",
         "DEFAULT_COMMAND_TIMEOUT_FLOOR", "machine_running", "with_overrides",
-        "DISCOVERY_RANGE_VAR", "_clip", "_sign", "_clamp", "_rate_limit", "_limit_one",
+        "_clip", "_sign", "_clamp", "_rate_limit", "_limit_one",
         "_track_one", "_ramp_blend", "_read_only",
     ]  # fmt: skip
     missing = [n for n in former if not hasattr(safety, n)]

@@ -33,6 +33,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 
 from exo_msgs_py import convert, qos, topics
+from exo_msgs_py.network import apply_discovery_default
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_ros.nodes import (
     STOP,
@@ -41,7 +42,6 @@ from exo_ros.nodes import (
     stop_signal_name,
 )
 from exo_sim.errors import ConfigError
-from exo_sim.safety import apply_discovery_default
 
 EXIT_OK = 0
 EXIT_ERROR = 1

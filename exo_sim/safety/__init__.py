@@ -17,7 +17,6 @@ One module per concern:
   :class:`EstopStateMachine`, :class:`ControllerMode`) and :class:`RampIn`;
 - :mod:`~exo_sim.safety.supervisors`: :class:`PlantSupervisor` (between the controllers and
   the hardware) and :class:`ControllerGuard` (one joint's controller side);
-- :mod:`~exo_sim.safety.network`: localhost-only discovery by default;
 - :mod:`~exo_sim.safety.stability`: the growth rate of a gain set's sampled loop.
 
 Time
@@ -27,7 +26,8 @@ Every monitor takes the time ``t`` (s) explicitly. Windows and timeouts are meas
 at 1 kHz trips after the same time. Pass the sim clock (lockstep) or a monotonic wall clock
 (real time) consistently to one object.
 
-Every name is importable from ``exo_sim.safety`` itself, as before the split.
+Every name is importable from ``exo_sim.safety`` itself, as before the split, except the
+discovery default (a ROS concern), now :mod:`exo_msgs_py.network`.
 """
 
 from exo_sim.safety.faults import GRAPH, Fault, FaultLatch, FaultLevel, FaultReason
@@ -71,7 +71,6 @@ from exo_sim.safety.modes import (
     next_state,
 )
 from exo_sim.safety.monitors import LimitMonitor, TrackingErrorMonitor
-from exo_sim.safety.network import DISCOVERY_RANGE_VAR, apply_discovery_default
 from exo_sim.safety.reference import LimitedReference, ReferenceLimiter
 from exo_sim.safety.stability import loop_growth_rate, pid_loop_matrix, plant_loop_growth_rate
 from exo_sim.safety.supervisors import ControllerGuard, PlantSupervisor, _Counters
@@ -107,7 +106,6 @@ __all__ = [
     "ControllerGuard",
     "default_command_timeout",
     "default_state_timeout",
-    "apply_discovery_default",
     "pid_loop_matrix",
     "loop_growth_rate",
     "plant_loop_growth_rate",
@@ -123,7 +121,6 @@ _COMPAT = (
     DEFAULT_TRACKING_THRESHOLD,
     DEFAULT_TRACKING_WINDOW,
     DEFAULT_VELOCITY_FAULT_FACTOR,
-    DISCOVERY_RANGE_VAR,
     with_overrides,
     machine_running,
     _Counters,

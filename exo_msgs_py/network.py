@@ -1,4 +1,9 @@
-"""Network isolation: localhost-only DDS discovery by default."""
+"""Network isolation: localhost-only DDS discovery by default (the one place it is spelled).
+
+Every process that starts ROS participants (the nodes, the launcher, the demo, the tests and
+benchmarks) applies :func:`apply_discovery_default` or reads :data:`DISCOVERY_RANGE_VAR`
+from here. No ROS import: it only edits an environment mapping.
+"""
 
 from __future__ import annotations
 
