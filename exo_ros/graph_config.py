@@ -7,7 +7,8 @@ that run them in :mod:`exo_ros.process_group`; the CLI in :mod:`exo_ros.launcher
 
 The parameters nodes share are checked before any node starts, against the very constants
 each node checks them against at start-up (the node modules take them from the contract,
-:mod:`exo_msgs_py.topics`): ``robot`` in ``NODE_ROBOTS`` (every node), the stepping ``mode``
+:mod:`exo_msgs_py.topics`): ``robot`` in ``NODE_ROBOTS`` (every node), ``rate_hz`` in
+``(0, RATE_HZ_MAX]`` (:meth:`exo_ros.nodes.common.ExoNode.param_rate`), the stepping ``mode``
 in ``MODES`` (plant_sim, pid_controller, ...), the ``trajectory`` node's ``mode`` in
 ``TRAJECTORY_MODES``, a ``pid_controller``'s ``joint`` in ``joint_names(robot)``. The node
 modules are not imported here: they import rclpy, which would cost ``exo-launch --dry-run``
@@ -51,7 +52,7 @@ from typing import Any
 
 import yaml
 
-from exo_msgs_py.topics import MODES, NODE_ROBOTS, ROBOT_JOINTS, TRAJECTORY_MODES
+from exo_msgs_py.topics import MODES, NODE_ROBOTS, RATE_HZ_MAX, ROBOT_JOINTS, TRAJECTORY_MODES
 from exo_ros import nodes as _nodes
 from exo_sim.errors import ConfigError
 
@@ -91,8 +92,9 @@ HOSTED_EXECUTABLES: tuple[str, ...] = ("plant_sim", "pid_controller", "trajector
 HOST_EXECUTABLE = "control_host"
 #: The executable ``--record`` adds.
 RECORDER_EXECUTABLE = "recorder"
-#: Highest ``rate_hz`` a node accepts (``exo_ros.nodes.common``), checked before any start.
-MAX_RATE_HZ = 20000.0
+#: Highest ``rate_hz`` a node accepts (:data:`exo_msgs_py.topics.RATE_HZ_MAX`), checked before
+#: any start.
+MAX_RATE_HZ = RATE_HZ_MAX
 #: Node names the launcher gives ``--record``'s recorder by default.
 RECORDER_NODE = "recorder"
 

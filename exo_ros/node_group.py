@@ -31,6 +31,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR
 from exo_ros.graph_commands import format_param_value, write_params_file
 from exo_ros.process_group import StopSequence, start_process, stop_processes
 
@@ -50,9 +51,6 @@ __all__ = [
 #: The directory that holds the ``exo_ros`` package (the repository in a checkout): the
 #: children's working directory and first ``PYTHONPATH`` entry.
 SOURCE_ROOT = Path(__file__).resolve().parents[1]
-
-_DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
-
 
 # --- environment ---------------------------------------------------------------------------
 def isolated_env(
@@ -79,7 +77,7 @@ def isolated_env(
     if domain_id is None:
         domain_id = random.SystemRandom().randint(100, 200)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env[_DISCOVERY_RANGE_VAR] = "LOCALHOST"  # forced, not the default: tests stay on the host
+    env[DISCOVERY_RANGE_VAR] = "LOCALHOST"  # forced, not the default: tests stay on the host
     env.pop("ROS_STATIC_PEERS", None)
     env.pop("ROS_LOCALHOST_ONLY", None)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR
 from exo_ros.process_group import StopSequence, stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,8 +46,8 @@ def cpu_times() -> tuple[float, float]:
 
 def env_for(domain: int) -> dict[str, str]:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    env.update({"ROS_DOMAIN_ID": str(domain), DISCOVERY_RANGE_VAR: "LOCALHOST",
+                "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"})
     env.pop("ROS_STATIC_PEERS", None)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
     return env
@@ -158,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     domain = random.SystemRandom().randint(100, 200)
     env = env_for(domain)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", DISCOVERY_RANGE_VAR)})
     feeder = Feeder(args.rate)
     load0 = os.getloadavg()
     tot0, steal0 = cpu_times()

@@ -22,8 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from exo_msgs_py import topics
+from exo_msgs_py.network import apply_discovery_default
+from exo_msgs_py.topics import RATE_HZ_MAX
 from exo_ros.graph_commands import node_command
-from exo_ros.graph_config import MAX_RATE_HZ, GraphConfig, NodeSpec, load_config
+from exo_ros.graph_config import GraphConfig, NodeSpec, load_config
 from exo_sim.errors import ConfigError
 
 EXIT_OK = 0
@@ -53,7 +55,7 @@ ROBOTS: dict[str, RobotSetup] = {
         config="lle_gait", gains_source="ABBO gains of 001_ Table 8 (lle_abbo_gains.yaml)",
         algorithm="abbo", reference="gait", session_s=2.0, quick_session_s=0.5,
         budget=(10, 5), quick_budget=(6, 2), full_budget=(40, 400),
-        joints=("left_hip", "left_knee", "right_hip", "right_knee"),
+        joints=topics.joint_names("lle"),
         quick_joints=("left_hip", "right_hip")),
     "rax1": RobotSetup(
         config="rax1_abduction",
@@ -96,8 +98,7 @@ def demo_env(domain_id: int | None) -> dict[str, str]:
         cur = env.get("ROS_DOMAIN_ID", "")
         domain_id = int(cur) if cur.isdigit() else random.SystemRandom().randint(100, 200)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    if not env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") and not env.get("ROS_LOCALHOST_ONLY"):
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    apply_discovery_default(env)
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if sys.prefix not in prefixes:
         prefixes.insert(0, sys.prefix)
@@ -242,9 +243,9 @@ def make_plan(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Plan
     if not (math.isfinite(session) and 0.01 <= session <= 600):
         parser.error(f"--session = {session} is outside the allowed range [0.01, 600] s")
     if args.rate_hz is not None and not (
-            math.isfinite(args.rate_hz) and 0 < args.rate_hz <= MAX_RATE_HZ):
+            math.isfinite(args.rate_hz) and 0 < args.rate_hz <= RATE_HZ_MAX):
         parser.error(f"--rate-hz = {args.rate_hz} is outside the allowed range "
-                     f"(0, {MAX_RATE_HZ:g}]")
+                     f"(0, {RATE_HZ_MAX:g}]")
     if args.timeout <= 0 or not math.isfinite(args.timeout):
         parser.error(f"--timeout = {args.timeout} must be > 0 s")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:

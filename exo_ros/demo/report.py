@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from exo_msgs_py.topics import GAIN_NAMES
 from exo_ros.demo.plan import Plan
 
 #: Metrics of the before/after table: (exo-bag key, label).
@@ -128,7 +129,7 @@ def write_demo_report(plan: Plan, before_bag: Path, after_bag: Path, summary: di
              "| joint | metric | before | after | change |", "|---|---|---|---|---|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     lines += ["", "Overshoot is exo-bag's tracking overshoot for a trajectory reference.", "",
-              "## Gains (kp, ki, kd, b, c, n)", "",
+              f"## Gains ({', '.join(GAIN_NAMES)})", "",
               "| joint | before | after | predicted IAE before | predicted IAE after |",
               "|---|---|---|---|---|"]
     for j, r in summary.get("joints", {}).items():
