@@ -22,14 +22,19 @@ if _SCRIPTS not in sys.path:
 
 import _paper_tables as P  # noqa: E402
 
+from exo_msgs_py.topics import joint_names  # noqa: E402
+
 __all__ = [
     "GAIT_T", "LABELS", "LLE_JOINTS", "OBJECTIVES", "PAPER3", "RAX1_ALGOS", "RAX1_EVAL_T",
+    "RAX1_JOINTS",
     "RAX1_U_UNSAT", "ROOT", "TABLE5_ALGOS", "TABLE7_ALGOS", "P", "cell", "diff", "fmt",
     "jsonable", "log", "table",
 ]
 
 OBJECTIVES = ("ise", "iae", "itse", "itae")
 RAX1_ALGOS = ("pso", "abc")
+#: The RAX-1 joints (the contract's, :func:`exo_msgs_py.topics.joint_names`): the papers' j1, j2.
+RAX1_JOINTS: tuple[str, ...] = joint_names("rax1")
 TABLE5_ALGOS = ("ga", "pso", "abbo", "abbo[blend]")
 TABLE7_ALGOS = ("bbo_c", "bbo_c_alpha", "abbo", "abbo[blend]", "bbo")
 LLE_JOINTS = ("hip", "knee")

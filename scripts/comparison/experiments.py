@@ -21,6 +21,7 @@ from comparison.common import (
     OBJECTIVES,
     RAX1_ALGOS,
     RAX1_EVAL_T,
+    RAX1_JOINTS,
     RAX1_U_UNSAT,
     TABLE5_ALGOS,
     P,
@@ -50,7 +51,7 @@ def _run(cfg: argparse.Namespace, tasks: list, label: str) -> list:
 def run_rax1(cfg: argparse.Namespace) -> dict:
     """RAX-1 Tables 6–8 on the eq. 9 linear model, and Ziegler-Nichols."""
     out: dict = {}
-    for j in ("j1", "j2"):
+    for j in RAX1_JOINTS:
         t0 = time.perf_counter()
         tune_p = {o: make_problem("rax1", j, o) for o in OBJECTIVES}
         eval_p = {o: make_problem("rax1", j, o, t_final=RAX1_EVAL_T) for o in OBJECTIVES}

@@ -12,6 +12,7 @@ from comparison.common import (
     LLE_JOINTS,
     RAX1_ALGOS,
     RAX1_EVAL_T,
+    RAX1_JOINTS,
     P,
 )
 from comparison.experiments import _lle_reading
@@ -64,7 +65,7 @@ def make_figures(data: dict, figdir: Path) -> list[str]:
     rax = data.get("rax1", {})
     if rax:
         fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-        for col, j in enumerate(("j1", "j2")):
+        for col, j in enumerate(RAX1_JOINTS):
             prob = make_problem("rax1", j, "iae", t_final=RAX1_EVAL_T)
             cands = {f"ours {LABELS[a]}/IAE": rax[j]["ours"][f"{a}/iae"]["x"]
                      for a in RAX1_ALGOS}
