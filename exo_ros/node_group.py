@@ -114,20 +114,23 @@ def param_value(value: Any) -> str:
     """Format ``value`` for ``--ros-args -p name:=value``.
 
     :func:`exo_ros.graph_commands.format_param_value` (floats keep a dot, strings YAML would
-    read as another type are quoted), also for tuples and numpy scalars.
+    read as another type are quoted), also for tuples, numpy arrays and scalars, and any
+    other object as its ``str`` (e.g. a ``Path``).
 
     Parameters
     ----------
-    value : bool, int, float, str, a list or tuple of them, or a numpy scalar
+    value : bool, int, float, str, a list or tuple of them, a numpy array or scalar, or object
 
     Returns
     -------
     str
     """
+    if hasattr(value, "tolist"):
+        value = value.tolist()  # numpy array or scalar -> Python list or scalar
     if isinstance(value, tuple | list):
         return "[" + ", ".join(param_value(v) for v in value) + "]"
-    if hasattr(value, "item") and not isinstance(value, bool | int | float | str):
-        value = value.item()  # numpy scalar -> Python scalar
+    if not isinstance(value, bool | int | float | str):
+        value = str(value)  # e.g. a Path
     return format_param_value(value)
 
 
