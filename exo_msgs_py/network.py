@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from collections.abc import MutableMapping
 
+#: The ROS 2 (Iron and later) discovery range variable: LOCALHOST, SUBNET, OFF, SYSTEM_DEFAULT.
 DISCOVERY_RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+#: The deprecated predecessor of :data:`DISCOVERY_RANGE_VAR` (``1`` = localhost only).
+LOCALHOST_ONLY_VAR = "ROS_LOCALHOST_ONLY"
+#: Peers discovered in addition to the range (``;``-separated addresses).
+STATIC_PEERS_VAR = "ROS_STATIC_PEERS"
 
 
 def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
@@ -26,7 +31,18 @@ def apply_discovery_default(env: MutableMapping[str, str]) -> bool:
     bool
         True if the default was applied.
     """
-    if env.get(DISCOVERY_RANGE_VAR, "").strip() or env.get("ROS_LOCALHOST_ONLY", "").strip():
+    if env.get(DISCOVERY_RANGE_VAR, "").strip() or env.get(LOCALHOST_ONLY_VAR, "").strip():
         return False
     env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
     return True
+
+
+def force_localhost(env: MutableMapping[str, str]) -> None:
+    """Make discovery localhost-only whatever the user set (test and benchmark isolation).
+
+    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and removes ``ROS_STATIC_PEERS`` and the
+    deprecated ``ROS_LOCALHOST_ONLY`` (which conflicts with the range) from ``env``.
+    """
+    env[DISCOVERY_RANGE_VAR] = "LOCALHOST"
+    env.pop(STATIC_PEERS_VAR, None)
+    env.pop(LOCALHOST_ONLY_VAR, None)

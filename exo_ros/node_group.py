@@ -31,7 +31,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from exo_msgs_py.network import DISCOVERY_RANGE_VAR
+from exo_msgs_py.network import force_localhost
 from exo_ros.graph_commands import format_param_value, write_params_file
 from exo_ros.process_group import StopSequence, start_process, stop_processes
 
@@ -77,9 +77,7 @@ def isolated_env(
     if domain_id is None:
         domain_id = random.SystemRandom().randint(100, 200)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env[DISCOVERY_RANGE_VAR] = "LOCALHOST"  # forced, not the default: tests stay on the host
-    env.pop("ROS_STATIC_PEERS", None)
-    env.pop("ROS_LOCALHOST_ONLY", None)
+    force_localhost(env)  # forced, not the default: tests stay on the host
     prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if sys.prefix not in prefixes:
         prefixes.insert(0, sys.prefix)
