@@ -58,7 +58,7 @@ def write_params_file(path: str | os.PathLike[str],
     return path
 
 
-def format_param_value(value: ParamValue) -> str:
+def format_param_value(value: ParamValue, *, quote_strings: bool = False) -> str:
     """Format a parameter value for ``-p name:=value`` (rcl parses it as YAML).
 
     Floats always carry a decimal point (``1000.0``, ``1.0e-05``), so they stay doubles;
@@ -67,6 +67,11 @@ def format_param_value(value: ParamValue) -> str:
     Parameters
     ----------
     value : bool, int, float, str or list of them
+    quote_strings : bool
+        Quote every string. rcl types an unquoted scalar by what ``strtol``/``strtod``
+        accept, not by YAML's rules, so ``nan``, ``inf`` or ``0x10`` would become numbers;
+        quoted, a string stays a string. (Off by default: ``exo-launch`` prints plain
+        strings, as it always has.)
 
     Returns
     -------
@@ -87,11 +92,13 @@ def format_param_value(value: ParamValue) -> str:
             plain = yaml.safe_load(value) == value and "\n" not in value
         except yaml.YAMLError:
             plain = False
-        if plain and value and not any(c in value for c in "[]{},#&*!|>'\"%@`"):
+        if (plain and value and not quote_strings
+                and not any(c in value for c in "[]{},#&*!|>'\"%@`")):
             return value
         return "'" + value.replace("'", "''") + "'"
     if isinstance(value, list):
-        return "[" + ", ".join(format_param_value(v) for v in value) + "]"
+        return "[" + ", ".join(format_param_value(v, quote_strings=quote_strings)
+                               for v in value) + "]"
     raise TypeError(f"unsupported parameter type {type(value).__name__}")
 
 

@@ -111,9 +111,9 @@ def isolate_this_process(domain_id: int | None = None) -> dict[str, str]:
 def param_value(value: Any) -> str:
     """Format ``value`` for ``--ros-args -p name:=value``.
 
-    :func:`exo_ros.graph_commands.format_param_value` (floats keep a dot, strings YAML would
-    read as another type are quoted), also for tuples, numpy arrays and scalars, and any
-    other object as its ``str`` (e.g. a ``Path``).
+    :func:`exo_ros.graph_commands.format_param_value` with every string quoted (so that
+    rcl keeps ``'nan'`` a string), also for tuples, numpy arrays and scalars, and any other
+    object as its ``str`` (e.g. a ``Path``).
 
     Parameters
     ----------
@@ -129,7 +129,7 @@ def param_value(value: Any) -> str:
         return "[" + ", ".join(param_value(v) for v in value) + "]"
     if not isinstance(value, bool | int | float | str):
         value = str(value)  # e.g. a Path
-    return format_param_value(value)
+    return format_param_value(value, quote_strings=True)  # as before: 'nan' stays text
 
 
 def ros_args(
