@@ -14,6 +14,10 @@ in ``MODES`` (plant_sim, pid_controller, ...), the ``trajectory`` node's ``mode`
 modules are not imported here: they import rclpy, which would cost ``exo-launch --dry-run``
 seconds. The executables are those of :data:`exo_ros.nodes.NODE_EXECUTABLES`.
 
+About 650 lines, over the project's 600: the schema is one set of rules (sections, node
+fields, parameter values, params files), each with its error message naming the field and
+the allowed values; split, the rules a config author reads together would be scattered.
+
 Graph config format (see ``exo_ros/config/*.yaml`` for the ready ones)::
 
     description: free text                       # optional
