@@ -449,7 +449,7 @@ class ControlHostNode(ExoNode):
             for p in self.hot_publishers:
                 if p.get_subscription_count():
                     p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
-        except Exception:  # noqa: BLE001 - stopping (context shut down by a signal)
+        except Exception:  # stopping (context shut down by a signal): re-raised otherwise
             if self.context.ok():
                 raise
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import signal
 import subprocess
 import sys
 import threading
@@ -31,6 +30,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from exo_msgs_py.network import DISCOVERY_RANGE_VAR
+from exo_ros.process_group import StopSequence, stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,8 +46,8 @@ def cpu_times() -> tuple[float, float]:
 
 def env_for(domain: int) -> dict[str, str]:
     env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    env.update({"ROS_DOMAIN_ID": str(domain), DISCOVERY_RANGE_VAR: "LOCALHOST",
+                "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0"})
     env.pop("ROS_STATIC_PEERS", None)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
     return env
@@ -128,19 +130,11 @@ def one_round(env: dict[str, str], feeder: Feeder, args, log: Path) -> dict:
             time.sleep(0.01)
         time.sleep(random.uniform(0.0, args.jitter))  # land at a random point of the loop
         t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        termed = killed = False
-        try:
-            rc = proc.wait(args.term_after)
-        except subprocess.TimeoutExpired:
-            termed = True
-            proc.send_signal(signal.SIGTERM)
-            try:
-                rc = proc.wait(args.kill_after)
-            except subprocess.TimeoutExpired:
-                killed = True
-                proc.kill()
-                rc = proc.wait()
+        # the one stop sequence (exo_ros.process_group), signalling the node only
+        stages = stop_processes([proc], StopSequence(args.term_after, args.kill_after),
+                                group=False)
+        rc = proc.returncode
+        termed, killed = stages >= 2, stages >= 3
         dt = time.monotonic() - t0
     return {"ok": True, "stop_s": dt, "rc": rc, "termed": termed, "killed": killed}
 
@@ -165,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     domain = random.SystemRandom().randint(100, 200)
     env = env_for(domain)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", DISCOVERY_RANGE_VAR)})
     feeder = Feeder(args.rate)
     load0 = os.getloadavg()
     tot0, steal0 = cpu_times()
