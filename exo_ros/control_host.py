@@ -219,6 +219,9 @@ class ControlHostNode(ExoNode):
         self.inner.append(self.traj)
         self.check_same(self.traj, self.traj.get_name())
         q = self.queue if self.publish else None
+        if not self.publish:  # nothing published: the nodes do not even encode
+            for node in (self.plant, self.traj, *(pid for _, pid in self.pids)):
+                node.publish_hot = False
         self.plant.pub_state = QueuedPublisher(self.plant.pub_state, q)
         if self.plant.pub_clock is not None:
             self.plant.pub_clock = QueuedPublisher(self.plant.pub_clock, q)
@@ -232,7 +235,7 @@ class ControlHostNode(ExoNode):
         if self.plant.pub_clock is not None:
             self.hot_publishers.append(self.plant.pub_clock)
         self.followed = self.plant.safety.state
-        self.u = np.zeros(len(self.plant.joints))
+        self.u = [0.0] * len(self.plant.joints)
         #: publications of one cycle (state, clock, 2 references, command + state per PID)
         self.per_cycle = 4 + 2 * len(self.pids)
 
@@ -270,23 +273,21 @@ class ControlHostNode(ExoNode):
         Returns False when the run is over (duration reached, or the trajectory failed).
         """
         plant = self.plant
-        state = plant.safety.state
+        state = plant.safety.machine.state
         if state is not self.followed:  # the controllers follow the supervisor's mode
             self.followed = state
             for _, pid in self.pids:
                 pid.modes.follow(state)
-        t_ns, y = plant.publish_state()  # 1. read the hardware
-        ys = y.tolist()
-        traj = self.traj
-        traj.on_state((t_ns, ys))  # 2. sample the reference (and publish it)
-        r = traj.reference_at(t_ns)
+        t_ns, ys = plant.publish_state()  # 1. read the hardware
+        r = self.traj.host_reference(t_ns, ys)  # 2. sample the reference (and publish it)
         if r is None:  # the trajectory could not start (it logged why)
-            self.finish(traj.exit_code if traj.exit_code else EXIT_CONFIG)
+            self.finish(self.traj.exit_code if self.traj.exit_code else EXIT_CONFIG)
             return False
         u = self.u
+        now = time.monotonic()
         for i, pid in self.pids:  # 3. clamp the reference, 4. the PID update
-            u[i] = pid.host_step(t_ns, ys[i], r[i])
-        plant.advance(u.copy())  # 5. safety filter, 6. write to the hardware
+            u[i] = pid.host_step(t_ns, ys[i], r[i], now)
+        plant.advance(u)  # 5. safety filter, 6. write to the hardware (u is copied)
         self.cycles += 1
         if plant.n_steps and plant.k >= plant.n_steps:
             plant.end_run()

@@ -161,9 +161,13 @@ class SafeStop:
 
     def input(self, dq: Sequence[float]) -> np.ndarray:
         """The plant input for measured joint velocities ``dq`` (rad/s)."""
+        return np.array(self.values(dq), dtype=float)
+
+    def values(self, dq: Sequence[float]) -> list[float]:
+        """:meth:`input` as a list of floats."""
         if self.mode == "short":
-            return np.zeros(len(self.limits))
-        return np.array(damping_input(dq, self.gains, self.limits))
+            return [0.0] * len(self.limits)
+        return damping_input(dq, self.gains, self.limits)
 
 
 def supervised_input(supervisor, safe_stop: SafeStop, t: float, q, dq, u,
@@ -174,7 +178,14 @@ def supervised_input(supervisor, safe_stop: SafeStop, t: float, q, dq, u,
     e-stop state, ramp-in) and, while the state is ESTOP, ``safe_stop.input(dq)`` instead
     of the commands. ``plant_sim`` and the offline worst-case tests call this one function.
     """
-    out = supervisor.filter_input(t, q, dq, u, now)
+    return np.array(supervised_values(supervisor, safe_stop, t, q, dq,
+                                      np.asarray(u, dtype=float).tolist(), now))
+
+
+def supervised_values(supervisor, safe_stop: SafeStop, t: float, q, dq, u: list,
+                      now: float | None = None) -> list:
+    """:func:`supervised_input` on plain float lists (``u``: list; returns a new list)."""
+    out = supervisor.filter_values(t, q, dq, u, now)
     if supervisor.state is SafetyState.ESTOP:
-        out = safe_stop.input(dq)
+        out = safe_stop.values(dq)
     return out

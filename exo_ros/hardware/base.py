@@ -75,6 +75,26 @@ class HardwareInterface(ABC):
         """Apply the input ``u`` (one value per joint, already safety-filtered), answering
         the state stamped ``stamp_ns``."""
 
+    def read_values(self, stamp_ns: int, effort: bool = True) -> tuple[list, list, list | None]:
+        """:meth:`read` as plain float lists ``(position, velocity, effort)`` (the control
+        host's per-cycle call; ``effort=False``: None, when nothing publishes it).
+
+        Override it where the lists come cheaper than through :class:`HardwareState`."""
+        st = self.read(stamp_ns)
+        return (
+            np.asarray(st.position, dtype=float).tolist(),
+            np.asarray(st.velocity, dtype=float).tolist(),
+            np.asarray(st.effort, dtype=float).tolist() if effort else None,
+        )
+
+    def supervised_state(self) -> tuple[list, list]:
+        """Positions (rad) and velocities (rad/s) the safety supervisor checks, as lists:
+        by default ``positions()`` and ``velocities()`` of the subclass."""
+        return (
+            np.asarray(self.positions(), dtype=float).tolist(),  # type: ignore[attr-defined]
+            np.asarray(self.velocities(), dtype=float).tolist(),  # type: ignore[attr-defined]
+        )
+
     def take_faults(self) -> list:
         """Faults the hardware detected since the last call (each once; the supervisor
         latches them and holds the input at zero)."""

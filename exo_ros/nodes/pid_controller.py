@@ -116,6 +116,10 @@ def _node_name_from_args(args: Sequence[str] | None) -> str:
 class PIDControllerNode(ExoNode):
     """One joint's PID node (see the module docstring for the parameters)."""
 
+    #: False: the command and ``controller_state`` are not published, so not even encoded
+    #: (the control host's ``publish:=false``); the distributed node always publishes.
+    publish_hot = True
+
     def __init__(self, node_name: str = "pid_controller", *, hosted: bool = False, **kw) -> None:
         super().__init__(node_name, hosted=hosted, **kw)
         self.robot = self.param_choice(
@@ -361,13 +365,14 @@ class PIDControllerNode(ExoNode):
             return
         self.compute(stamp, y, r)
 
-    def host_step(self, stamp: int, y: float, r: float) -> float:
+    def host_step(self, stamp: int, y: float, r: float, now: float | None = None) -> float:
         """Hosted: answer the state ``(stamp, y)`` with the reference ``r``; return ``u``.
 
         The same :meth:`compute` as a state arriving over DDS (the command and
-        ``controller_state`` are still published, through the host's queue).
+        ``controller_state`` are still published, through the host's queue). ``now``: the
+        cycle's ``time.monotonic()`` (read here if None).
         """
-        self.guard.on_state(time.monotonic())
+        self.guard.on_state(time.monotonic() if now is None else now)
         self.last_y = y
         return self.compute(stamp, y, r)
 
@@ -381,32 +386,37 @@ class PIDControllerNode(ExoNode):
             self.ctrl.reset(y)
             self.guard.limiter.reset([y], t - self.dt)  # the reference starts from y
             self.started = True
-        if not self.modes.active:  # safe state: zero output, integrator held
+        modes = self.modes
+        if modes.state is SafetyState.ESTOP:  # not active: zero output, integrator held
             self.hold(stamp, y, r)
             return 0.0
-        if self.modes.take_activation():  # bumpless: start again from the measured position
-            self.ctrl.reset(y)
+        if modes.activation_pending and modes.take_activation():  # bumpless: start again
+            self.ctrl.reset(y)  # from the measured position
             self.guard.start_ramp(t, y)
-        r, _, clamped = self.guard.limit_reference(t, r)
+        guard = self.guard
+        r, _, clamped = guard.limit_reference(t, r)
         self.ref_clamped += clamped
         u, p, i, d, sat, err = self.ctrl.step_values(r, y)
         self.send_command(stamp, u)  # first: the plant waits for it
-        self.steps += 1
-        self.saturated_steps += sat != 0.0
-        if self.steps % self.state_every == 0:
+        steps = self.steps = self.steps + 1
+        if sat:
+            self.saturated_steps += 1
+        if self.publish_hot and steps % self.state_every == 0:
             self.publish_controller_state((t, r, y, err, p, i, d, u, sat))
         # the tracking monitor acts on the next steps (ESTOP), never on this command
-        new = self.guard.check_tracking(t, err)
+        new = guard.check_tracking(t, err)
         if new:
             self.publish_faults(new)
             self.request_estop("; ".join(f.message() for f in new))
-        self.forget_references(stamp)
+        if self.refs:
+            self.forget_references(stamp)
         return u
 
     def send_command(self, stamp: int, u: float) -> None:
         """Publish the command ``u`` answering the state stamped ``stamp``."""
-        self.cmd_bytes = self.cmd_enc.encode(stamp, u)
-        self.pub_cmd.publish(self.cmd_bytes)
+        if self.publish_hot:
+            self.cmd_bytes = self.cmd_enc.encode(stamp, u)
+            self.pub_cmd.publish(self.cmd_bytes)
         self.last_stamp = stamp
 
     def publish_controller_state(self, values: tuple[float, ...]) -> None:

@@ -89,7 +89,7 @@ from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
-from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_input
+from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_values
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
@@ -162,6 +162,10 @@ def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list 
 # --- the node ---------------------------------------------------------------------------------
 class PlantSimNode(ExoNode):
     """The plant simulator node (see the module docstring for the parameters)."""
+
+    #: False: the hot-path topics are not published, so not even encoded (the control
+    #: host's ``publish:=false``); the distributed node always publishes.
+    publish_hot = True
 
     def __init__(self, *, hosted: bool = False, **kw) -> None:
         super().__init__(topics.PLANT_NODE, hosted=hosted, **kw)
@@ -372,7 +376,8 @@ class PlantSimNode(ExoNode):
 
     def publish_safety_state(self) -> None:
         """Publish ``/exo/safety_state`` when it changed."""
-        state = str(self.safety.state)
+        self._published_enum = self.safety.state
+        state = str(self._published_enum)
         if state != self._published_state:
             self._published_state = state
             self.pub_safety.publish(String(data=state))
@@ -417,29 +422,30 @@ class PlantSimNode(ExoNode):
         """The last input applied to the hardware."""
         return self.hw.u
 
-    def publish_state(self, trace: bool = True) -> tuple[int, np.ndarray]:
+    def publish_state(self, trace: bool = True) -> tuple[int, list]:
         """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep).
 
         Returns
         -------
-        (int, np.ndarray)
+        (int, list of float)
             The stamp (ns) and the measured positions (rad) that were published.
         """
-        t_ns = self.stamp_ns()
-        st = self.hw.read(t_ns)
-        q = self.hw.last_q
-        dq, y, tau = st.velocity, st.position, st.effort
-        if self.pub_clock is not None:
-            self.clock_bytes = self.clock_enc.encode(t_ns)
-            if self.pub_clock.get_subscription_count():  # read every step: none is lost
-                self.pub_clock.publish(self.clock_bytes)
-        self.state_bytes = self.state_enc.encode(t_ns, y, dq, tau)
-        self.pub_state.publish(self.state_bytes)
+        t_ns = self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns)
+        hot = self.publish_hot  # the control host with its publications off: no encoding
+        y, dq, tau = self.hw.read_values(t_ns, effort=hot)
+        if hot:
+            pub_clock = self.pub_clock
+            if pub_clock is not None:
+                self.clock_bytes = self.clock_enc.encode(t_ns)
+                if pub_clock.get_subscription_count():  # read every step: none is lost
+                    pub_clock.publish(self.clock_bytes)
+            self.state_bytes = self.state_enc.encode(t_ns, y, dq, tau)
+            self.pub_state.publish(self.state_bytes)
         if trace and self.trace_file:
             self.trace_t.append(t_ns)
-            self.trace_q.append(np.array(q, dtype=float))
-            self.trace_dq.append(np.array(dq, dtype=float))
-            self.trace_y.append(np.array(y, dtype=float))
+            self.trace_q.append(self.hw.last_q)  # a new array per state, never modified
+            self.trace_dq.append(dq)
+            self.trace_y.append(y)
             self.trace_wall.append(time.monotonic_ns())
         return t_ns, y
 
@@ -463,33 +469,38 @@ class PlantSimNode(ExoNode):
             self.gate.open(self.stamp_ns())
             self.publish_state()
 
-    def advance(self, u_k: np.ndarray) -> None:
+    def advance(self, u_k) -> None:
         """Integrate one control step with input ``u_k`` (ZOH; the plant saturates it).
 
         The safety supervisor first checks the state (hard limits, velocity), the command
         watchdogs (real time) and the e-stop state, and may replace ``u_k`` (zero, ramp).
+        ``u_k``: one float per joint (a list or an array; not modified).
         """
-        q = self.hw.positions()
-        dq = self.hw.velocities()
-        hw_faults = self.hw.take_faults()
+        hw = self.hw
+        q, dq = hw.supervised_state()
+        hw_faults = hw.take_faults()
+        u = u_k.tolist() if type(u_k) is np.ndarray else list(u_k)
+        safety = self.safety
         with self._safety_lock:
             if hw_faults:  # the hardware's own faults first: this input is already safe
-                self.safety.raise_faults(hw_faults)
-            u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
-                self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
+                safety.raise_faults(hw_faults)
+            u = supervised_values(  # the checks, then the active safe stop in ESTOP
+                safety, self.safe_stop, self.k * self.dt, q, dq, u, time.monotonic()
             )
-            if self.safety.latch.is_latched(joint=HARDWARE_JOINT):
+            latch = safety.latch
+            if len(latch) and latch.is_latched(joint=HARDWARE_JOINT):
                 # a faulted hardware state (stale, NaN, unknown joint) cannot be trusted:
                 # zero input, not the damping law on its velocity
-                u_k = np.zeros_like(u_k)
-            new = self.safety.latch.take_new()
+                u = [0.0] * len(u)
+            new = latch.take_new() if latch.has_new else None
         if new:
             self.publish_faults(new)
-        if str(self.safety.state) != self._published_state:
+        state = safety.machine.state
+        if state is not self._published_enum:
             self.publish_safety_state()
         if self.trace_file:
-            self.trace_u.append(u_k.copy())
-        self.hw.write(u_k, self.stamp_ns())
+            self.trace_u.append(u)
+        hw.write(u, self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns))
         self.k += 1
 
     def lockstep_watchdog(self) -> None:

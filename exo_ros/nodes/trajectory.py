@@ -246,10 +246,34 @@ class TrajectoryNode(ExoNode):
         k = (t_ns - self.t0_ns + self.dt_ns // 2) // self.dt_ns
         return self.block.at(k)[0] if k >= 0 else None
 
+    def host_reference(self, t_ns: int, q) -> list[float] | None:
+        """Hosted: :meth:`on_state` then :meth:`reference_at` for the state stamped ``t_ns``
+        with positions ``q``, in one call (the control host's per-cycle call).
+
+        The next step of a running reference takes the short path (publish step k + 1,
+        return step k); anything else (the first state, a repeated or skipped stamp) the
+        two calls themselves.
+        """
+        t0 = self.t0_ns
+        if t0 is not None:
+            k = (t_ns - t0 + self.dt_ns // 2) // self.dt_ns
+            if k == self.last_state_k + 1 and k == self.published_upto and not self.done.done():
+                r = self.block.at(k)[0]  # before k + 1 (which may start the next block)
+                self.publish(k + 1)
+                self.last_state_k = k
+                return r
+        self.on_state((t_ns, q))
+        return self.reference_at(t_ns)
+
+    #: False: the reference is not published, so not even encoded (the control host's
+    #: ``publish:=false``); the distributed node always publishes.
+    publish_hot = True
+
     def publish(self, k: int) -> None:
         """Publish the reference of step ``k`` (stamp t0 + k·dt_ns, value at t = k·dt)."""
         pos, vel = self.block.at(k)
-        self.pub.publish(self.encoder.encode(self.t0_ns + k * self.dt_ns, pos, vel))
+        if self.publish_hot:
+            self.pub.publish(self.encoder.encode(self.t0_ns + k * self.dt_ns, pos, vel))
         self.published_upto = max(self.published_upto, k)
         self.n_published += 1
 

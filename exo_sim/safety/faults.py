@@ -121,6 +121,11 @@ class FaultLatch:
         """Latch several faults; return the ones that were new."""
         return [f for f in faults if self.raise_fault(f)]
 
+    @property
+    def has_new(self) -> bool:
+        """True if :meth:`take_new` has faults to hand out (a cheap per-cycle test)."""
+        return bool(self._new)
+
     def take_new(self) -> list[Fault]:
         """Return the faults latched since the last call (each fault is returned once)."""
         new, self._new = self._new, []

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+_INF = math.inf
+
 
 def _clip(x: float, lo: float, hi: float) -> float:
     """``np.clip(x, lo, hi)`` of one float with array bounds, bit for bit.
@@ -93,6 +95,28 @@ def _limit_one(
     (float, float, bool, bool)
         Limited position (rad), velocity (rad/s), clamped, rate-limited.
     """
+    if prev is not None and t_prev is not None and -_INF < pos < _INF and -_INF < vel < _INF:
+        # the common case (finite request, a previous sample) with the calls below inlined:
+        # the same operations in the same order, so the same bits
+        dt = t - t_prev
+        step = v_max * (0.0 if 0.0 > dt else dt)  # max(dt, 0.0), NaN included
+        delta = pos - prev
+        if delta > step or -delta > step:  # abs(delta) > step
+            m = delta if delta > -step else -step
+            target = prev + (m if m < step else step)
+            rate = True
+        else:
+            target, rate = pos, False
+        m = target if target > lo else lo
+        out = m if m < hi else hi
+        clamped = out != target
+        m = vel if vel > -v_max else -v_max
+        vel = m if m < v_max else v_max
+        if (out >= hi and vel > 0) or (out <= lo and vel < 0):
+            vel = 0.0
+        if rate and not clamped:
+            vel = _sign(out - prev) * v_max
+        return out, vel, clamped, rate
     if not math.isfinite(vel):
         vel = 0.0
     rate = False

@@ -38,11 +38,17 @@ class LimitMonitor:
         """
         # fast path in plain Python (a handful of joints: far cheaper than numpy calls);
         # every comparison with NaN is False, so NaN falls through to the slow path
-        lo, hi, vf = self._lo, self._hi, self._vf
-        if all(lo[i] <= qi <= hi[i] for i, qi in enumerate(q)) and (
-            dq is None or all(-vf[i] <= v <= vf[i] for i, v in enumerate(dq))
-        ):
-            return []
+        for a, x, b in zip(self._lo, q, self._hi):
+            if not a <= x <= b:
+                break
+        else:
+            if dq is None:
+                return []
+            for x, b in zip(dq, self._vf):
+                if not -b <= x <= b:
+                    break
+            else:
+                return []
         q = np.asarray(q, dtype=float)
         dq = None if dq is None else np.asarray(dq, dtype=float)
         faults: list[Fault] = []

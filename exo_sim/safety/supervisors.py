@@ -57,7 +57,7 @@ class PlantSupervisor:
         self.machine = EstopStateMachine(self.config.ramp_time)
         self.latch = FaultLatch()
         self.counters = _Counters()
-        self.last_input = np.zeros(len(self.names))
+        self.last_input: list[float] = [0.0] * len(self.names)
 
     @property
     def state(self) -> SafetyState:
@@ -83,22 +83,35 @@ class PlantSupervisor:
     def filter_input(self, t: float, q, dq, u, now: float | None = None) -> np.ndarray:
         """Check the state, gate the input, apply the e-stop and ramp; return the safe input.
 
+        :meth:`filter_values` (the one implementation) as an array.
+        """
+        return np.array(self.filter_values(t, q, dq, np.asarray(u, dtype=float).tolist(), now))
+
+    def filter_values(self, t: float, q, dq, u: list, now: float | None = None) -> list:
+        """:meth:`filter_input` on plain float lists (the per-cycle call of the nodes).
+
         Parameters
         ----------
         t : float
             Sim time of the state, s (monitors).
         q, dq : array_like
             Measured positions (rad) and velocities (rad/s).
-        u : array_like
+        u : list of float
             Commanded inputs (latest command per joint).
         now : float, optional
             Monotonic wall time for the command watchdogs (defaults to ``t``).
+
+        Returns
+        -------
+        list of float
+            The safe input (a new list; also kept as :attr:`last_input`).
         """
         now = t if now is None else now
         faults = self.limit_monitor.check(t, q, dq)
         if faults:
             self._raise(faults)
-        out = [v if math.isfinite(v) else 0.0 for v in np.asarray(u, dtype=float).tolist()]
+        isfinite = math.isfinite
+        out = [v if isfinite(v) else 0.0 for v in u]
         if self.watchdogs is not None:
             for i, name in enumerate(self.names):
                 dog = self.watchdogs.dogs[name]
@@ -130,9 +143,8 @@ class PlantSupervisor:
                 out = [scale * v for v in out]
             if machine.state is SafetyState.ESTOP:
                 self.counters.steps_zeroed += 1
-        u = np.array(out)
-        self.last_input = u
-        return u
+        self.last_input = out
+        return out
 
     def estop(self, detail: str = "service /exo/estop", t: float = math.nan) -> tuple[bool, str]:
         """E-stop request. Returns ``(success, message)`` for ``std_srvs/Trigger``."""
