@@ -137,13 +137,23 @@ class PublicationQueue:
 class QueuedPublisher:
     """Stands in for a node's hot-path publisher: ``publish`` queues, the rest delegates.
 
-    ``get_subscription_count`` is the real publisher's (a recorder that matches gets every
-    later sample, as with direct publication).
+    ``get_subscription_count`` is the real publisher's count as of the host's last executor
+    pass (:meth:`refresh`; an rclpy call costs several µs, too much for every cycle): a
+    recorder that matches gets every sample from the next pass on (at most
+    ``spin_period_us`` later in lockstep; with ``wait_subscribers`` it is matched before
+    the first cycle, so it gets every sample).
     """
 
     def __init__(self, pub: Any, queue: PublicationQueue | None) -> None:
         self.pub = pub
         self.queue = queue
+        self.count = 0
+        self.refresh()
+
+    def refresh(self) -> int:
+        """Read the real publisher's matched subscriptions (0 when publications are off)."""
+        self.count = 0 if self.queue is None else self.pub.get_subscription_count()
+        return self.count
 
     def publish(self, data: Any) -> None:
         """Queue ``data`` for :attr:`pub` (dropped if publications are off)."""
@@ -151,8 +161,8 @@ class QueuedPublisher:
             self.queue.put(self.pub, data)
 
     def get_subscription_count(self) -> int:
-        """Matched subscriptions of the real publisher (0 when publications are off)."""
-        return 0 if self.queue is None else self.pub.get_subscription_count()
+        """Matched subscriptions as of the last :meth:`refresh`."""
+        return self.count
 
     @property
     def topic_name(self) -> str:
@@ -328,6 +338,11 @@ class ControlHostNode(ExoNode):
     def running(self) -> bool:
         return super().running() and not self.plant.done.done()
 
+    def refresh_counts(self) -> None:
+        """Re-read the matched subscriptions of every hot-path publisher."""
+        for p in self.hot_publishers:
+            p.refresh()
+
     def wait_for_subscribers(self, executor) -> bool:
         """``wait_subscribers``: wait until every hot-path publisher is matched that often."""
         if self.wait_subscribers <= 0 or not self.publish:
@@ -335,9 +350,7 @@ class ControlHostNode(ExoNode):
         last_log = 0.0
         while self.running():
             short = [
-                p.topic_name
-                for p in self.hot_publishers
-                if p.get_subscription_count() < self.wait_subscribers
+                p.topic_name for p in self.hot_publishers if p.refresh() < self.wait_subscribers
             ]
             if not short:
                 return True
@@ -352,17 +365,24 @@ class ControlHostNode(ExoNode):
 
     def lockstep_loop(self, executor) -> None:
         """Cycle as fast as possible; publish after each cycle; serve the services and
-        timers every ``spin_period_us`` of wall time."""
+        timers, and check for a stop (``running``: a few µs of rclpy locks), every
+        ``spin_period_us`` of wall time."""
         queue = self.queue
         period = self.spin_period_ns
-        next_spin = time.monotonic_ns() + period
+        clock = time.monotonic_ns
+        next_spin = clock() + period
         ring, w = self.cycle_ns, CYCLE_WINDOW
+        cycle = self.cycle
         self.warm_up()
-        while self.running():
-            self.decimate()
-            t0 = time.monotonic_ns()
-            more = self.cycle()
-            t1 = time.monotonic_ns()
+        self.refresh_counts()
+        if not self.running():
+            return
+        while True:
+            if self.publish_every > 1:
+                self.decimate()
+            t0 = clock()
+            more = cycle()
+            t1 = clock()
             ring[self.cycles % w] = t1 - t0
             if queue.items:
                 queue.drain()
@@ -370,7 +390,10 @@ class ControlHostNode(ExoNode):
                 break
             if t1 >= next_spin:
                 executor.spin_until_future_complete(self.done, timeout_sec=0.0)
-                next_spin = time.monotonic_ns() + period
+                if not self.running():
+                    break
+                self.refresh_counts()
+                next_spin = clock() + period
 
     def realtime_loop(self, executor) -> None:
         """Cycle on a monotonic clock; publish and serve callbacks in the slack."""
@@ -387,6 +410,7 @@ class ControlHostNode(ExoNode):
             if not self.spin_until(executor, time.monotonic_ns() + 20_000_000):
                 return
         self.warm_up()
+        clock = time.monotonic_ns
         dt_ns = plant.dt_ns
         margin = self.margin_ns
         wall = np.zeros(plant.n_steps or 600 * int(plant.rate_hz), dtype=np.int64)
@@ -394,47 +418,70 @@ class ControlHostNode(ExoNode):
         n_cap = len(wall)
         queue = self.queue
         ring, w = self.cycle_ns, CYCLE_WINDOW
+        cycle = self.cycle
         plant._t0_ns = time.time_ns()
         self.get_logger().info("real time: started")
-        start = time.monotonic_ns()
+        start = clock()
         prev_now = start
         i = 0
-        last_spin = start
-        while self.running():
-            deadline = start + i * dt_ns
-            # the slack: publications first, then callbacks (services, parameters, timers).
-            # Late (no slack): still this cycle's publications, and one executor pass every
-            # LATE_SPIN_NS, so that /exo/estop and the parameter services are served.
-            t = time.monotonic_ns()
-            if queue.items:
-                if t < deadline - margin:
-                    queue.drain(deadline - margin)
-                else:
-                    queue.drain_n(self.per_cycle)
-            t = time.monotonic_ns()
-            left = deadline - margin - t
-            if left > 50_000:
-                executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
-                last_spin = t
-            elif t - last_spin > LATE_SPIN_NS:
-                executor.spin_until_future_complete(self.done, timeout_sec=0.0)
-                last_spin = t
-            while time.monotonic_ns() < deadline:
-                pass
-            now = time.monotonic_ns()
-            if now - deadline > dt_ns:
-                plant.missed += 1
-            if i > 0:
-                plant.err_max_ns = max(plant.err_max_ns, abs(now - prev_now - dt_ns))
-            self.decimate()
-            more = self.cycle()
-            ring[self.cycles % w] = time.monotonic_ns() - now
-            if i < n_cap:
-                wall[i] = now - start
-            prev_now = now
-            i += 1
-            if not more:
-                break
+        last_spin = next_refresh = start
+        self.refresh_counts()
+        missed, err_max = plant.missed, plant.err_max_ns
+        try:
+            while True:
+                deadline = start + i * dt_ns
+                # the slack: publications first, then callbacks (services, parameters,
+                # timers) and the stop check. Late (no slack): still this cycle's
+                # publications, and one executor pass every LATE_SPIN_NS, so that
+                # /exo/estop and the parameter services are served.
+                t = clock()
+                if queue.items:
+                    if t < deadline - margin:
+                        queue.drain(deadline - margin)
+                    else:
+                        queue.drain_n(self.per_cycle)
+                t = clock()
+                left = deadline - margin - t
+                if left > 50_000:
+                    executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
+                    if not self.running():
+                        break
+                    last_spin = t
+                    if t >= next_refresh:
+                        self.refresh_counts()
+                        next_refresh = t + LATE_SPIN_NS
+                elif t - last_spin > LATE_SPIN_NS:
+                    executor.spin_until_future_complete(self.done, timeout_sec=0.0)
+                    last_spin = t
+                    if not self.running():
+                        break
+                    if t >= next_refresh:
+                        self.refresh_counts()
+                        next_refresh = t + LATE_SPIN_NS
+                while clock() < deadline:
+                    pass
+                now = clock()
+                if now - deadline > dt_ns:
+                    missed += 1
+                    plant.missed = missed
+                if i > 0:
+                    e = now - prev_now - dt_ns
+                    if e < 0:
+                        e = -e
+                    if e > err_max:
+                        err_max = plant.err_max_ns = e
+                if self.publish_every > 1:
+                    self.decimate()
+                more = cycle()
+                ring[self.cycles % w] = clock() - now
+                if i < n_cap:
+                    wall[i] = now - start
+                prev_now = now
+                i += 1
+                if not more:
+                    break
+        finally:
+            plant.missed, plant.err_max_ns = missed, err_max
         if plant.done.done():
             plant.log_info(plant.realtime_summary())
 
@@ -448,7 +495,7 @@ class ControlHostNode(ExoNode):
             from rclpy.duration import Duration
 
             for p in self.hot_publishers:
-                if p.get_subscription_count():
+                if p.refresh():
                     p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
         except Exception:  # noqa: BLE001 - stopping (context shut down by a signal)
             if self.context.ok():

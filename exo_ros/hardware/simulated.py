@@ -84,7 +84,7 @@ class SimulatedHardware(HardwareInterface):
 
         direct = getattr(plant, "output_kernel", None) in (K.positions_lle, K.positions_q2)
         self._q_index = [int(i) for i in plant.q_index] if direct else None
-        self._dq_index = [int(i) for i in plant.dq_index]
+        self._dq_index = [int(i) for i in plant.dq_index] if direct else None
         self._q = self._dq = self._ql = self._dql = None
         self.last_q = self.positions()  # true positions of the last read (array or list)
 

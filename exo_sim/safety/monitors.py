@@ -38,13 +38,13 @@ class LimitMonitor:
         """
         # fast path in plain Python (a handful of joints: far cheaper than numpy calls);
         # every comparison with NaN is False, so NaN falls through to the slow path
-        for a, x, b in zip(self._lo, q, self._hi):
+        for a, x, b in zip(self._lo, q, self._hi, strict=True):
             if not a <= x <= b:
                 break
         else:
             if dq is None:
                 return []
-            for x, b in zip(dq, self._vf):
+            for x, b in zip(dq, self._vf, strict=True):
                 if not -b <= x <= b:
                     break
             else:
