@@ -40,6 +40,16 @@ publish_every : int
 queue_capacity : int
     Publications the queue holds (default 200000); beyond it the oldest are dropped and
     counted in ``/diagnostics`` (``publications_dropped``).
+record : bool
+    Record every topic in this process (default false): the ``recorder`` node
+    (:class:`exo_ros.nodes.recorder.Recorder`, its parameters from the params file's
+    ``recorder`` section, as for the standalone one) composed into the host, as rosbag2's
+    recorder composed with the nodes it records. The hot-path topics go from the
+    publication queue to its bag writer in memory (still published on DDS), stamped as
+    the recorder stamps what it takes; every other topic (``/diagnostics``, ``/rosout``,
+    ...) through its DDS taps. The bag holds what the standalone recorder would record
+    from the host (tests/test_control_host_record.py), without a second process taking
+    about 11 messages per step. Needs ``publish`` true.
 wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
     matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
@@ -80,7 +90,11 @@ LATE_SPIN_NS = 5_000_000
 
 
 class PublicationQueue:
-    """Publications waiting to be sent: ``(publisher, serialized message)`` in order.
+    """Publications waiting to be sent: ``(publisher, serialized message, record)`` in order.
+
+    ``record`` is None, or ``(topic id, stamper)`` of the in-host recorder
+    (:meth:`exo_ros.nodes.recorder.Recorder.add_memory_topic`): the message then also goes
+    to the bag, stamped as the recorder stamps what it takes from DDS.
 
     Parameters
     ----------
@@ -95,24 +109,37 @@ class PublicationQueue:
         self.dropped = 0
         self.sent = 0
         self.max_depth = 0
+        #: the in-host recorder's queue (``QueuedBagWriter.queue``), or None
+        self.bag: collections.deque | None = None
+        self.recorded: collections.Counter = collections.Counter()  # by topic id
 
-    def put(self, pub: Any, data: Any) -> None:
+    def put(self, pub: Any, data: Any, record: Any = None) -> None:
         """Queue one publication (called on the control path: an append)."""
         if not self.enabled:
             return
         items = self.items
-        items.append((pub, data))
+        items.append((pub, data, record))
         if len(items) > self.capacity:
             items.popleft()
             self.dropped += 1
+
+    def _send(self, pub: Any, data: Any, record: Any) -> None:
+        pub.publish(data)
+        if record is not None:
+            topic_id, stamp = record
+            now = time.time_ns()  # wall-time stamps: the publication is the reception
+            log_time, pub_time = stamp(data, {"received_timestamp": now,
+                                              "source_timestamp": now})
+            self.bag.append((topic_id, log_time, data, pub_time))
+            self.recorded[topic_id] += 1
 
     def drain_n(self, n: int) -> int:
         """Publish the ``n`` oldest (at least one cycle's worth when running late)."""
         items = self.items
         k = min(n, len(items))
+        send = self._send
         for _ in range(k):
-            pub, data = items.popleft()
-            pub.publish(data)
+            send(*items.popleft())
         self.sent += k
         return k
 
@@ -123,12 +150,12 @@ class PublicationQueue:
         depth = len(items)
         if depth > self.max_depth:
             self.max_depth = depth
+        send = self._send
         n = 0
         while items:
             if until_ns is not None and time.monotonic_ns() >= until_ns:
                 break
-            pub, data = items.popleft()
-            pub.publish(data)
+            send(*items.popleft())
             n += 1
         self.sent += n
         return n
@@ -147,18 +174,22 @@ class QueuedPublisher:
     def __init__(self, pub: Any, queue: PublicationQueue | None) -> None:
         self.pub = pub
         self.queue = queue
+        self.record = None  # (topic id, stamper) of the in-host recorder
         self.count = 0
         self.refresh()
 
     def refresh(self) -> int:
         """Read the real publisher's matched subscriptions (0 when publications are off)."""
-        self.count = 0 if self.queue is None else self.pub.get_subscription_count()
+        if self.queue is None:
+            self.count = 0
+        else:  # the in-host recorder is a subscription too, in memory
+            self.count = self.pub.get_subscription_count() + (self.record is not None)
         return self.count
 
     def publish(self, data: Any) -> None:
         """Queue ``data`` for :attr:`pub` (dropped if publications are off)."""
         if self.queue is not None:
-            self.queue.put(self.pub, data)
+            self.queue.put(self.pub, data, self.record)
 
     def get_subscription_count(self) -> int:
         """Matched subscriptions as of the last :meth:`refresh`."""
@@ -194,6 +225,10 @@ class ControlHostNode(ExoNode):
             self.param_float("spin_margin_us", 150.0, 0.0, 1e5, "real time: margin") * 1e3
         )
         self.queue = PublicationQueue(cap)
+        self.record = bool(self.param("record", False, "record every topic in this process"))
+        if self.record and not self.publish:
+            raise ConfigError("record", "= true needs publish = true (nothing to record)")
+        self.recorder = None
 
         self.inner: list[ExoNode] = []
         try:
@@ -201,6 +236,12 @@ class ControlHostNode(ExoNode):
         except Exception:
             self.destroy_inner()
             raise
+        if self.record:
+            try:
+                self.start_recorder()
+            except Exception:
+                self.destroy_inner()
+                raise
         self.cycle_ns = np.zeros(CYCLE_WINDOW, dtype=np.int64)
         self.cycles = 0
         self.start_diagnostics(self.make_status)
@@ -248,6 +289,62 @@ class ControlHostNode(ExoNode):
         self.u = [0.0] * len(self.plant.joints)
         #: publications of one cycle (state, clock, 2 references, command + state per PID)
         self.per_cycle = 4 + 2 * len(self.pids)
+
+    def start_recorder(self) -> None:
+        """``record``: the recorder node composed into this process (rosbag2's recorder as
+        a component), its parameters from the ``recorder`` section as for the standalone
+        one; the hot-path topics go from the publication queue to its bag writer in memory
+        (and are still published on DDS), every other topic through its DDS taps."""
+        from exo_ros.nodes.recorder import Recorder
+
+        rec = Recorder()
+        self.recorder = rec
+        self.queue.bag = rec.out.queue
+        for p in self.hot_publishers:
+            p.record = rec.add_memory_topic(p.topic_name)
+            p.refresh()
+        rec.discover()
+        self.get_logger().info(f"recording in this process to {rec.bag_dir}")
+
+    def service_recorder(self) -> None:
+        """The in-host recorder's periodic work (executor passes): new topics, DDS taps."""
+        rec = self.recorder
+        if rec is not None:
+            rec.maybe_discover()
+            rec.drain()
+            if rec.out.error is not None:
+                raise RuntimeError(f"bag writer failed: {rec.out.error!r}")
+
+    def finish_recording(self, executor) -> None:
+        """Take what DDS still holds for the recorder (until 0.3 s quiet, at most 1 s: the
+        final diagnostics), then finish the bag (summary, ``metadata.yaml``)."""
+        rec = self.recorder
+        if rec is None:
+            return
+        self.recorder = None
+        from exo_ros.bag import stopping
+        from exo_ros.nodes.recorder import _BagFinisher
+
+        try:
+            t0 = time.monotonic()
+            quiet_until = t0 + stopping.QUIET_S
+            while self.context.ok() and time.monotonic() < min(quiet_until, t0 + stopping.DRAIN_S):
+                executor.spin_until_future_complete(self.done, timeout_sec=0.02)
+                if rec.drain():
+                    quiet_until = time.monotonic() + stopping.QUIET_S
+        except Exception:  # noqa: BLE001 - stopping (context shut down): finish the bag
+            if self.context.ok():
+                raise
+        finally:
+            for p in self.hot_publishers:  # the in-memory topics' counts, for its summary
+                if p.record is not None:
+                    rec.received[p.topic_name] = self.queue.recorded[p.record[0]]
+            _BagFinisher(rec).finish("the control host")
+            try:
+                rec.stop_subscriptions()
+                rec.destroy_node()
+            except Exception:  # noqa: BLE001 - the bag is finished
+                pass
 
     def check_same(self, node: ExoNode, name: str) -> None:
         """A hosted node must run the plant's robot at the plant's rate (ConfigError)."""
@@ -323,15 +420,21 @@ class ControlHostNode(ExoNode):
         for node in self.inner:
             warn_unknown_parameters(node, sys.argv)
             executor.add_node(node)
-        if not self.wait_for_subscribers(executor):
-            return
+        if self.recorder is not None:
+            executor.add_node(self.recorder)
         try:
+            if not self.wait_for_subscribers(executor):
+                return
+            if self.recorder is not None:  # its DDS taps matched before the first cycle
+                self.spin_until(executor, time.monotonic_ns() + 200_000_000)
+                self.service_recorder()
             if self.plant.mode == "lockstep":
                 self.lockstep_loop(executor)
             else:
                 self.realtime_loop(executor)
         finally:
             self.flush()
+            self.finish_recording(executor)
         if self.plant.done.done() and not self.done.done():
             self.finish(self.plant.exit_code)
 
@@ -393,6 +496,7 @@ class ControlHostNode(ExoNode):
                 if not self.running():
                     break
                 self.refresh_counts()
+                self.service_recorder()
                 next_spin = clock() + period
 
     def realtime_loop(self, executor) -> None:
@@ -449,6 +553,7 @@ class ControlHostNode(ExoNode):
                     last_spin = t
                     if t >= next_refresh:
                         self.refresh_counts()
+                        self.service_recorder()
                         next_refresh = t + LATE_SPIN_NS
                 elif t - last_spin > LATE_SPIN_NS:
                     executor.spin_until_future_complete(self.done, timeout_sec=0.0)
@@ -457,6 +562,7 @@ class ControlHostNode(ExoNode):
                         break
                     if t >= next_refresh:
                         self.refresh_counts()
+                        self.service_recorder()
                         next_refresh = t + LATE_SPIN_NS
                 while clock() < deadline:
                     pass
@@ -530,7 +636,10 @@ class ControlHostNode(ExoNode):
             "queue_depth_max": self.queue.max_depth,
             "publications_sent": self.queue.sent,
             "publications_dropped": self.queue.dropped,
+            "record": self.record,
         }
+        if self.record:
+            values["messages_recorded_in_memory"] = sum(self.queue.recorded.values())
         level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
         foreign = self.foreign_command_publishers()
         if foreign:
@@ -543,6 +652,17 @@ class ControlHostNode(ExoNode):
             level = convert.LEVEL_WARN
             msg = f"{self.queue.dropped} publications dropped (queue full)"
         return [self.status(level, msg, values)]
+
+    def on_forced_exit(self) -> None:
+        """A forced exit: the in-host recorder's bag is finished first."""
+        rec = self.recorder
+        if rec is not None:
+            try:
+                rec.out.close()
+            except Exception:  # noqa: BLE001 - exiting anyway
+                pass
+        for node in self.inner:
+            node.on_forced_exit()
 
     def on_shutdown(self) -> None:
         for node in self.inner:

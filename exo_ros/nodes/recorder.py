@@ -233,6 +233,9 @@ class Recorder(Node):
                                            use_global_arguments=False,
                                            start_parameter_services=False)
         self.received: dict[str, int] = {}
+        #: topics whose messages the process hands over itself (the control host's
+        #: publication queue), not taken from DDS: topic -> (topic id, stamper)
+        self.memory_topics: dict[str, tuple[int, Callable] | None] = {}
         self._warned: set[str] = set()
         self.started = time.monotonic()
         self._next_discovery = 0.0
@@ -278,6 +281,10 @@ class Recorder(Node):
             topic, type_name, qos_profiles_yaml(offered), _type_hash_str(infos[0])
         )
         self.received[topic] = 0
+        if topic in self.memory_topics:  # handed over in memory (add_memory_topic)
+            self.subs[topic] = None
+            self.memory_topics[topic] = (topic_id, self._stamper(topic, type_name))
+            return
         sub = self.taps_node.create_subscription(
             msg_type, topic, _never_called, request_qos(offered, self.queue_depth), raw=True
         )
@@ -287,6 +294,29 @@ class Recorder(Node):
             self.taps.insert(0, tap)  # drained first: the others see the newest sim time
         else:
             self.taps.append(tap)
+
+    def add_memory_topic(
+        self, topic: str
+    ) -> tuple[int, Callable[[bytes, dict], tuple[int, int]]] | None:
+        """Record ``topic`` from messages this process hands over (:meth:`put_memory`)
+        instead of a DDS subscription: registered as :meth:`discover` registers a topic
+        (type, offered QoS and type hash of its publishers in the graph), stamped by the
+        same :meth:`_stamper`. Returns ``(topic id, stamper)``.
+
+        Raises
+        ------
+        ValueError
+            If the topic has no publisher (nothing to take the type and QoS from).
+        """
+        self.memory_topics[topic] = None
+        infos = self.get_publishers_info_by_topic(topic)
+        if not infos:
+            raise ValueError(f"{topic}: no publisher to record from")
+        self._subscribe(topic, [infos[0].topic_type], infos)
+        reg = self.memory_topics[topic]
+        if reg is None:
+            raise ValueError(f"{topic}: type {infos[0].topic_type} not installed")
+        return reg
 
     def _stamper(self, topic: str, type_name: str) -> Callable[[bytes, dict], tuple[int, int]]:
         """Return ``f(data, info) -> (log_time, publish_time)`` for one topic."""
@@ -345,7 +375,8 @@ class Recorder(Node):
         """Destroy the tap subscriptions and their node."""
         self.taps.clear()
         for sub in self.subs.values():
-            self.taps_node.destroy_subscription(sub)
+            if sub is not None:
+                self.taps_node.destroy_subscription(sub)
         self.subs.clear()
         self.taps_node.destroy_node()
 
