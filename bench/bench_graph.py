@@ -17,11 +17,18 @@ Figures (issue #12 targets):
   achieved rate (within 0.1 %), p99 period error (<= 0.3 ms), stale commands (0), missed
   steps (<= 0.1 %).
 
+"Recorded" means one of two recorders, both measured (``--recorder``, default ``both``):
+``process``, the standalone ``recorder`` process taking every topic from DDS (what the
+distributed graph uses), or ``host``, the recorder composed into the host
+(``control_host.record:=true``: the hot-path topics go to the bag in memory and are still
+published on DDS). The targets are checked on the in-host recorder when it was measured.
+
 Figures come from plant_sim's trace (the monotonic wall time of every step). Each run also
 reports the load average and the hypervisor steal time (``/proc/stat``), which no
 scheduling inside the machine can avoid. Every node runs on an isolated domain (localhost).
 
-    .venv/bin/python bench/bench_graph.py                     # both modes, 60 s real time
+    .venv/bin/python bench/bench_graph.py                     # the full target set
+    .venv/bin/python bench/bench_graph.py --strict            # ... and exit 1 on a miss
     .venv/bin/python bench/bench_graph.py --mode realtime --duration 10
     .venv/bin/python bench/bench_graph.py --sched-priority 50 # SCHED_FIFO 50 (CAP_SYS_NICE)
 """
@@ -46,7 +53,24 @@ from graph_helpers import NodeGroup, isolated_env, write_params_file  # noqa: E4
 
 JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"
-DEPLOYMENTS = ("distributed", "composed")
+
+
+EPILOG = """\
+The full issue #12 target set in one command (both modes; about 6 min on a quiet machine):
+
+    .venv/bin/python bench/bench_graph.py --strict
+
+targets (composed host, LLE gait; checked on the in-host recorder):
+  lockstep, publications off (control_host.publish:=false)   >= 20,000 steps/s
+  lockstep, every topic published and recorded              >= 3,000 steps/s
+  real time 1 kHz, 60 s, recorder recording every topic:     rate within 0.1 %,
+      p99 period error <= 0.3 ms, 0 stale commands, missed steps <= 0.1 %
+
+Each run prints the machine's load average (start -> end) and the hypervisor steal time
+during it; the distributed graph runs in the same invocation as the baseline, and the
+ratios are printed. A loaded machine (other jobs on the 2 cores) distorts every figure:
+compare the ratios, and re-run on a quiet machine for the absolute ones.
+"""
 
 
 def command(node: str) -> list[str]:
@@ -84,11 +108,14 @@ def run_graph(
     args,
     tmp: Path,
     *,
-    record: bool,
+    record: str | None,
     publish: bool = True,
 ) -> Run:
-    """Run the LLE graph once, ``distributed`` or ``composed``; return the plant's trace."""
-    tag = f"{deployment}_{mode}_{'rec' if record else 'norec'}_{'pub' if publish else 'nopub'}"
+    """Run the LLE graph once, ``distributed`` or ``composed``; return the plant's trace.
+
+    ``record``: None, ``"process"`` (the standalone recorder) or ``"host"`` (composed
+    only: the recorder inside the control host)."""
+    tag = f"{deployment}_{mode}_{record or 'norec'}_{'pub' if publish else 'nopub'}"
     trace = tmp / f"trace_{tag}.npz"
     common = {"robot": "lle", "rate_hz": float(rate_hz)}
     plant = {**common, "mode": mode, "duration": float(duration), "trace_file": str(trace)}
@@ -97,19 +124,20 @@ def run_graph(
     extra = ["--executor", args.executor]
     load0, steal0, t0 = os.getloadavg()[0], steal_ticks(), time.monotonic()
     with NodeGroup(env=isolated_env(), log_dir=tmp / f"logs_{tag}") as g:
-        if record:
-            g.start(
-                "recorder",
-                {"output_dir": str(tmp / "bags"), "bag_name": tag, "mode": mode},
-                cmd=command("recorder"),
-            )
+        rec_params = {"output_dir": str(tmp / "bags"), "bag_name": tag, "mode": mode}
+        if record == "process":
+            g.start("recorder", rec_params, cmd=command("recorder"))
             time.sleep(1.0)
         if deployment == "composed":
+            host = {"publish": publish, "wait_subscribers": 1 if record == "process" else 0,
+                    "record": record == "host"}
             sections = {
                 "plant_sim": plant,
                 "trajectory": {**common, "mode": "gait"},
-                "control_host": {"publish": publish, "wait_subscribers": 1 if record else 0},
+                "control_host": host,
             }
+            if record == "host":
+                sections["recorder"] = rec_params
             for j in JOINTS:
                 sections[f"pid_{j}"] = {**common, "joint": j, "mode": mode}
             params = write_params_file(tmp / f"host_{tag}.yaml", sections)
@@ -156,8 +184,25 @@ def lockstep_rate(run: Run) -> tuple[float, float, float]:
     return rate, float(np.percentile(per_step, 50)), float(np.percentile(per_step, 99))
 
 
+def recorders(args) -> list[str]:
+    """The composed host's recorder variants to measure (``--recorder``)."""
+    if args.no_record:
+        return []
+    return ["process", "host"] if args.recorder == "both" else [args.recorder]
+
+
+def variants(args) -> list[tuple[str, str | None, str]]:
+    """``(deployment, recorder, label)`` of every run with publications on."""
+    if args.no_record:
+        return [("distributed", None, "distributed"), ("composed", None, "composed")]
+    out = [("distributed", "process", "distributed, recorder process")]
+    for rec in recorders(args):
+        out.append(("composed", rec, f"composed, recorder {'in host' if rec == 'host' else rec}"))
+    return out
+
+
 def lockstep(args, tmp: Path) -> bool:
-    """Steps per wall second in lockstep at 1 kHz: distributed then composed (recorder on
+    """Steps per wall second in lockstep at 1 kHz: distributed then composed (recorded
     unless ``--no-record``), then composed with the publications off."""
     rec = not args.no_record
     print(
@@ -165,29 +210,34 @@ def lockstep(args, tmp: Path) -> bool:
         + (" and recorded" if rec else "") + f", executor {args.executor}"
     )
     rates = {}
-    for dep in DEPLOYMENTS:
-        run = run_graph(dep, "lockstep", 1000.0, args.lockstep_duration, args, tmp, record=rec)
+    for dep, recorder, label in variants(args):
+        run = run_graph(dep, "lockstep", 1000.0, args.lockstep_duration, args, tmp,
+                        record=recorder)  # fmt: skip
         rate, p50, p99 = lockstep_rate(run)
-        rates[dep] = rate
+        rates[label] = rate
         print(
-            f"  {dep:28s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms, "
+            f"  {label:34s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms, "
             f"p99 {p99:.3f} ms; {run.conditions()})"
         )
-    print(f"  ratio composed / distributed: {rates['composed'] / rates['distributed']:.2f}")
+    labels = list(rates)
+    base = rates[labels[0]]
+    for label in labels[1:]:
+        print(f"  ratio {label} / {labels[0]}: {rates[label] / base:.2f}")
     run = run_graph(
-        "composed", "lockstep", 1000.0, args.quiet_duration, args, tmp, record=False,
+        "composed", "lockstep", 1000.0, args.quiet_duration, args, tmp, record=None,
         publish=False,
     )  # fmt: skip
     quiet, p50, p99 = lockstep_rate(run)
     print(
-        f"  {'composed, publications off':28s} {quiet:7.0f} steps/s   (step wall time p50 "
+        f"  {'composed, publications off':34s} {quiet:7.0f} steps/s   (step wall time p50 "
         f"{p50 * 1e3:.1f} us, p99 {p99 * 1e3:.1f} us; {run.conditions()})"
     )
-    ok_pub, ok_quiet = rates["composed"] >= 3000, quiet >= 20000
+    ours = labels[-1]  # the in-host recorder when measured
+    ok_pub, ok_quiet = rates[ours] >= 3000, quiet >= 20000
     print(
-        f"  targets: published{' + recorded' if rec else ''} >= 3,000 steps/s "
-        f"{'PASS' if ok_pub else 'FAIL'} ({rates['composed']:.0f}); publications off >= "
-        f"20,000 steps/s {'PASS' if ok_quiet else 'FAIL'} ({quiet:.0f})"
+        f"  targets: {ours} >= 3,000 steps/s {'PASS' if ok_pub else 'FAIL'} "
+        f"({rates[ours]:.0f}); publications off >= 20,000 steps/s "
+        f"{'PASS' if ok_quiet else 'FAIL'} ({quiet:.0f})"
     )
     return ok_pub and ok_quiet
 
@@ -225,22 +275,27 @@ def realtime(args, tmp: Path) -> bool:
         f"{'on' if rec else 'off'}"
     )
     figs = {}
-    for dep in DEPLOYMENTS:
-        run = run_graph(dep, "realtime", rate_hz, args.duration, args, tmp, record=rec)
+    for dep, recorder, label in variants(args):
+        run = run_graph(dep, "realtime", rate_hz, args.duration, args, tmp, record=recorder)
         f = realtime_figures(run, rate_hz)
-        figs[dep] = f
+        figs[label] = f
         print(
-            f"  {dep:12s} rate {f['rate']:8.2f} Hz, period error p50 {f['p50']:.3f} / "
+            f"  {label:34s} rate {f['rate']:8.2f} Hz, period error p50 {f['p50']:.3f} / "
             f"p99 {f['p99']:.3f} / max {f['max']:.3f} ms (step instants p99 "
             f"{f['step_p99']:.3f} / max {f['step_max']:.3f} ms), missed {f['missed']} of "
             f"{f['steps']}, stale commands {f['stale']} of {f['steps'] * len(JOINTS)}; "
             f"{run.conditions()}"
         )
-    ours, base = figs["composed"], figs["distributed"]
-    print(
-        f"  ratio composed / distributed: p99 {ours['p99'] / max(base['p99'], 1e-9):.3f}, "
-        f"missed {ours['missed']} vs {base['missed']}, stale {ours['stale']} vs {base['stale']}"
-    )
+    labels = list(figs)
+    base = figs[labels[0]]
+    for label in labels[1:]:
+        o = figs[label]
+        print(
+            f"  ratio {label} / {labels[0]}: p99 {o['p99'] / max(base['p99'], 1e-9):.3f}, "
+            f"missed {o['missed']} vs {base['missed']}, stale {o['stale']} vs {base['stale']}"
+        )
+    ours = figs[labels[-1]]
+    print(f"  targets checked on: {labels[-1]}")
     rate_ok = abs(ours["rate"] - rate_hz) <= 0.001 * rate_hz
     p99_ok = ours["p99"] <= 0.3
     stale_ok = ours["stale"] == 0
@@ -255,7 +310,11 @@ def realtime(args, tmp: Path) -> bool:
 
 def main(argv=None) -> int:
     """Run the benchmark; exit code 0 (figures are reported, pass/fail is informative)."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=EPILOG,
+    )
     p.add_argument("--mode", choices=("lockstep", "realtime", "both"), default="both")
     p.add_argument("--duration", type=float, default=60.0, help="real-time run, wall s")
     p.add_argument("--lockstep-duration", type=float, default=5.0, help="lockstep run, sim s")
@@ -264,7 +323,13 @@ def main(argv=None) -> int:
         "--quiet-duration", type=float, default=20.0,
         help="lockstep run with the publications off, sim s",
     )  # fmt: skip
-    p.add_argument("--no-record", action="store_true", help="no recorder process")
+    p.add_argument("--no-record", action="store_true", help="record nothing")
+    p.add_argument(
+        "--recorder", choices=("process", "host", "both"), default="both",
+        help="the composed host's recorder: the standalone recorder process, the recorder "
+        "composed into the host (control_host.record:=true), or both (default; the "
+        "distributed graph always uses the process)",
+    )  # fmt: skip
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument(
         "--sched-priority", type=int, default=0, help="real time: SCHED_FIFO (0 off)"
@@ -273,7 +338,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     t0 = time.monotonic()
     ok = True
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}, steal "
+          f"{steal_ticks() / os.sysconf('SC_CLK_TCK'):.0f} CPU-s since boot")
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as d:
         tmp = Path(d)
         if args.mode in ("lockstep", "both"):
