@@ -67,9 +67,11 @@ targets (composed host, LLE gait; checked on the in-host recorder):
       p99 period error <= 0.3 ms, 0 stale commands, missed steps <= 0.1 %
 
 Each run prints the machine's load average (start -> end) and the hypervisor steal time
-during it; the distributed graph runs in the same invocation as the baseline, and the
-ratios are printed. A loaded machine (other jobs on the 2 cores) distorts every figure:
-compare the ratios, and re-run on a quiet machine for the absolute ones.
+during it (lockstep also the rate at the median step time: what the host does when it is
+not preempted, a load-robust indication, not the target figure); the distributed graph
+runs in the same invocation as the baseline, and the ratios are printed. A loaded machine
+(other jobs on the 2 cores) distorts every figure: compare the ratios, and re-run on a
+quiet machine for the absolute ones.
 """
 
 
@@ -216,8 +218,8 @@ def lockstep(args, tmp: Path) -> bool:
         rate, p50, p99 = lockstep_rate(run)
         rates[label] = rate
         print(
-            f"  {label:34s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms, "
-            f"p99 {p99:.3f} ms; {run.conditions()})"
+            f"  {label:34s} {rate:7.0f} steps/s   (step wall time p50 {p50:.3f} ms = "
+            f"{1e3 / p50:.0f} steps/s at the median, p99 {p99:.3f} ms; {run.conditions()})"
         )
     labels = list(rates)
     base = rates[labels[0]]
@@ -230,7 +232,8 @@ def lockstep(args, tmp: Path) -> bool:
     quiet, p50, p99 = lockstep_rate(run)
     print(
         f"  {'composed, publications off':34s} {quiet:7.0f} steps/s   (step wall time p50 "
-        f"{p50 * 1e3:.1f} us, p99 {p99 * 1e3:.1f} us; {run.conditions()})"
+        f"{p50 * 1e3:.1f} us = {1e3 / p50:.0f} steps/s at the median, p99 {p99 * 1e3:.1f} us;"
+        f" {run.conditions()})"
     )
     ours = labels[-1]  # the in-host recorder when measured
     ok_pub, ok_quiet = rates[ours] >= 3000, quiet >= 20000

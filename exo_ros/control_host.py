@@ -87,6 +87,10 @@ HOST_NODE = "control_host"
 CYCLE_WINDOW = 2000
 #: Real time, running late: one executor pass (services, parameters) at least this often.
 LATE_SPIN_NS = 5_000_000
+#: Real time with the in-host recorder: the interpreter's thread switch interval, s.
+REALTIME_SWITCH_INTERVAL_S = 1e-4
+#: Real time with the in-host recorder: s between two looks for new topics.
+REALTIME_DISCOVERY_S = 1.0
 
 
 class PublicationQueue:
@@ -112,6 +116,8 @@ class PublicationQueue:
         #: the in-host recorder's queue (``QueuedBagWriter.queue``), or None
         self.bag: collections.deque | None = None
         self.recorded: collections.Counter = collections.Counter()  # by topic id
+        self.failed = 0  # publications the middleware refused
+        self.first_failure: str | None = None
 
     def put(self, pub: Any, data: Any, record: Any = None) -> None:
         """Queue one publication (called on the control path: an append)."""
@@ -124,7 +130,14 @@ class PublicationQueue:
             self.dropped += 1
 
     def _send(self, pub: Any, data: Any, record: Any) -> None:
-        pub.publish(data)
+        try:
+            pub.publish(data)
+        except Exception as exc:  # noqa: BLE001 - a failed publication never stops the loop
+            # (Fast DDS refuses a sample when a reliable reader's acknowledgements lag too
+            # far behind: "cannot publish data"); counted in /diagnostics, reported once
+            self.failed += 1
+            if self.first_failure is None:
+                self.first_failure = f"{pub.topic_name}: {exc}"
         if record is not None:
             topic_id, stamp = record
             now = time.time_ns()  # wall-time stamps: the publication is the reception
@@ -299,6 +312,10 @@ class ControlHostNode(ExoNode):
 
         rec = Recorder()
         self.recorder = rec
+        if self.plant.mode == "realtime":
+            # a graph query costs 0.1-1 ms, run in the slack of a cycle: new topics are
+            # looked for every REALTIME_DISCOVERY_S instead of every discovery_period_s
+            rec.discovery_period = max(rec.discovery_period, REALTIME_DISCOVERY_S)
         self.queue.bag = rec.out.queue
         for p in self.hot_publishers:
             p.record = rec.add_memory_topic(p.topic_name)
@@ -504,6 +521,11 @@ class ControlHostNode(ExoNode):
         plant = self.plant
         if plant.sched_priority > 0:
             plant.set_fifo_priority(plant.sched_priority)
+        if self.recorder is not None:
+            # the in-host recorder's writer thread runs Python too: a thread waiting for
+            # the GIL gets it after the switch interval (default 5 ms, five periods at
+            # 1 kHz); 0.1 ms bounds what the writer can delay a cycle by
+            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
         if not self.spin_until(executor, time.monotonic_ns() + 200_000_000):
             return
         hw, last_log = plant.hw, 0.0
@@ -651,6 +673,11 @@ class ControlHostNode(ExoNode):
         if self.queue.dropped:
             level = convert.LEVEL_WARN
             msg = f"{self.queue.dropped} publications dropped (queue full)"
+        values["publications_failed"] = self.queue.failed
+        if self.queue.failed:
+            level = convert.LEVEL_WARN
+            msg = (f"{self.queue.failed} publications refused by the middleware (first: "
+                   f"{self.queue.first_failure})")
         return [self.status(level, msg, values)]
 
     def on_forced_exit(self) -> None:
