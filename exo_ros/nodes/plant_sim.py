@@ -71,6 +71,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from array import array
 from collections.abc import Sequence
 
 import numpy as np
@@ -250,12 +251,15 @@ class PlantSimNode(ExoNode):
         self.u_latest = np.zeros(n)
         self.u_stamp = np.full(n, -1, dtype=np.int64)
         self.index = {j: i for i, j in enumerate(self.joints)}
-        self.trace_t: list[int] = []
-        self.trace_q: list[np.ndarray] = []
-        self.trace_dq: list[np.ndarray] = []
-        self.trace_y: list[np.ndarray] = []
-        self.trace_u: list[np.ndarray] = []
-        self.trace_wall: list[int] = []
+        # flat typed buffers, one row of n values per step: no object per step for the
+        # garbage collector to traverse (lists of a 60 s run made full collections of
+        # tens of ms, stalls of the real-time loop)
+        self.trace_t = array("q")
+        self.trace_q = array("d")
+        self.trace_dq = array("d")
+        self.trace_y = array("d")
+        self.trace_u = array("d")
+        self.trace_wall = array("q")
         self.trace_lag: list[int] = []  # real time: steps the oldest command lagged
         self.stale = 0
         self.missed = 0
@@ -443,9 +447,9 @@ class PlantSimNode(ExoNode):
             self.pub_state.publish(self.state_bytes)
         if trace and self.trace_file:
             self.trace_t.append(t_ns)
-            self.trace_q.append(self.hw.last_q)  # a new array per state, never modified
-            self.trace_dq.append(dq)
-            self.trace_y.append(y)
+            self.trace_q.extend(self.hw.last_q)
+            self.trace_dq.extend(dq)
+            self.trace_y.extend(y)
             self.trace_wall.append(time.monotonic_ns())
         return t_ns, y
 
@@ -499,7 +503,7 @@ class PlantSimNode(ExoNode):
         if state is not self._published_enum:
             self.publish_safety_state()
         if self.trace_file:
-            self.trace_u.append(u)
+            self.trace_u.extend(u)
         hw.write(u, self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns))
         self.k += 1
 
@@ -740,14 +744,18 @@ class PlantSimNode(ExoNode):
         if not self.trace_file or self._written:
             return
         self._written = True
-        n = len(self.trace_u)
         m = len(self.joints)  # (n, m) also when the plant stopped before its first step
+        n = len(self.trace_u) // m
+
+        def rows(buf: array) -> np.ndarray:
+            return np.frombuffer(buf, dtype=float)[: n * m].reshape(n, m).copy()
+
         kw = {
             "t_ns": np.array(self.trace_t[:n], dtype=np.int64),
-            "q": np.array(self.trace_q[:n], dtype=float).reshape(n, m),
-            "dq": np.array(self.trace_dq[:n], dtype=float).reshape(n, m),
-            "y": np.array(self.trace_y[:n], dtype=float).reshape(n, m),
-            "u": np.array(self.trace_u, dtype=float).reshape(n, m),
+            "q": rows(self.trace_q),
+            "dq": rows(self.trace_dq),
+            "y": rows(self.trace_y),
+            "u": rows(self.trace_u),
             "joints": np.array(self.joints),
             "dt": self.dt,
         }
