@@ -89,6 +89,8 @@ CYCLE_WINDOW = 2000
 LATE_SPIN_NS = 5_000_000
 #: Real time with the in-host recorder: the interpreter's thread switch interval, s.
 REALTIME_SWITCH_INTERVAL_S = 1e-4
+#: Real time: slack (ns) that the housekeeping of an executor pass needs before it runs.
+HOUSEKEEPING_NS = 400_000
 #: Real time with the in-host recorder: s between two looks for new topics.
 REALTIME_DISCOVERY_S = 1.0
 
@@ -569,14 +571,24 @@ class ControlHostNode(ExoNode):
                 t = clock()
                 left = deadline - margin - t
                 if left > 50_000:
-                    executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
-                    if not self.running():
-                        break
-                    last_spin = t
-                    if t >= next_refresh:
+                    # the housekeeping (subscription counts, the in-host recorder's taps:
+                    # ~0.1 ms) first, when the slack holds it: after the pass it would
+                    # eat into the margin and delay the cycle
+                    if t >= next_refresh and (
+                        left > HOUSEKEEPING_NS or t - next_refresh > 10 * LATE_SPIN_NS
+                    ):  # (a loop whose slack never holds it: overdue after 50 ms)
                         self.refresh_counts()
                         self.service_recorder()
                         next_refresh = t + LATE_SPIN_NS
+                        t = clock()
+                        left = deadline - margin - t
+                    if left > 50_000:
+                        executor.spin_until_future_complete(
+                            self.done, timeout_sec=left * 1e-9
+                        )
+                        if not self.running():
+                            break
+                    last_spin = t
                 elif t - last_spin > LATE_SPIN_NS:
                     executor.spin_until_future_complete(self.done, timeout_sec=0.0)
                     last_spin = t
