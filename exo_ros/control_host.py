@@ -40,6 +40,16 @@ publish_every : int
 queue_capacity : int
     Publications the queue holds (default 200000); beyond it the oldest are dropped and
     counted in ``/diagnostics`` (``publications_dropped``).
+record : bool
+    Record every topic in this process (default false): the ``recorder`` node
+    (:class:`exo_ros.nodes.recorder.Recorder`, its parameters from the params file's
+    ``recorder`` section, as for the standalone one) composed into the host, as rosbag2's
+    recorder composed with the nodes it records. The hot-path topics go from the
+    publication queue to its bag writer in memory (still published on DDS), stamped as
+    the recorder stamps what it takes; every other topic (``/diagnostics``, ``/rosout``,
+    ...) through its DDS taps. The bag holds what the standalone recorder would record
+    from the host (tests/test_control_host_record.py), without a second process taking
+    about 11 messages per step. Needs ``publish`` true.
 wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
     matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
@@ -77,10 +87,20 @@ HOST_NODE = "control_host"
 CYCLE_WINDOW = 2000
 #: Real time, running late: one executor pass (services, parameters) at least this often.
 LATE_SPIN_NS = 5_000_000
+#: Real time with the in-host recorder: the interpreter's thread switch interval, s.
+REALTIME_SWITCH_INTERVAL_S = 1e-4
+#: Real time: slack (ns) that the housekeeping of an executor pass needs before it runs.
+HOUSEKEEPING_NS = 400_000
+#: Real time with the in-host recorder: s between two looks for new topics.
+REALTIME_DISCOVERY_S = 1.0
 
 
 class PublicationQueue:
-    """Publications waiting to be sent: ``(publisher, serialized message)`` in order.
+    """Publications waiting to be sent: ``(publisher, serialized message, record)`` in order.
+
+    ``record`` is None, or ``(topic id, stamper)`` of the in-host recorder
+    (:meth:`exo_ros.nodes.recorder.Recorder.add_memory_topic`): the message then also goes
+    to the bag, stamped as the recorder stamps what it takes from DDS.
 
     Parameters
     ----------
@@ -95,24 +115,46 @@ class PublicationQueue:
         self.dropped = 0
         self.sent = 0
         self.max_depth = 0
+        #: the in-host recorder's queue (``QueuedBagWriter.queue``), or None
+        self.bag: collections.deque | None = None
+        self.recorded: collections.Counter = collections.Counter()  # by topic id
+        self.failed = 0  # publications the middleware refused
+        self.first_failure: str | None = None
 
-    def put(self, pub: Any, data: Any) -> None:
+    def put(self, pub: Any, data: Any, record: Any = None) -> None:
         """Queue one publication (called on the control path: an append)."""
         if not self.enabled:
             return
         items = self.items
-        items.append((pub, data))
+        items.append((pub, data, record))
         if len(items) > self.capacity:
             items.popleft()
             self.dropped += 1
+
+    def _send(self, pub: Any, data: Any, record: Any) -> None:
+        try:
+            pub.publish(data)
+        except Exception as exc:  # noqa: BLE001 - a failed publication never stops the loop
+            # (Fast DDS refuses a sample when a reliable reader's acknowledgements lag too
+            # far behind: "cannot publish data"); counted in /diagnostics, reported once
+            self.failed += 1
+            if self.first_failure is None:
+                self.first_failure = f"{pub.topic_name}: {exc}"
+        if record is not None:
+            topic_id, stamp = record
+            now = time.time_ns()  # wall-time stamps: the publication is the reception
+            log_time, pub_time = stamp(data, {"received_timestamp": now,
+                                              "source_timestamp": now})
+            self.bag.append((topic_id, log_time, data, pub_time))
+            self.recorded[topic_id] += 1
 
     def drain_n(self, n: int) -> int:
         """Publish the ``n`` oldest (at least one cycle's worth when running late)."""
         items = self.items
         k = min(n, len(items))
+        send = self._send
         for _ in range(k):
-            pub, data = items.popleft()
-            pub.publish(data)
+            send(*items.popleft())
         self.sent += k
         return k
 
@@ -123,12 +165,12 @@ class PublicationQueue:
         depth = len(items)
         if depth > self.max_depth:
             self.max_depth = depth
+        send = self._send
         n = 0
         while items:
             if until_ns is not None and time.monotonic_ns() >= until_ns:
                 break
-            pub, data = items.popleft()
-            pub.publish(data)
+            send(*items.popleft())
             n += 1
         self.sent += n
         return n
@@ -137,22 +179,36 @@ class PublicationQueue:
 class QueuedPublisher:
     """Stands in for a node's hot-path publisher: ``publish`` queues, the rest delegates.
 
-    ``get_subscription_count`` is the real publisher's (a recorder that matches gets every
-    later sample, as with direct publication).
+    ``get_subscription_count`` is the real publisher's count as of the host's last executor
+    pass (:meth:`refresh`; an rclpy call costs several µs, too much for every cycle): a
+    recorder that matches gets every sample from the next pass on (at most
+    ``spin_period_us`` later in lockstep; with ``wait_subscribers`` it is matched before
+    the first cycle, so it gets every sample).
     """
 
     def __init__(self, pub: Any, queue: PublicationQueue | None) -> None:
         self.pub = pub
         self.queue = queue
+        self.record = None  # (topic id, stamper) of the in-host recorder
+        self.count = 0
+        self.refresh()
+
+    def refresh(self) -> int:
+        """Read the real publisher's matched subscriptions (0 when publications are off)."""
+        if self.queue is None:
+            self.count = 0
+        else:  # the in-host recorder is a subscription too, in memory
+            self.count = self.pub.get_subscription_count() + (self.record is not None)
+        return self.count
 
     def publish(self, data: Any) -> None:
         """Queue ``data`` for :attr:`pub` (dropped if publications are off)."""
         if self.queue is not None:
-            self.queue.put(self.pub, data)
+            self.queue.put(self.pub, data, self.record)
 
     def get_subscription_count(self) -> int:
-        """Matched subscriptions of the real publisher (0 when publications are off)."""
-        return 0 if self.queue is None else self.pub.get_subscription_count()
+        """Matched subscriptions as of the last :meth:`refresh`."""
+        return self.count
 
     @property
     def topic_name(self) -> str:
@@ -184,6 +240,10 @@ class ControlHostNode(ExoNode):
             self.param_float("spin_margin_us", 150.0, 0.0, 1e5, "real time: margin") * 1e3
         )
         self.queue = PublicationQueue(cap)
+        self.record = bool(self.param("record", False, "record every topic in this process"))
+        if self.record and not self.publish:
+            raise ConfigError("record", "= true needs publish = true (nothing to record)")
+        self.recorder = None
 
         self.inner: list[ExoNode] = []
         try:
@@ -191,6 +251,12 @@ class ControlHostNode(ExoNode):
         except Exception:
             self.destroy_inner()
             raise
+        if self.record:
+            try:
+                self.start_recorder()
+            except Exception:
+                self.destroy_inner()
+                raise
         self.cycle_ns = np.zeros(CYCLE_WINDOW, dtype=np.int64)
         self.cycles = 0
         self.start_diagnostics(self.make_status)
@@ -219,6 +285,9 @@ class ControlHostNode(ExoNode):
         self.inner.append(self.traj)
         self.check_same(self.traj, self.traj.get_name())
         q = self.queue if self.publish else None
+        if not self.publish:  # nothing published: the nodes do not even encode
+            for node in (self.plant, self.traj, *(pid for _, pid in self.pids)):
+                node.publish_hot = False
         self.plant.pub_state = QueuedPublisher(self.plant.pub_state, q)
         if self.plant.pub_clock is not None:
             self.plant.pub_clock = QueuedPublisher(self.plant.pub_clock, q)
@@ -232,9 +301,69 @@ class ControlHostNode(ExoNode):
         if self.plant.pub_clock is not None:
             self.hot_publishers.append(self.plant.pub_clock)
         self.followed = self.plant.safety.state
-        self.u = np.zeros(len(self.plant.joints))
+        self.u = [0.0] * len(self.plant.joints)
         #: publications of one cycle (state, clock, 2 references, command + state per PID)
         self.per_cycle = 4 + 2 * len(self.pids)
+
+    def start_recorder(self) -> None:
+        """``record``: the recorder node composed into this process (rosbag2's recorder as
+        a component), its parameters from the ``recorder`` section as for the standalone
+        one; the hot-path topics go from the publication queue to its bag writer in memory
+        (and are still published on DDS), every other topic through its DDS taps."""
+        from exo_ros.nodes.recorder import Recorder
+
+        rec = Recorder()
+        self.recorder = rec
+        if self.plant.mode == "realtime":
+            # a graph query costs 0.1-1 ms, run in the slack of a cycle: new topics are
+            # looked for every REALTIME_DISCOVERY_S instead of every discovery_period_s
+            rec.discovery_period = max(rec.discovery_period, REALTIME_DISCOVERY_S)
+        self.queue.bag = rec.out.queue
+        for p in self.hot_publishers:
+            p.record = rec.add_memory_topic(p.topic_name)
+            p.refresh()
+        rec.discover()
+        self.get_logger().info(f"recording in this process to {rec.bag_dir}")
+
+    def service_recorder(self) -> None:
+        """The in-host recorder's periodic work (executor passes): new topics, DDS taps."""
+        rec = self.recorder
+        if rec is not None:
+            rec.maybe_discover()
+            rec.drain()
+            if rec.out.error is not None:
+                raise RuntimeError(f"bag writer failed: {rec.out.error!r}")
+
+    def finish_recording(self, executor) -> None:
+        """Take what DDS still holds for the recorder (until 0.3 s quiet, at most 1 s: the
+        final diagnostics), then finish the bag (summary, ``metadata.yaml``)."""
+        rec = self.recorder
+        if rec is None:
+            return
+        self.recorder = None
+        from exo_ros.bag import stopping
+        from exo_ros.nodes.recorder import _BagFinisher
+
+        try:
+            t0 = time.monotonic()
+            quiet_until = t0 + stopping.QUIET_S
+            while self.context.ok() and time.monotonic() < min(quiet_until, t0 + stopping.DRAIN_S):
+                executor.spin_until_future_complete(self.done, timeout_sec=0.02)
+                if rec.drain():
+                    quiet_until = time.monotonic() + stopping.QUIET_S
+        except Exception:  # noqa: BLE001 - stopping (context shut down): finish the bag
+            if self.context.ok():
+                raise
+        finally:
+            for p in self.hot_publishers:  # the in-memory topics' counts, for its summary
+                if p.record is not None:
+                    rec.received[p.topic_name] = self.queue.recorded[p.record[0]]
+            _BagFinisher(rec).finish("the control host")
+            try:
+                rec.stop_subscriptions()
+                rec.destroy_node()
+            except Exception:  # noqa: BLE001 - the bag is finished
+                pass
 
     def check_same(self, node: ExoNode, name: str) -> None:
         """A hosted node must run the plant's robot at the plant's rate (ConfigError)."""
@@ -270,23 +399,21 @@ class ControlHostNode(ExoNode):
         Returns False when the run is over (duration reached, or the trajectory failed).
         """
         plant = self.plant
-        state = plant.safety.state
+        state = plant.safety.machine.state
         if state is not self.followed:  # the controllers follow the supervisor's mode
             self.followed = state
             for _, pid in self.pids:
                 pid.modes.follow(state)
-        t_ns, y = plant.publish_state()  # 1. read the hardware
-        ys = y.tolist()
-        traj = self.traj
-        traj.on_state((t_ns, ys))  # 2. sample the reference (and publish it)
-        r = traj.reference_at(t_ns)
+        t_ns, ys = plant.publish_state()  # 1. read the hardware
+        r = self.traj.host_reference(t_ns, ys)  # 2. sample the reference (and publish it)
         if r is None:  # the trajectory could not start (it logged why)
-            self.finish(traj.exit_code if traj.exit_code else EXIT_CONFIG)
+            self.finish(self.traj.exit_code if self.traj.exit_code else EXIT_CONFIG)
             return False
         u = self.u
+        now = time.monotonic()
         for i, pid in self.pids:  # 3. clamp the reference, 4. the PID update
-            u[i] = pid.host_step(t_ns, ys[i], r[i])
-        plant.advance(u.copy())  # 5. safety filter, 6. write to the hardware
+            u[i] = pid.host_step(t_ns, ys[i], r[i], now)
+        plant.advance(u)  # 5. safety filter, 6. write to the hardware (u is copied)
         self.cycles += 1
         if plant.n_steps and plant.k >= plant.n_steps:
             plant.end_run()
@@ -312,20 +439,31 @@ class ControlHostNode(ExoNode):
         for node in self.inner:
             warn_unknown_parameters(node, sys.argv)
             executor.add_node(node)
-        if not self.wait_for_subscribers(executor):
-            return
+        if self.recorder is not None:
+            executor.add_node(self.recorder)
         try:
+            if not self.wait_for_subscribers(executor):
+                return
+            if self.recorder is not None:  # its DDS taps matched before the first cycle
+                self.spin_until(executor, time.monotonic_ns() + 200_000_000)
+                self.service_recorder()
             if self.plant.mode == "lockstep":
                 self.lockstep_loop(executor)
             else:
                 self.realtime_loop(executor)
         finally:
             self.flush()
+            self.finish_recording(executor)
         if self.plant.done.done() and not self.done.done():
             self.finish(self.plant.exit_code)
 
     def running(self) -> bool:
         return super().running() and not self.plant.done.done()
+
+    def refresh_counts(self) -> None:
+        """Re-read the matched subscriptions of every hot-path publisher."""
+        for p in self.hot_publishers:
+            p.refresh()
 
     def wait_for_subscribers(self, executor) -> bool:
         """``wait_subscribers``: wait until every hot-path publisher is matched that often."""
@@ -334,9 +472,7 @@ class ControlHostNode(ExoNode):
         last_log = 0.0
         while self.running():
             short = [
-                p.topic_name
-                for p in self.hot_publishers
-                if p.get_subscription_count() < self.wait_subscribers
+                p.topic_name for p in self.hot_publishers if p.refresh() < self.wait_subscribers
             ]
             if not short:
                 return True
@@ -351,17 +487,24 @@ class ControlHostNode(ExoNode):
 
     def lockstep_loop(self, executor) -> None:
         """Cycle as fast as possible; publish after each cycle; serve the services and
-        timers every ``spin_period_us`` of wall time."""
+        timers, and check for a stop (``running``: a few µs of rclpy locks), every
+        ``spin_period_us`` of wall time."""
         queue = self.queue
         period = self.spin_period_ns
-        next_spin = time.monotonic_ns() + period
+        clock = time.monotonic_ns
+        next_spin = clock() + period
         ring, w = self.cycle_ns, CYCLE_WINDOW
+        cycle = self.cycle
         self.warm_up()
-        while self.running():
-            self.decimate()
-            t0 = time.monotonic_ns()
-            more = self.cycle()
-            t1 = time.monotonic_ns()
+        self.refresh_counts()
+        if not self.running():
+            return
+        while True:
+            if self.publish_every > 1:
+                self.decimate()
+            t0 = clock()
+            more = cycle()
+            t1 = clock()
             ring[self.cycles % w] = t1 - t0
             if queue.items:
                 queue.drain()
@@ -369,13 +512,22 @@ class ControlHostNode(ExoNode):
                 break
             if t1 >= next_spin:
                 executor.spin_until_future_complete(self.done, timeout_sec=0.0)
-                next_spin = time.monotonic_ns() + period
+                if not self.running():
+                    break
+                self.refresh_counts()
+                self.service_recorder()
+                next_spin = clock() + period
 
     def realtime_loop(self, executor) -> None:
         """Cycle on a monotonic clock; publish and serve callbacks in the slack."""
         plant = self.plant
         if plant.sched_priority > 0:
             plant.set_fifo_priority(plant.sched_priority)
+        if self.recorder is not None:
+            # the in-host recorder's writer thread runs Python too: a thread waiting for
+            # the GIL gets it after the switch interval (default 5 ms, five periods at
+            # 1 kHz); 0.1 ms bounds what the writer can delay a cycle by
+            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
         if not self.spin_until(executor, time.monotonic_ns() + 200_000_000):
             return
         hw, last_log = plant.hw, 0.0
@@ -386,6 +538,7 @@ class ControlHostNode(ExoNode):
             if not self.spin_until(executor, time.monotonic_ns() + 20_000_000):
                 return
         self.warm_up()
+        clock = time.monotonic_ns
         dt_ns = plant.dt_ns
         margin = self.margin_ns
         wall = np.zeros(plant.n_steps or 600 * int(plant.rate_hz), dtype=np.int64)
@@ -393,47 +546,82 @@ class ControlHostNode(ExoNode):
         n_cap = len(wall)
         queue = self.queue
         ring, w = self.cycle_ns, CYCLE_WINDOW
+        cycle = self.cycle
         plant._t0_ns = time.time_ns()
         self.get_logger().info("real time: started")
-        start = time.monotonic_ns()
+        start = clock()
         prev_now = start
         i = 0
-        last_spin = start
-        while self.running():
-            deadline = start + i * dt_ns
-            # the slack: publications first, then callbacks (services, parameters, timers).
-            # Late (no slack): still this cycle's publications, and one executor pass every
-            # LATE_SPIN_NS, so that /exo/estop and the parameter services are served.
-            t = time.monotonic_ns()
-            if queue.items:
-                if t < deadline - margin:
-                    queue.drain(deadline - margin)
-                else:
-                    queue.drain_n(self.per_cycle)
-            t = time.monotonic_ns()
-            left = deadline - margin - t
-            if left > 50_000:
-                executor.spin_until_future_complete(self.done, timeout_sec=left * 1e-9)
-                last_spin = t
-            elif t - last_spin > LATE_SPIN_NS:
-                executor.spin_until_future_complete(self.done, timeout_sec=0.0)
-                last_spin = t
-            while time.monotonic_ns() < deadline:
-                pass
-            now = time.monotonic_ns()
-            if now - deadline > dt_ns:
-                plant.missed += 1
-            if i > 0:
-                plant.err_max_ns = max(plant.err_max_ns, abs(now - prev_now - dt_ns))
-            self.decimate()
-            more = self.cycle()
-            ring[self.cycles % w] = time.monotonic_ns() - now
-            if i < n_cap:
-                wall[i] = now - start
-            prev_now = now
-            i += 1
-            if not more:
-                break
+        last_spin = next_refresh = start
+        self.refresh_counts()
+        missed, err_max = plant.missed, plant.err_max_ns
+        try:
+            while True:
+                deadline = start + i * dt_ns
+                # the slack: publications first, then callbacks (services, parameters,
+                # timers) and the stop check. Late (no slack): still this cycle's
+                # publications, and one executor pass every LATE_SPIN_NS, so that
+                # /exo/estop and the parameter services are served.
+                t = clock()
+                if queue.items:
+                    if t < deadline - margin:
+                        queue.drain(deadline - margin)
+                    else:
+                        queue.drain_n(self.per_cycle)
+                t = clock()
+                left = deadline - margin - t
+                if left > 50_000:
+                    # the housekeeping (subscription counts, the in-host recorder's taps:
+                    # ~0.1 ms) first, when the slack holds it: after the pass it would
+                    # eat into the margin and delay the cycle
+                    if t >= next_refresh and (
+                        left > HOUSEKEEPING_NS or t - next_refresh > 10 * LATE_SPIN_NS
+                    ):  # (a loop whose slack never holds it: overdue after 50 ms)
+                        self.refresh_counts()
+                        self.service_recorder()
+                        next_refresh = t + LATE_SPIN_NS
+                        t = clock()
+                        left = deadline - margin - t
+                    if left > 50_000:
+                        executor.spin_until_future_complete(
+                            self.done, timeout_sec=left * 1e-9
+                        )
+                        if not self.running():
+                            break
+                    last_spin = t
+                elif t - last_spin > LATE_SPIN_NS:
+                    executor.spin_until_future_complete(self.done, timeout_sec=0.0)
+                    last_spin = t
+                    if not self.running():
+                        break
+                    if t >= next_refresh:
+                        self.refresh_counts()
+                        self.service_recorder()
+                        next_refresh = t + LATE_SPIN_NS
+                while clock() < deadline:
+                    pass
+                now = clock()
+                if now - deadline > dt_ns:
+                    missed += 1
+                    plant.missed = missed
+                if i > 0:
+                    e = now - prev_now - dt_ns
+                    if e < 0:
+                        e = -e
+                    if e > err_max:
+                        err_max = plant.err_max_ns = e
+                if self.publish_every > 1:
+                    self.decimate()
+                more = cycle()
+                ring[self.cycles % w] = clock() - now
+                if i < n_cap:
+                    wall[i] = now - start
+                prev_now = now
+                i += 1
+                if not more:
+                    break
+        finally:
+            plant.missed, plant.err_max_ns = missed, err_max
         if plant.done.done():
             plant.log_info(plant.realtime_summary())
 
@@ -447,7 +635,7 @@ class ControlHostNode(ExoNode):
             from rclpy.duration import Duration
 
             for p in self.hot_publishers:
-                if p.get_subscription_count():
+                if p.refresh():
                     p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
         except Exception:  # stopping (context shut down by a signal): re-raised otherwise
             if self.context.ok():
@@ -482,7 +670,10 @@ class ControlHostNode(ExoNode):
             "queue_depth_max": self.queue.max_depth,
             "publications_sent": self.queue.sent,
             "publications_dropped": self.queue.dropped,
+            "record": self.record,
         }
+        if self.record:
+            values["messages_recorded_in_memory"] = sum(self.queue.recorded.values())
         level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
         foreign = self.foreign_command_publishers()
         if foreign:
@@ -494,7 +685,23 @@ class ControlHostNode(ExoNode):
         if self.queue.dropped:
             level = convert.LEVEL_WARN
             msg = f"{self.queue.dropped} publications dropped (queue full)"
+        values["publications_failed"] = self.queue.failed
+        if self.queue.failed:
+            level = convert.LEVEL_WARN
+            msg = (f"{self.queue.failed} publications refused by the middleware (first: "
+                   f"{self.queue.first_failure})")
         return [self.status(level, msg, values)]
+
+    def on_forced_exit(self) -> None:
+        """A forced exit: the in-host recorder's bag is finished first."""
+        rec = self.recorder
+        if rec is not None:
+            try:
+                rec.out.close()
+            except Exception:  # noqa: BLE001 - exiting anyway
+                pass
+        for node in self.inner:
+            node.on_forced_exit()
 
     def on_shutdown(self) -> None:
         for node in self.inner:

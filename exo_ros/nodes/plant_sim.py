@@ -71,6 +71,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from array import array
 from collections.abc import Sequence
 
 import numpy as np
@@ -89,7 +90,7 @@ from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
-from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_input
+from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_values
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
     DEFAULT_RAMP_TIME,
@@ -164,6 +165,10 @@ def _list_param(node: ExoNode, name: str, kind: type, description: str) -> list 
 # --- the node ---------------------------------------------------------------------------------
 class PlantSimNode(ExoNode):
     """The plant simulator node (see the module docstring for the parameters)."""
+
+    #: False: the hot-path topics are not published, so not even encoded (the control
+    #: host's ``publish:=false``); the distributed node always publishes.
+    publish_hot = True
 
     def __init__(self, *, hosted: bool = False, **kw) -> None:
         super().__init__(topics.PLANT_NODE, hosted=hosted, **kw)
@@ -248,12 +253,15 @@ class PlantSimNode(ExoNode):
         self.u_latest = np.zeros(n)
         self.u_stamp = np.full(n, -1, dtype=np.int64)
         self.index = {j: i for i, j in enumerate(self.joints)}
-        self.trace_t: list[int] = []
-        self.trace_q: list[np.ndarray] = []
-        self.trace_dq: list[np.ndarray] = []
-        self.trace_y: list[np.ndarray] = []
-        self.trace_u: list[np.ndarray] = []
-        self.trace_wall: list[int] = []
+        # flat typed buffers, one row of n values per step: no object per step for the
+        # garbage collector to traverse (lists of a 60 s run made full collections of
+        # tens of ms, stalls of the real-time loop)
+        self.trace_t = array("q")
+        self.trace_q = array("d")
+        self.trace_dq = array("d")
+        self.trace_y = array("d")
+        self.trace_u = array("d")
+        self.trace_wall = array("q")
         self.trace_lag: list[int] = []  # real time: steps the oldest command lagged
         self.stale = 0
         self.missed = 0
@@ -374,7 +382,8 @@ class PlantSimNode(ExoNode):
 
     def publish_safety_state(self) -> None:
         """Publish ``/exo/safety_state`` when it changed."""
-        state = str(self.safety.state)
+        self._published_enum = self.safety.state
+        state = str(self._published_enum)
         if state != self._published_state:
             self._published_state = state
             self.pub_safety.publish(String(data=state))
@@ -419,29 +428,30 @@ class PlantSimNode(ExoNode):
         """The last input applied to the hardware."""
         return self.hw.u
 
-    def publish_state(self, trace: bool = True) -> tuple[int, np.ndarray]:
+    def publish_state(self, trace: bool = True) -> tuple[int, list]:
         """Measure, record and publish the state of step ``k`` (and ``/clock`` in lockstep).
 
         Returns
         -------
-        (int, np.ndarray)
+        (int, list of float)
             The stamp (ns) and the measured positions (rad) that were published.
         """
-        t_ns = self.stamp_ns()
-        st = self.hw.read(t_ns)
-        q = self.hw.last_q
-        dq, y, tau = st.velocity, st.position, st.effort
-        if self.pub_clock is not None:
-            self.clock_bytes = self.clock_enc.encode(t_ns)
-            if self.pub_clock.get_subscription_count():  # read every step: none is lost
-                self.pub_clock.publish(self.clock_bytes)
-        self.state_bytes = self.state_enc.encode(t_ns, y, dq, tau)
-        self.pub_state.publish(self.state_bytes)
+        t_ns = self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns)
+        hot = self.publish_hot  # the control host with its publications off: no encoding
+        y, dq, tau = self.hw.read_values(t_ns, effort=hot)
+        if hot:
+            pub_clock = self.pub_clock
+            if pub_clock is not None:
+                self.clock_bytes = self.clock_enc.encode(t_ns)
+                if pub_clock.get_subscription_count():  # read every step: none is lost
+                    pub_clock.publish(self.clock_bytes)
+            self.state_bytes = self.state_enc.encode(t_ns, y, dq, tau)
+            self.pub_state.publish(self.state_bytes)
         if trace and self.trace_file:
             self.trace_t.append(t_ns)
-            self.trace_q.append(np.array(q, dtype=float))
-            self.trace_dq.append(np.array(dq, dtype=float))
-            self.trace_y.append(np.array(y, dtype=float))
+            self.trace_q.extend(self.hw.last_q)
+            self.trace_dq.extend(dq)
+            self.trace_y.extend(y)
             self.trace_wall.append(time.monotonic_ns())
         return t_ns, y
 
@@ -465,33 +475,38 @@ class PlantSimNode(ExoNode):
             self.gate.open(self.stamp_ns())
             self.publish_state()
 
-    def advance(self, u_k: np.ndarray) -> None:
+    def advance(self, u_k) -> None:
         """Integrate one control step with input ``u_k`` (ZOH; the plant saturates it).
 
         The safety supervisor first checks the state (hard limits, velocity), the command
         watchdogs (real time) and the e-stop state, and may replace ``u_k`` (zero, ramp).
+        ``u_k``: one float per joint (a list or an array; not modified).
         """
-        q = self.hw.positions()
-        dq = self.hw.velocities()
-        hw_faults = self.hw.take_faults()
+        hw = self.hw
+        q, dq = hw.supervised_state()
+        hw_faults = hw.take_faults()
+        u = u_k.tolist() if type(u_k) is np.ndarray else list(u_k)
+        safety = self.safety
         with self._safety_lock:
             if hw_faults:  # the hardware's own faults first: this input is already safe
-                self.safety.raise_faults(hw_faults)
-            u_k = supervised_input(  # the checks, then the active safe stop in ESTOP
-                self.safety, self.safe_stop, self.k * self.dt, q, dq, u_k, time.monotonic()
+                safety.raise_faults(hw_faults)
+            u = supervised_values(  # the checks, then the active safe stop in ESTOP
+                safety, self.safe_stop, self.k * self.dt, q, dq, u, time.monotonic()
             )
-            if self.safety.latch.is_latched(joint=HARDWARE_JOINT):
+            latch = safety.latch
+            if len(latch) and latch.is_latched(joint=HARDWARE_JOINT):
                 # a faulted hardware state (stale, NaN, unknown joint) cannot be trusted:
                 # zero input, not the damping law on its velocity
-                u_k = np.zeros_like(u_k)
-            new = self.safety.latch.take_new()
+                u = [0.0] * len(u)
+            new = latch.take_new() if latch.has_new else None
         if new:
             self.publish_faults(new)
-        if str(self.safety.state) != self._published_state:
+        state = safety.machine.state
+        if state is not self._published_enum:
             self.publish_safety_state()
         if self.trace_file:
-            self.trace_u.append(u_k.copy())
-        self.hw.write(u_k, self.stamp_ns())
+            self.trace_u.extend(u)
+        hw.write(u, self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns))
         self.k += 1
 
     def lockstep_watchdog(self) -> None:
@@ -733,14 +748,18 @@ class PlantSimNode(ExoNode):
         if not self.trace_file or self._written:
             return
         self._written = True
-        n = len(self.trace_u)
         m = len(self.joints)  # (n, m) also when the plant stopped before its first step
+        n = len(self.trace_u) // m
+
+        def rows(buf: array) -> np.ndarray:
+            return np.frombuffer(buf, dtype=float)[: n * m].reshape(n, m).copy()
+
         kw = {
             "t_ns": np.array(self.trace_t[:n], dtype=np.int64),
-            "q": np.array(self.trace_q[:n], dtype=float).reshape(n, m),
-            "dq": np.array(self.trace_dq[:n], dtype=float).reshape(n, m),
-            "y": np.array(self.trace_y[:n], dtype=float).reshape(n, m),
-            "u": np.array(self.trace_u, dtype=float).reshape(n, m),
+            "q": rows(self.trace_q),
+            "dq": rows(self.trace_dq),
+            "y": rows(self.trace_y),
+            "u": rows(self.trace_u),
             "joints": np.array(self.joints),
             "dt": self.dt,
         }
