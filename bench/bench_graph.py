@@ -48,9 +48,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from exo_msgs_py import topics  # noqa: E402
 from exo_ros.node_group import NodeGroup, isolated_env, write_params_file  # noqa: E402
 
-JOINTS = ("left_hip", "left_knee", "right_hip", "right_knee")
+JOINTS = topics.joint_names("lle")
 GAINS = ROOT / "exo_ros" / "config" / "lle_abbo_gains.yaml"
 
 

@@ -351,7 +351,7 @@ class ControlHostNode(ExoNode):
                 executor.spin_until_future_complete(self.done, timeout_sec=0.02)
                 if rec.drain():
                     quiet_until = time.monotonic() + stopping.QUIET_S
-        except Exception:  # noqa: BLE001 - stopping (context shut down): finish the bag
+        except Exception:  # stopping (context shut down): finish the bag; re-raised otherwise
             if self.context.ok():
                 raise
         finally:
