@@ -1,4 +1,4 @@
-"""Numba kernels of the lower-limb exoskeleton (LLE) leg, ``001_…`` / MODELS.md §1.
+"""Numba kernels of the lower-limb exoskeleton (LLE) leg, ``001_…`` / docs/models.md#lle-plant.
 
 One leg is a planar two-link pendulum hanging from the hip, driven by two geared DC motors.
 

@@ -1,4 +1,4 @@
-"""Performance metrics of both papers (MODELS.md §4), plain functions over arrays.
+"""Performance metrics of both papers (docs/models.md#metrics), plain functions over arrays.
 
 Conventions
 -----------

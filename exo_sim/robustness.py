@@ -22,7 +22,7 @@ This module is the project's **one** implementation of Ms and of loop stability
 * Stability (:func:`closed_loop_stable`, :func:`growth_rate`): every eigenvalue of that
   continuous loop has a negative real part; ``joint=k`` asks for joint k's loop (the other
   joints closed), ``joint=None`` for every controlled joint's loop.
-* Ms of joint k (``000_…`` eq. 22, MODELS.md §4): ``max_ω |1/(1 + C_k(jω) P_k(jω))|``,
+* Ms of joint k (eq. 22, docs/models.md#metrics): ``max_ω |1/(1 + C_k(jω) P_k(jω))|``,
   where ``P_k`` is the SISO plant from u_k to y_k with the other joints closed by their own
   controllers (the leg's other joint, for the LLE). Ms is ``inf`` when joint k's loop is
   unstable.

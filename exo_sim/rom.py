@@ -1,6 +1,6 @@
 """Ranges of motion (ROM) of the RAX-1 shoulder exercises.
 
-Values from ``000_…`` Table 1 in the reading of MODELS.md §3. Stored in rad (REP-103);
+Values from ``000_…`` Table 1 (docs/models.md#shoulder-exercises). Stored in rad (REP-103);
 the degree values are the user-facing ones:
 
 ================  =====================  ==============  ===========
@@ -11,10 +11,10 @@ exercise          movement               ROM (deg)       RAX-1 joint
 ``flexion``       extension/flexion      0° … 180°       ``j2``
 ================  =====================  ==============  ===========
 
-Table 1 prints the rotation ROM as "50°/90°"; MODELS.md reads it as −50° (internal)
+Table 1 prints the rotation ROM as "50°/90°"; docs/models.md reads it as −50° (internal)
 to +90° (external). ``j1`` is the internal/external rotation joint (160:1); ``j2`` is the
 extension/flexion joint (150:1) and, by default, also runs abduction/adduction
-(MODELS.md §2).
+(docs/models.md#rax1).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 maps a population ``X (n, D)`` to costs ``(n,)`` with **one** call of the shared batched,
 cost-only closed loop (:func:`exo_sim.closed_loop.simulate_costs`).
 
-Design vectors (MODELS.md §1–2):
+Design vectors (docs/models.md#lle-pid, #rax1-pid):
 
 * RAX-1 ``j1``/``j2``: the 2-DOF PID of ``000_…`` eq. 11, ``x = [Kp, Ki, Kd, b, c]``, N fixed
   (100 for j1, 200 for j2), bounds of ``000_…`` Table 5. Linear model (eq. 9, as the paper)
@@ -349,7 +349,7 @@ def make_problem(
     hold_gains : array (n_joints, 6), optional
         MATLAB-form gains of the joints not tuned.
     inductance : {'mH', 'H'}
-        LLE armature inductance reading (MODELS.md §1).
+        LLE armature inductance reading (docs/models.md#lle-inductance).
     form : {'ramp', 'sine', 'pulse'}
         Exercise form.
     gait_file : str, optional

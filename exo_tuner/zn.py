@@ -1,5 +1,5 @@
 """Ziegler-Nichols tuning from the ultimate gain ``Ku`` and period ``Tu``, found by
-closed-loop simulation with P control (MODELS.md §5).
+closed-loop simulation with P control (docs/models.md#zn).
 
 The search is a bracketing on a geometric grid of P gains, each grid simulated in one
 batched call of the shared closed-loop engine:

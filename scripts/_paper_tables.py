@@ -18,7 +18,7 @@ RAX1_COLUMNS: tuple[str, ...] = ("cost", "overshoot", "rise_time", "settling_tim
 #: ``(controller, objective)``; N is fixed (100 for j1, 200 for j2, Table 5).
 #: The text prints the label "ZN-PID" one row too high, on the PSO/ITAE row; we read the
 #: rows as PSO-PID ITAE and ZN-PID "-" (the ZN gains fit Ku = 4.5, Tu = 2.1 and
-#: Ku = 3.2, Tu = 1.4 exactly, MODELS.md §5).
+#: Ku = 3.2, Tu = 1.4 exactly, docs/models.md#zn).
 RAX1_GAINS: dict[str, dict[tuple[str, str], tuple[float, float, float, float, float]]] = {
     "j1": {
         ("abc", "ise"): (7.271, 9.7748, 10.0, 0.9533, 0.9826),
@@ -73,7 +73,7 @@ RAX1_TABLE8: dict[str, dict[tuple[str, str], tuple[float | None, ...]]] = {
 }
 
 #: Ku, Tu (s) that the paper's ZN gains fit with Kp = 0.6 Ku, Ki = 1.2 Ku/Tu,
-#: Kd = 0.075 Ku Tu (MODELS.md §5; the paper does not print them).
+#: Kd = 0.075 Ku Tu (docs/models.md#zn; the paper does not print them).
 RAX1_ZN_KU_TU: dict[str, tuple[float, float]] = {"j1": (4.5, 2.1), "j2": (3.2, 1.4)}
 
 #: ``001_…`` Table 5, step responses: settling time (s), overshoot (%), AE (rad).
@@ -122,7 +122,7 @@ NOTES: tuple[str, ...] = (
     "000_ Tables 6–7: the label 'ZN-PID' is printed one row too high (on the PSO-PID ITAE "
     "row); we read the last two rows as PSO-PID/ITAE and ZN-PID.",
     "000_ Tables 6–8: the step size, simulation length and saturation limits are not given; "
-    "we use a 1 rad step, |u| ≤ 10 (MODELS.md §2).",
+    "we use a 1 rad step, |u| ≤ 10 (docs/models.md#rax1-linear).",
     "000_ Table 8: the size and timing of the disturbance behind 'Disturbance O.S' are not "
     "given; ours is a step load of 10 % of the input limit once the step has settled.",
     "000_ Table 8: PSO-PID ISE and ITAE on j1 share the settling time 0.9244 s, possibly a "
@@ -135,7 +135,7 @@ NOTES: tuple[str, ...] = (
     "joint 1's bounds (our reading; the paper does not say).",
     "000_: the ZN gains come with no Ku/Tu and no plant to find them on; eq. 9 gives no Ku "
     "(both joints are undamped under P control).",
-    "001_ Table 2: L = 1.3720 H (MODELS.md reads 1.372 mH by default, 1.372 H as a variant).",
+    "001_ Table 2: L = 1.3720 H (read as 1.372 mH, docs/models.md#lle-inductance).",
     "001_ Table 5: the step size, its sign and the simulation length are not given; ours is "
     "a 0.5 rad step over 3 s, into flexion for the knee (−0.5 rad, inside its ROM), the "
     "leg's other joint held at 0 by its Table 8 gains.",

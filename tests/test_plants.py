@@ -68,7 +68,7 @@ def test_lle_two_legs_are_two_independent_leg_kernels():
 
 
 def _lle_reference_deriv(x, u, p):
-    """MODELS.md §1 written out independently with numpy (no kernel code)."""
+    """docs/models.md#lle-plant written out independently with numpy (no kernel code)."""
     m1, m2, l1, _, d1, d2, i1, i2, km, r, ind, kc, kg, b, tau_max, g = p[:16]  # no stops
     q1, q2, dq1, dq2, c1, c2 = x
     M = np.array([[i1 + i2 + m1 * d1**2 + m2 * (l1**2 + d2**2 + 2 * l1 * d2 * np.cos(q2)),

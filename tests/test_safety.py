@@ -469,7 +469,7 @@ def test_loop_growth_rate_matches_the_ultimate_gain_of_a_third_order_lag():
 
 
 def test_loop_growth_rate_of_the_rax1_linear_model():
-    # eq. 9 (MODELS.md section 2), the paper's ABC gains are stable, pure I on the double
+    # eq. 9 (docs/models.md#rax1-linear), the paper's ABC gains are stable, pure I on the double
     # integrator is violently unstable, P alone on it is (slightly, discretely) unstable
     a1, b1, c1 = _ss([31.66], [1.0, 0.0, 5.551e-13])
     a2, b2, c2 = _ss([6.376], [1.0, 0.0, 25.86])

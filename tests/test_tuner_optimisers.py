@@ -85,7 +85,8 @@ def test_pso_rastrigin_needs_a_larger_budget():
 
 @pytest.mark.parametrize("base", ["abbo", "bbo_c_alpha"])
 def test_printed_operators_are_weaker_than_the_blend(base):
-    # MODELS.md §5: the printed migration is an offset, not a blend; it gets near the optimum
+    # The printed migration is an offset, not a blend (docs/models.md#printed-equations);
+    # it gets near the optimum
     # of a sphere but not onto it, the BLX-alpha reading does far better.
     f = sphere(C4)
     printed = [exo_tuner.minimise(f, [(0, 5)] * 4, f"{base}[printed]", seed=s).cost

@@ -28,7 +28,7 @@ def test_textbook_third_order_lag():
 
 
 def test_zn_rule_matches_the_papers_zn_rows():
-    # MODELS.md §5: the RAX-1 paper's ZN gains fit the rule with Ku = 4.5, Tu = 2.1 (j1)
+    # docs/models.md#zn: the RAX-1 paper's ZN gains fit the rule with Ku = 4.5, Tu = 2.1 (j1)
     # and Ku = 3.2, Tu = 1.4 (j2); Tables 6-7 print 2.7, 2.5714, 0.7087 and 1.92, 2.7429, 0.3360.
     np.testing.assert_allclose(zn_gains(4.5, 2.1), [2.7, 2.5714, 0.7087], atol=1e-4)
     np.testing.assert_allclose(zn_gains(3.2, 1.4), [1.92, 2.7429, 0.3360], atol=1e-4)

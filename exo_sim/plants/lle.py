@@ -1,8 +1,8 @@
-"""Lower-limb exoskeleton (LLE) plants of ``001_…`` Table 2 (MODELS.md §1).
+"""Lower-limb exoskeleton (LLE) plants of ``001_…`` Table 2 (docs/models.md#lle).
 
 Assumptions chosen here (see also ``docs/models.md``):
 
-* Inductance: default ``inductance='mH'`` (L = 1.372 mH, MODELS.md reading);
+* Inductance: default ``inductance='mH'`` (L = 1.372 mH, docs/models.md#lle-inductance);
   ``inductance='H'`` is the literal Table 2 value 1.372 H.
 * RK4 sub-steps per control period: 4 for L = 1.372 mH (the electrical time constant
   L/R = 0.37 ms is shorter than the 1 ms control period; h = 0.25 ms gives h·R/L = 0.67).
@@ -29,7 +29,7 @@ from exo_sim import _kernels_lle as KL
 from exo_sim.errors import ConfigError, check_choice, check_range
 from exo_sim.plants.base import JointLimits, Plant, check_substeps
 
-#: Table 2 values, one leg (L is the MODELS.md default, 1.372 mH).
+#: Table 2 values, one leg (L is the default of docs/models.md#lle-inductance, 1.372 mH).
 LLE_TABLE2 = {
     "m1": 0.387, "m2": 0.4, "l1": 0.41, "l2": 0.43, "d1": 0.2, "d2": 0.21,
     "I1": 0.0055, "I2": 0.0064, "Km": 1.92, "R": 3.7, "L": 1.372e-3, "Kc": 0.016,

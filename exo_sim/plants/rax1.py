@@ -1,4 +1,4 @@
-"""RAX-1 shoulder exoskeleton plants, ``000_…`` (MODELS.md §2).
+"""RAX-1 shoulder exoskeleton plants, ``000_…`` (docs/models.md#rax1).
 
 Joints ``j1`` (internal/external rotation, harmonic drive 160:1) and ``j2``
 (extension/flexion, 150:1).

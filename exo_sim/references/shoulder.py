@@ -1,4 +1,4 @@
-"""Shoulder exercise references of the RAX-1, ``000_…`` §5.3 and Table 1 (MODELS.md §3).
+"""RAX-1 shoulder exercises, ``000_…`` §5.3 and Table 1 (docs/models.md#shoulder-exercises).
 
 One exercise cycles one joint between ``lo`` and ``hi`` (``range_deg``, converted to rad)
 with frequency ``f = freq_hz``. Let ``A = hi − lo`` and ``φ = (τ f) mod 1`` the phase of the

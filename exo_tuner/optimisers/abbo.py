@@ -4,7 +4,7 @@ Schedules (eqs. 19–23), iteration ``j = 1..jmax``, ``a = j/jmax``, ``b = 1 −
 
     ω = 1.2 b        α1 = 2.3 b + 2.6        α2 = 2.3 a + 0.1        (α1 + α2 = 5)
 
-Variants (MODELS.md §5):
+Variants (docs/models.md#printed-equations):
 
 * ``printed``: eq. 16 as printed, ``ω((x_k + α1) − (x_i − α2)) = ω (x_k − x_i + 5)``. Here
   ``x_{i−1}`` of the paper is read as habitat ``i``'s value from the previous iteration (the

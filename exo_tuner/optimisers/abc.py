@@ -1,4 +1,4 @@
-"""Artificial bee colony (Karaboga 2005), as ``000_…`` §4.3 and MODELS.md §5 describe it.
+"""Artificial bee colony (Karaboga 2005), as ``000_…`` §4.3 and docs/models.md#abc describe it.
 
 * Colony of ``colony`` bees, ``SN = colony / 2`` food sources (Table 4: colony 20).
 * Initialisation ``x = x_min + rand·(x_max − x_min)`` (eq. 14 with its typo fixed).
