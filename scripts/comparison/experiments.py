@@ -99,7 +99,7 @@ def run_rax1(cfg: argparse.Namespace) -> dict:
                                       if not k.startswith("zn")}, TABLE8_COLUMNS)
         for k, v in paper_on_ours.items():
             v["normalised_average"] = norm_p.get(k, float("nan"))
-        # the paper gives no saturation limits (docs/models.md#rax1-linear reads |u| <= 10): its gains on
+        # the paper gives no saturation limits (docs/models.md#rax1-linear: |u| <= 10): its gains on
         # eq. 9 without saturation (|u| <= 1e6), the other end of that reading
         unsat = {o: dataclasses.replace(make_problem("rax1", j, o, t_final=RAX1_EVAL_T),
                                         plant=RAX1Linear(u_max=RAX1_U_UNSAT))
