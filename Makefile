@@ -1,6 +1,6 @@
 # Two commands do all the set-up on a fresh clone:
 #   make demo   - the main job (creates/reuses .venv by itself)
-#   make test   - the whole test suite: ruff, then pytest (creates/reuses .venv by itself)
+#   make test   - the whole suite: ruff check, ruff format --check, mypy, then pytest (creates/reuses .venv)
 #   make unit   - the unit tests only (`pytest -m unit`: no process, no DDS; under 2 min)
 #   make lint   - ruff check, ruff format --check and mypy on exo_sim and exo_tuner
 #
@@ -38,6 +38,7 @@ demo: $(STAMP)
 # exo_sim is formatted; `make lint` runs it already.)
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check exo_sim exo_tuner
 	$(BIN)/mypy exo_sim exo_tuner
 	timeout --signal=INT --kill-after=60 $(TEST_TIMEOUT) \
 		$(BIN)/python -m pytest -q --durations=15 $(ARGS)

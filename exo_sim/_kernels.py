@@ -123,8 +123,9 @@ def rk4_step(kind, x, u, p, dt, substeps, k1, k2, k3, k4, xt):
         deriv(kind, xt, u, p, k4)
         for j in range(n):
             for lane in range(w):
-                x[j, lane] += (h / 6.0) * (k1[j, lane] + 2.0 * k2[j, lane]
-                                           + 2.0 * k3[j, lane] + k4[j, lane])
+                x[j, lane] += (h / 6.0) * (
+                    k1[j, lane] + 2.0 * k2[j, lane] + 2.0 * k3[j, lane] + k4[j, lane]
+                )
 
 
 @njit(cache=True)

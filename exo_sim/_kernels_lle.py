@@ -144,6 +144,7 @@ def lle_leg_energy(x, p):
     m2, l1, d2, g = p[P_M2], p[P_L1], p[P_D2], p[P_G]
     c12 = c1 * c2 - s1 * s2
     pot = -(p[P_M1] * p[P_D1] + m2 * l1) * g * c1 - m2 * d2 * g * c12
-    stops = (end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP])
-             + end_stop_energy(x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]))
+    stops = end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP]) + end_stop_energy(
+        x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]
+    )
     return kin + pot + stops

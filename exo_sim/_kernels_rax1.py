@@ -121,6 +121,7 @@ def rax1_energy(x, p):
     dq1 = x[2]
     dq2 = x[3]
     kin = 0.5 * (d11 * dq1 * dq1 + 2.0 * d12 * dq1 * dq2 + d22 * dq2 * dq2)
-    stops = (end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP])
-             + end_stop_energy(x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]))
+    stops = end_stop_energy(x[0], p[P_LO1], p[P_HI1], p[P_K_STOP]) + end_stop_energy(
+        x[1], p[P_LO2], p[P_HI2], p[P_K_STOP]
+    )
     return kin + p[P_M2] * p[P_G] * p[P_AC2] * (1.0 - c2) + stops

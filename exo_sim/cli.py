@@ -72,8 +72,9 @@ def gains_for(robot: str, name: str, joint_names: Sequence[str]) -> np.ndarray:
     from exo_sim.pid import PIDGains
 
     if name not in GAIN_SETS[robot]:
-        raise ConfigError("--gains", f"= {name!r} is not one of {', '.join(GAIN_SETS[robot])} "
-                                     f"for --robot {robot}")
+        raise ConfigError(
+            "--gains", f"= {name!r} is not one of {', '.join(GAIN_SETS[robot])} for --robot {robot}"
+        )
     rows = []
     for j, joint in enumerate(joint_names):
         if robot == "lle":
@@ -186,13 +187,24 @@ def run(args: argparse.Namespace) -> tuple[dict, list[JointMetrics]]:
 
     dt = check_range("--dt", args.dt, 1e-5, 0.05)
     if args.reference == "exercise":  # validate the exercise before building the plant
-        ex = ShoulderExercise(args.exercise, args.form, tuple(args.range_deg), args.freq_hz,
-                              args.repetitions, args.v_max)
+        ex = ShoulderExercise(
+            args.exercise,
+            args.form,
+            tuple(args.range_deg),
+            args.freq_hz,
+            args.repetitions,
+            args.v_max,
+        )
     plant = _plant(args)
     names = plant.joint_names
     gains = gains_for(args.robot, args.gains, names)
-    info = {"robot": args.robot, "reference": args.reference, "gains": args.gains,
-            "dt": dt, "joints": list(names)}
+    info = {
+        "robot": args.robot,
+        "reference": args.reference,
+        "gains": args.gains,
+        "dt": dt,
+        "joints": list(names),
+    }
     rows: list[JointMetrics] = []
     unstable = False
 
@@ -223,8 +235,14 @@ def run(args: argparse.Namespace) -> tuple[dict, list[JointMetrics]]:
             ref = ExerciseReference(ex, tuple(q0), names)
             qs = q0[names.index(ex.joint)]
             duration = args.duration or min(ex.duration(qs), ex.blend_time(qs) + 2 * ex.period)
-            info.update(exercise=ex.exercise, form=ex.form, joint=ex.joint,
-                        range_deg=list(ex.range_deg), freq_hz=ex.freq_hz, v_max=ex.v_max)
+            info.update(
+                exercise=ex.exercise,
+                form=ex.form,
+                joint=ex.joint,
+                range_deg=list(ex.range_deg),
+                freq_hz=ex.freq_hz,
+                v_max=ex.v_max,
+            )
         duration = check_range("--duration", duration, dt, 600.0)
         n_steps = int(round(duration / dt)) + 1
         t, r, _ = reference_array(ref, dt, n_steps)
@@ -275,35 +293,73 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
     )
     p.add_argument("--robot", choices=ROBOTS, default="lle", help="plant (default: lle)")
-    p.add_argument("--reference", choices=REFERENCES, default=None,
-                   help="reference kind (default: gait for lle, exercise for rax1*)")
-    p.add_argument("--gains", default=None,
-                   help="published gain set: lle: abbo; rax1*: " + ", ".join(RAX1_TABLES)
-                   + " (default: abbo / abc-iae)")
-    p.add_argument("--inductance", choices=("mH", "H"), default="mH",
-                   help="LLE armature inductance reading: 1.372 mH (default) or 1.372 H")
+    p.add_argument(
+        "--reference",
+        choices=REFERENCES,
+        default=None,
+        help="reference kind (default: gait for lle, exercise for rax1*)",
+    )
+    p.add_argument(
+        "--gains",
+        default=None,
+        help="published gain set: lle: abbo; rax1*: "
+        + ", ".join(RAX1_TABLES)
+        + " (default: abbo / abc-iae)",
+    )
+    p.add_argument(
+        "--inductance",
+        choices=("mH", "H"),
+        default="mH",
+        help="LLE armature inductance reading: 1.372 mH (default) or 1.372 H",
+    )
     p.add_argument("--dt", type=float, default=1e-3, help="control period, s (default 1e-3)")
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated time, s (default: 3 s step, 3 strides gait, 2 exercise "
-                        "cycles after the blend-in)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="simulated time, s (default: 3 s step, 3 strides gait, 2 exercise "
+        "cycles after the blend-in)",
+    )
     p.add_argument("--format", choices=("table", "json"), default="table", help="output format")
     g = p.add_argument_group("step reference")
     g.add_argument("--step", type=float, default=0.5, help="step size, rad (default 0.5)")
     g = p.add_argument_group("gait reference (eqs. 41-44)")
-    g.add_argument("--gait-f", type=float, default=np.pi,
-                   help="gait angular frequency f, rad/s (default pi: 2 s stride)")
+    g.add_argument(
+        "--gait-f",
+        type=float,
+        default=np.pi,
+        help="gait angular frequency f, rad/s (default pi: 2 s stride)",
+    )
     g = p.add_argument_group("shoulder exercise (RAX-1)")
-    g.add_argument("--exercise", choices=EXERCISES, default="abduction",
-                   help="rotation (j1, ROM -50..90 deg), abduction or flexion (j2, 0..180 deg)")
+    g.add_argument(
+        "--exercise",
+        choices=EXERCISES,
+        default="abduction",
+        help="rotation (j1, ROM -50..90 deg), abduction or flexion (j2, 0..180 deg)",
+    )
     g.add_argument("--form", choices=FORMS, default="sine", help="waveform (default sine)")
-    g.add_argument("--range-deg", type=float, nargs=2, default=(0.0, 90.0),
-                   metavar=("LO", "HI"), help="exercise range, deg (default 0 90)")
+    g.add_argument(
+        "--range-deg",
+        type=float,
+        nargs=2,
+        default=(0.0, 90.0),
+        metavar=("LO", "HI"),
+        help="exercise range, deg (default 0 90)",
+    )
     g.add_argument("--freq-hz", type=float, default=0.25, help="cycle frequency, Hz (0.25)")
     g.add_argument("--repetitions", type=int, default=None, help="number of cycles")
-    g.add_argument("--v-max", type=float, default=DEFAULT_V_MAX,
-                   help=f"velocity limit, rad/s (default {DEFAULT_V_MAX:.4g})")
-    g.add_argument("--q-start-deg", type=float, default=0.0,
-                   help="start position of the exercise joint, deg (default 0)")
+    g.add_argument(
+        "--v-max",
+        type=float,
+        default=DEFAULT_V_MAX,
+        help=f"velocity limit, rad/s (default {DEFAULT_V_MAX:.4g})",
+    )
+    g.add_argument(
+        "--q-start-deg",
+        type=float,
+        default=0.0,
+        help="start position of the exercise joint, deg (default 0)",
+    )
     return p
 
 
@@ -324,8 +380,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         parser.error(str(exc))
     if args.format == "json":
-        out = dict(info, metrics=[{k: (None if isinstance(v, float) and not np.isfinite(v)
-                                       else v) for k, v in vars(r).items()} for r in rows])
+        out = dict(
+            info,
+            metrics=[
+                {
+                    k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                    for k, v in vars(r).items()
+                }
+                for r in rows
+            ],
+        )
         print(json.dumps(out, default=float, indent=2))
     else:
         desc = ", ".join(f"{k}={v}" for k, v in info.items() if k not in ("joints", "unstable"))

@@ -53,8 +53,21 @@ KERNEL_REVISION = 2
 DIVERGENCE_LIMIT = 100.0
 
 # cost layout, last axis of the kernel's cost array
-(C_ISE, C_IAE, C_ITSE, C_ITAE, C_SUM_E2, C_ME, C_SUM_AE, C_PEAK_DEV, C_T10, C_T90,
- C_T_SETTLE, C_DIST_PEAK, C_U_PEAK) = range(13)
+(
+    C_ISE,
+    C_IAE,
+    C_ITSE,
+    C_ITAE,
+    C_SUM_E2,
+    C_ME,
+    C_SUM_AE,
+    C_PEAK_DEV,
+    C_T10,
+    C_T90,
+    C_T_SETTLE,
+    C_DIST_PEAK,
+    C_U_PEAK,
+) = range(13)
 N_COSTS = 13
 SETTLING_BAND = 0.02
 #: Widest SIMD block (candidates integrated together by one thread).
@@ -62,8 +75,28 @@ MAX_LANES = 64
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k_dist,
-               record, q_out, u_out, cost, unstable, c0, nc, w):
+def _run_block(
+    kind,
+    params,
+    substeps,
+    u_max,
+    gains,
+    cfg,
+    r,
+    dt,
+    x0,
+    u0,
+    dist,
+    k_dist,
+    record,
+    q_out,
+    u_out,
+    cost,
+    unstable,
+    c0,
+    nc,
+    w,
+):
     """Simulate candidates ``c0 … c0+nc−1`` as one block of ``w`` SIMD lanes.
 
     Lanes beyond ``nc`` repeat the last candidate and are discarded. A lane whose state
@@ -105,8 +138,9 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
         r_end[j] = r[n_steps - 1, j]
         for lane in range(w):
             cand = c0 + min(lane, nc - 1)
-            i0, d0, ed0 = pid_initial_state(g[j, G_KP, lane], g[j, G_B, lane],
-                                            g[j, G_C, lane], y[j, lane], u0[cand, j])
+            i0, d0, ed0 = pid_initial_state(
+                g[j, G_KP, lane], g[j, G_B, lane], g[j, G_C, lane], y[j, lane], u0[cand, j]
+            )
             s_i[j, lane] = i0
             s_d[j, lane] = d0
             s_ed[j, lane] = ed0
@@ -166,9 +200,23 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
             for lane in range(w):
                 yj = y[j, lane]
                 uj, _, _, d_term, ed, i_next = pid_law(
-                    g[j, G_KP, lane], g[j, G_KI, lane], g[j, G_KD, lane], g[j, G_B, lane],
-                    g[j, G_C, lane], g[j, G_N, lane], u_lo, u_hi, awj, tt,
-                    s_i[j, lane], s_d[j, lane], s_ed[j, lane], rk, yj, dt)
+                    g[j, G_KP, lane],
+                    g[j, G_KI, lane],
+                    g[j, G_KD, lane],
+                    g[j, G_B, lane],
+                    g[j, G_C, lane],
+                    g[j, G_N, lane],
+                    u_lo,
+                    u_hi,
+                    awj,
+                    tt,
+                    s_i[j, lane],
+                    s_d[j, lane],
+                    s_ed[j, lane],
+                    rk,
+                    yj,
+                    dt,
+                )
                 s_i[j, lane] = i_next
                 s_d[j, lane] = d_term
                 s_ed[j, lane] = ed
@@ -203,8 +251,9 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
                 t90 = c[j, C_T90, lane]
                 c[j, C_T90, lane] = t if (t90 < 0.0 and frac >= 0.9 and m > 0.0) else t90
                 ts = c[j, C_T_SETTLE, lane]
-                c[j, C_T_SETTLE, lane] = (t + dt) if (abs(yj - rend) >= band[j, lane]
-                                                     and m > 0.0) else ts
+                c[j, C_T_SETTLE, lane] = (
+                    (t + dt) if (abs(yj - rend) >= band[j, lane] and m > 0.0) else ts
+                )
             if record:
                 for lane in range(nc):
                     if on[lane] > 0.0:
@@ -226,14 +275,52 @@ def _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist, k
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _closed_loop_kernel(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist,
-                        k_dist, record, q_out, u_out, cost, unstable, w):
+def _closed_loop_kernel(
+    kind,
+    params,
+    substeps,
+    u_max,
+    gains,
+    cfg,
+    r,
+    dt,
+    x0,
+    u0,
+    dist,
+    k_dist,
+    record,
+    q_out,
+    u_out,
+    cost,
+    unstable,
+    w,
+):
     n_cand = gains.shape[0]
     n_blocks = (n_cand + w - 1) // w
     for blk in prange(n_blocks):
         c0 = blk * w
-        _run_block(kind, params, substeps, u_max, gains, cfg, r, dt, x0, u0, dist,
-                   k_dist, record, q_out, u_out, cost, unstable, c0, min(w, n_cand - c0), w)
+        _run_block(
+            kind,
+            params,
+            substeps,
+            u_max,
+            gains,
+            cfg,
+            r,
+            dt,
+            x0,
+            u0,
+            dist,
+            k_dist,
+            record,
+            q_out,
+            u_out,
+            cost,
+            unstable,
+            c0,
+            min(w, n_cand - c0),
+            w,
+        )
 
 
 # ---------------------------------------------------------------------------- results
@@ -354,8 +441,16 @@ def _prepare(plant: Plant, gains, r, dt, x0, u0, pid_config, disturbance):
         on = np.flatnonzero(np.any(dist != 0.0, axis=1))
         k_dist = int(on[0]) if on.size else r.shape[0]
     cfg = _pid_configs(plant, pid_config)
-    return (np.ascontiguousarray(g), np.ascontiguousarray(r), dt, np.ascontiguousarray(x0),
-            np.ascontiguousarray(u0), np.ascontiguousarray(dist), k_dist, cfg)
+    return (
+        np.ascontiguousarray(g),
+        np.ascontiguousarray(r),
+        dt,
+        np.ascontiguousarray(x0),
+        np.ascontiguousarray(u0),
+        np.ascontiguousarray(dist),
+        k_dist,
+        cfg,
+    )
 
 
 def lanes_for(n_cand: int) -> int:
@@ -376,14 +471,32 @@ def _run(plant, g, r, dt, x0, u0, dist, k_dist, cfg, record):
     u_out = np.empty(shape)
     cost = np.empty((n_cand, nj, N_COSTS))
     unstable = np.zeros(n_cand, dtype=np.bool_)
-    _closed_loop_kernel(plant.kind, plant.params, plant.substeps, plant.u_max, g, cfg, r, dt,
-                        x0, u0, dist, k_dist, record, q_out, u_out, cost, unstable,
-                        lanes_for(n_cand))
+    _closed_loop_kernel(
+        plant.kind,
+        plant.params,
+        plant.substeps,
+        plant.u_max,
+        g,
+        cfg,
+        r,
+        dt,
+        x0,
+        u0,
+        dist,
+        k_dist,
+        record,
+        q_out,
+        u_out,
+        cost,
+        unstable,
+        lanes_for(n_cand),
+    )
     return q_out, u_out, cost, unstable
 
 
-def simulate(plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_config=None,
-             disturbance=None) -> ClosedLoopResult:
+def simulate(
+    plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_config=None, disturbance=None
+) -> ClosedLoopResult:
     """Closed-loop time series for a batch of gain sets.
 
     Parameters
@@ -398,47 +511,73 @@ def simulate(plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_config=
     pid_config : PIDConfig for all joints, or one per joint; default ±u_max, clamping.
     disturbance : (n_steps, n_joints) input disturbance d_k added to u_k (input units).
     """
-    g, r, dt, x0, u0, dist, k_dist, cfg = _prepare(plant, gains, r, dt, x0, u0, pid_config,
-                                                   disturbance)
+    g, r, dt, x0, u0, dist, k_dist, cfg = _prepare(
+        plant, gains, r, dt, x0, u0, pid_config, disturbance
+    )
     q, u, _, unstable = _run(plant, g, r, dt, x0, u0, dist, k_dist, cfg, True)
     t = np.arange(r.shape[0]) * dt
-    return ClosedLoopResult(t=t, q=q, u=u, r=r, e=r[None] - q, unstable=unstable,
-                            joint_names=plant.joint_names)
+    return ClosedLoopResult(
+        t=t, q=q, u=u, r=r, e=r[None] - q, unstable=unstable, joint_names=plant.joint_names
+    )
 
 
-def simulate_costs(plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_config=None,
-                   disturbance=None) -> ClosedLoopCosts:
+def simulate_costs(
+    plant: Plant, gains, r, dt: float, x0=None, *, u0=None, pid_config=None, disturbance=None
+) -> ClosedLoopCosts:
     """Same run as :func:`simulate`, returning only per-candidate costs (O(n_cand) memory)."""
-    g, r, dt, x0, u0, dist, k_dist, cfg = _prepare(plant, gains, r, dt, x0, u0, pid_config,
-                                                   disturbance)
+    g, r, dt, x0, u0, dist, k_dist, cfg = _prepare(
+        plant, gains, r, dt, x0, u0, pid_config, disturbance
+    )
     _, _, c, unstable = _run(plant, g, r, dt, x0, u0, dist, k_dist, cfg, False)
     n_steps = r.shape[0]
     step = r[-1][None, :] - x0_positions(plant, x0)
     with np.errstate(invalid="ignore", divide="ignore"):
         zero = step == 0.0
-        overshoot = np.where(zero, np.nan, 100.0 * np.maximum(c[..., C_PEAK_DEV], 0.0)
-                             / np.abs(step))
-        rise = np.where((c[..., C_T10] >= 0) & (c[..., C_T90] >= 0),
-                        c[..., C_T90] - c[..., C_T10], np.inf)
+        overshoot = np.where(
+            zero, np.nan, 100.0 * np.maximum(c[..., C_PEAK_DEV], 0.0) / np.abs(step)
+        )
+        rise = np.where(
+            (c[..., C_T10] >= 0) & (c[..., C_T90] >= 0), c[..., C_T90] - c[..., C_T10], np.inf
+        )
         rise = np.where(zero, np.nan, rise)
         t_end = n_steps * dt
         settle = np.where(c[..., C_T_SETTLE] >= t_end - 0.5 * dt, np.inf, c[..., C_T_SETTLE])
         settle = np.where(zero, np.nan, settle)
         # step metrics are defined for a step reference only (a constant r: the step at 0)
-        not_step = np.array([step_instant(r[:, jj]) != 0
-                             for jj in range(r.shape[1])])[None, :]
+        not_step = np.array([step_instant(r[:, jj]) != 0 for jj in range(r.shape[1])])[None, :]
         overshoot = np.where(not_step, np.nan, overshoot)
         rise = np.where(not_step, np.nan, rise)
         settle = np.where(not_step, np.nan, settle)
     out = ClosedLoopCosts(
-        ise=c[..., C_ISE].copy(), iae=c[..., C_IAE].copy(), itse=c[..., C_ITSE].copy(),
-        itae=c[..., C_ITAE].copy(), rmse=np.sqrt(c[..., C_SUM_E2] / n_steps),
-        me=c[..., C_ME].copy(), ae=c[..., C_SUM_AE] / n_steps, overshoot=overshoot,
-        peak_deviation=c[..., C_PEAK_DEV].copy(), rise_time=rise, settling_time=settle,
+        ise=c[..., C_ISE].copy(),
+        iae=c[..., C_IAE].copy(),
+        itse=c[..., C_ITSE].copy(),
+        itae=c[..., C_ITAE].copy(),
+        rmse=np.sqrt(c[..., C_SUM_E2] / n_steps),
+        me=c[..., C_ME].copy(),
+        ae=c[..., C_SUM_AE] / n_steps,
+        overshoot=overshoot,
+        peak_deviation=c[..., C_PEAK_DEV].copy(),
+        rise_time=rise,
+        settling_time=settle,
         disturbance_peak=np.where(k_dist < n_steps, c[..., C_DIST_PEAK], np.nan),
-        u_peak=c[..., C_U_PEAK].copy(), unstable=unstable)
-    for name in ("ise", "iae", "itse", "itae", "rmse", "me", "ae", "overshoot",
-                 "peak_deviation", "rise_time", "settling_time", "disturbance_peak"):
+        u_peak=c[..., C_U_PEAK].copy(),
+        unstable=unstable,
+    )
+    for name in (
+        "ise",
+        "iae",
+        "itse",
+        "itae",
+        "rmse",
+        "me",
+        "ae",
+        "overshoot",
+        "peak_deviation",
+        "rise_time",
+        "settling_time",
+        "disturbance_peak",
+    ):
         getattr(out, name)[unstable] = np.inf
     return out
 

@@ -120,8 +120,11 @@ class KinematicTree:
         for j in self.joints:
             if j.name == name:
                 return j
-        raise ConfigError("joint", f"= {name!r} is not a joint of {self.name!r}; joints: "
-                          + ", ".join(j.name for j in self.joints))
+        raise ConfigError(
+            "joint",
+            f"= {name!r} is not a joint of {self.name!r}; joints: "
+            + ", ".join(j.name for j in self.joints),
+        )
 
 
 def _floats(field: str, text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
@@ -180,34 +183,47 @@ def parse_urdf(text: str) -> KinematicTree:
         where = f"joint[{jname}]"
         jtype = el.get("type", "")
         if jtype not in JOINT_TYPES:
-            raise ConfigError(f"{where}.type", f"= {jtype!r} is not one of "
-                              + ", ".join(JOINT_TYPES))
+            raise ConfigError(
+                f"{where}.type", f"= {jtype!r} is not one of " + ", ".join(JOINT_TYPES)
+            )
         parent, child = el.find("parent"), el.find("child")
         if parent is None or child is None or not parent.get("link") or not child.get("link"):
             raise ConfigError(where, "needs <parent link=...> and <child link=...>")
         origin = el.find("origin")
-        xyz = _floats(f"{where}.origin.xyz", None if origin is None else origin.get("xyz"),
-                      (0.0, 0.0, 0.0))
-        rpy = _floats(f"{where}.origin.rpy", None if origin is None else origin.get("rpy"),
-                      (0.0, 0.0, 0.0))
+        xyz = _floats(
+            f"{where}.origin.xyz", None if origin is None else origin.get("xyz"), (0.0, 0.0, 0.0)
+        )
+        rpy = _floats(
+            f"{where}.origin.rpy", None if origin is None else origin.get("rpy"), (0.0, 0.0, 0.0)
+        )
         axis_el = el.find("axis")
-        axis = np.array(_floats(f"{where}.axis.xyz",
-                                None if axis_el is None else axis_el.get("xyz"),
-                                (1.0, 0.0, 0.0)))
+        axis = np.array(
+            _floats(
+                f"{where}.axis.xyz",
+                None if axis_el is None else axis_el.get("xyz"),
+                (1.0, 0.0, 0.0),
+            )
+        )
         norm = float(np.linalg.norm(axis))
         if jtype != "fixed" and norm == 0.0:
             raise ConfigError(f"{where}.axis.xyz", "must not be zero")
         axis = axis / norm if norm > 0 else axis
         lim = el.find("limit")
-        joints.append(Joint(
-            jname, jtype, parent.get("link", ""), child.get("link", ""),
-            cast(Vec3, xyz), cast(Vec3, rpy),  # _floats gave 3 values
-            (float(axis[0]), float(axis[1]), float(axis[2])),
-            _limit(f"{where}.limit.lower", lim, "lower", -np.inf),
-            _limit(f"{where}.limit.upper", lim, "upper", np.inf),
-            _limit(f"{where}.limit.velocity", lim, "velocity", np.inf),
-            _limit(f"{where}.limit.effort", lim, "effort", np.inf),
-        ))
+        joints.append(
+            Joint(
+                jname,
+                jtype,
+                parent.get("link", ""),
+                child.get("link", ""),
+                cast(Vec3, xyz),
+                cast(Vec3, rpy),  # _floats gave 3 values
+                (float(axis[0]), float(axis[1]), float(axis[2])),
+                _limit(f"{where}.limit.lower", lim, "lower", -np.inf),
+                _limit(f"{where}.limit.upper", lim, "upper", np.inf),
+                _limit(f"{where}.limit.velocity", lim, "velocity", np.inf),
+                _limit(f"{where}.limit.effort", lim, "effort", np.inf),
+            )
+        )
     children = [j.child for j in joints]
     for c in set(children):
         if children.count(c) > 1:
@@ -227,9 +243,13 @@ def parse_urdf(text: str) -> KinematicTree:
                 pending.remove(j)
                 placed = True
         if not placed:
-            raise ConfigError("robot_description", "joints "
-                              + ", ".join(j.name for j in pending)
-                              + " do not hang from the root link " + repr(roots[0]))
+            raise ConfigError(
+                "robot_description",
+                "joints "
+                + ", ".join(j.name for j in pending)
+                + " do not hang from the root link "
+                + repr(roots[0]),
+            )
     return KinematicTree(name, roots[0], tuple(ordered))
 
 
@@ -238,10 +258,12 @@ def _quat_mul(a, b) -> tuple[float, float, float, float]:
     joint per recorded joint state, where numpy's per-call overhead dominates)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz)
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
 
 
 def _quat_rpy(rpy) -> tuple[float, float, float, float]:
@@ -259,32 +281,43 @@ def _rotate(q, v) -> tuple[float, float, float]:
     vx, vy, vz = v
     # t = 2 q_vec × v; v' = v + w t + q_vec × t
     tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz,
-            vz + w * tz + x * ty - y * tx)
+    return (
+        vx + w * tx + y * tz - z * ty,
+        vy + w * ty + z * tx - x * tz,
+        vz + w * tz + x * ty - y * tx,
+    )
 
 
 def quaternion_matrix(q) -> np.ndarray:
     """3×3 rotation matrix of a unit quaternion ``(x, y, z, w)``."""
     x, y, z, w = np.asarray(q, dtype=float)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _quat_mul_rows(a, b: np.ndarray) -> np.ndarray:
     """Hamilton product of one quaternion ``a`` (4,) with rows ``b`` (n, 4), ``(x, y, z, w)``."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=1)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
 
 
-def joint_transforms_batch(tree: KinematicTree, names, q) -> list[tuple[str, str, np.ndarray,
-                                                                         np.ndarray]]:
+def joint_transforms_batch(
+    tree: KinematicTree, names, q
+) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
     """:func:`joint_transforms` of the movable joints for ``n`` joint-position samples at once.
 
     Parameters
@@ -333,8 +366,9 @@ def joint_transforms_batch(tree: KinematicTree, names, q) -> list[tuple[str, str
     return out
 
 
-def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
-                     include_fixed: bool = False) -> list[tuple[str, str, tuple, tuple]]:
+def joint_transforms(
+    tree: KinematicTree, positions: Mapping[str, float], include_fixed: bool = False
+) -> list[tuple[str, str, tuple, tuple]]:
     """Transform of each joint's child frame in its parent frame.
 
     Parameters
@@ -361,15 +395,16 @@ def joint_transforms(tree: KinematicTree, positions: Mapping[str, float],
         row = [[float(positions[k]) for k in names]]
     except (TypeError, ValueError) as exc:
         raise ConfigError("positions", f"= {dict(positions)!r} must be numbers") from exc
-    out = [(p, c, tuple(t[0].tolist()), tuple(r[0].tolist()))
-           for p, c, t, r in joint_transforms_batch(tree, names, row)]
+    out = [
+        (p, c, tuple(t[0].tolist()), tuple(r[0].tolist()))
+        for p, c, t, r in joint_transforms_batch(tree, names, row)
+    ]
     return out + fixed_transforms(tree) if include_fixed else out
 
 
 def fixed_transforms(tree: KinematicTree) -> list[tuple[str, str, tuple, tuple]]:
     """``(parent, child, translation, rotation)`` of every fixed joint (``/tf_static``)."""
-    return [(j.parent, j.child, t, rot) for j, t, rot in tree._constants
-            if j.type == "fixed"]
+    return [(j.parent, j.child, t, rot) for j, t, rot in tree._constants if j.type == "fixed"]
 
 
 def link_poses(tree: KinematicTree, positions: Mapping[str, float]) -> dict[str, np.ndarray]:
@@ -381,8 +416,10 @@ def link_poses(tree: KinematicTree, positions: Mapping[str, float]) -> dict[str,
         Homogeneous transforms (m), the root's being the identity.
     """
     poses = {tree.root: np.eye(4)}
-    local = {child: (parent, t, r) for parent, child, t, r
-             in joint_transforms(tree, positions, include_fixed=True)}
+    local = {
+        child: (parent, t, r)
+        for parent, child, t, r in joint_transforms(tree, positions, include_fixed=True)
+    }
     for joint in tree.joints:
         parent, t, r = local[joint.child]
         m = np.eye(4)

@@ -126,8 +126,10 @@ def step_metrics_reason(r) -> str | None:
     """
     if step_instant(r) is None:
         n = len(np.unique(np.asarray(r, dtype=float)))
-        return (f"not a step reference ({n} distinct values): overshoot, rise time and "
-                "settling time are defined for a step only")
+        return (
+            f"not a step reference ({n} distinct values): overshoot, rise time and "
+            "settling time are defined for a step only"
+        )
     return None
 
 

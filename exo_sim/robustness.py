@@ -96,8 +96,8 @@ def structural_channel(A, b, c) -> np.ndarray:
                     todo.append(int(i))
         return seen
 
-    reach = closure(np.any(b != 0.0, axis=1), nz)        # k -> i if A[i, k] != 0
-    observe = closure(np.any(c != 0.0, axis=0), nz.T)    # i -> k if A[k, i] != 0 (reverse)
+    reach = closure(np.any(b != 0.0, axis=1), nz)  # k -> i if A[i, k] != 0
+    observe = closure(np.any(c != 0.0, axis=0), nz.T)  # i -> k if A[k, i] != 0 (reverse)
     return np.array(sorted(reach & observe), dtype=int)
 
 
@@ -108,8 +108,9 @@ def _joint_index(plant: Plant, joint) -> int:
         return plant.joint_names.index(joint)
     j = int(joint)
     if not 0 <= j < plant.n_joints:
-        raise ConfigError("joint",
-                          f"= {joint} is outside the allowed range [0, {plant.n_joints - 1}]")
+        raise ConfigError(
+            "joint", f"= {joint} is outside the allowed range [0, {plant.n_joints - 1}]"
+        )
     return j
 
 
@@ -216,12 +217,16 @@ def _controlled_mask(plant: Plant, controlled) -> np.ndarray:
 
 def _closed_joints(g_set: np.ndarray, mask: np.ndarray, skip: int | None = None) -> list[int]:
     """Joints closed by their PID: allowed by ``mask`` and with a non-zero controller."""
-    return [j for j in range(g_set.shape[0]) if j != skip and mask[j]
-            and np.any(g_set[j, [G_KP, G_KI, G_KD]] != 0.0)]
+    return [
+        j
+        for j in range(g_set.shape[0])
+        if j != skip and mask[j] and np.any(g_set[j, [G_KP, G_KI, G_KD]] != 0.0)
+    ]
 
 
-def loop_transfer(plant: Plant, joint, gains_all, q0=None, *, linear=None,
-                  controlled=None) -> LoopTransfer:
+def loop_transfer(
+    plant: Plant, joint, gains_all, q0=None, *, linear=None, controlled=None
+) -> LoopTransfer:
     """The loop of ``joint`` about ``q0``, opened at its input, the other controlled joints
     closed (a joint without a controller stays open).
 
@@ -255,8 +260,9 @@ def _loop_matrix(A, B, C, g_set, mask, joint: int | None) -> np.ndarray:
     return Acl[np.ix_(keep, keep)]
 
 
-def closed_loop_poles(plant: Plant, gains, q0=None, *, linear=None, joint=None,
-                      controlled=None) -> np.ndarray | list[np.ndarray]:
+def closed_loop_poles(
+    plant: Plant, gains, q0=None, *, linear=None, joint=None, controlled=None
+) -> np.ndarray | list[np.ndarray]:
     """Eigenvalues of the linearised loop of ``joint`` (default: of every controlled joint):
     an array for one gain set, a list of arrays for a batch (the number of controller states
     depends on which gains are zero)."""
@@ -269,17 +275,16 @@ def closed_loop_poles(plant: Plant, gains, q0=None, *, linear=None, joint=None,
 
 
 def _stable(poles) -> np.ndarray:
-    return np.array([bool(np.all(p.real < -STABILITY_TOL * np.maximum(1.0, np.abs(p))))
-                     for p in poles])
+    return np.array(
+        [bool(np.all(p.real < -STABILITY_TOL * np.maximum(1.0, np.abs(p)))) for p in poles]
+    )
 
 
-def closed_loop_stable(plant: Plant, gains, q0=None, *, linear=None, joint=None,
-                       controlled=None):
+def closed_loop_stable(plant: Plant, gains, q0=None, *, linear=None, joint=None, controlled=None):
     """True where every eigenvalue of the loop (:func:`closed_loop_poles`) has a negative
     real part; (n_cand,) or bool."""
     g, single = _gains_batch(plant, gains)
-    ok = _stable(closed_loop_poles(plant, g, q0, linear=linear, joint=joint,
-                                   controlled=controlled))
+    ok = _stable(closed_loop_poles(plant, g, q0, linear=linear, joint=joint, controlled=controlled))
     return bool(ok[0]) if single else ok
 
 
@@ -307,8 +312,17 @@ def _peak(loop: LoopTransfer, omega: np.ndarray) -> tuple[float, float]:
     return float(best), float(best_w)
 
 
-def sensitivity_peak(plant: Plant, joint, gains, q0=None, *, omega=None,
-                     return_frequency: bool = False, linear=None, controlled=None):
+def sensitivity_peak(
+    plant: Plant,
+    joint,
+    gains,
+    q0=None,
+    *,
+    omega=None,
+    return_frequency: bool = False,
+    linear=None,
+    controlled=None,
+):
     """Ms of ``joint`` for one gain set (n_joints, 6) or a batch (n_cand, n_joints, 6).
 
     Returns Ms (float or (n_cand,)); with ``return_frequency`` also the peak frequency
@@ -382,7 +396,8 @@ def discrete_growth_rate(A, B, C, joint: int, gains, dt: float) -> float:
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
     keep = structural_channel(A, B[:, joint], C[joint])
-    M = pid_loop_matrix(A[np.ix_(keep, keep)], B[keep][:, [joint]], C[[joint]][:, keep], 0,
-                        gains, dt)
+    M = pid_loop_matrix(
+        A[np.ix_(keep, keep)], B[keep][:, [joint]], C[[joint]][:, keep], 0, gains, dt
+    )
     rho = float(np.max(np.abs(np.linalg.eigvals(M))))
     return float(np.log(max(rho, 1e-300)) / dt)

@@ -39,6 +39,7 @@ __all__ = [
 #: Distance outside the ROM (rad) at which a start position is still accepted and clipped.
 START_TOLERANCE = 1e-6
 
+
 @dataclass(frozen=True)
 class RangeOfMotion:
     """Range of motion of one shoulder exercise.

@@ -33,8 +33,9 @@ DEFAULT_SAFE_STOP = "damping"
 DEFAULT_POLE = 0.5
 
 
-def damping_input(dq: Sequence[float], gains: Sequence[float],
-                  limits: Sequence[float]) -> list[float]:
+def damping_input(
+    dq: Sequence[float], gains: Sequence[float], limits: Sequence[float]
+) -> list[float]:
     """The damping law ``u_j = −clip(K_j q̇_j, −u_max_j, u_max_j)`` (plain floats).
 
     Parameters
@@ -64,8 +65,7 @@ def _velocity_map(plant) -> np.ndarray:
     """(n_joints, n_states) ``dq = Cv x`` (velocities are linear in the state)."""
     n = plant.n_states
     base = np.asarray(plant.velocities(np.zeros(n)), dtype=float)
-    return np.column_stack([np.asarray(plant.velocities(e), dtype=float) - base
-                            for e in np.eye(n)])
+    return np.column_stack([np.asarray(plant.velocities(e), dtype=float) - base for e in np.eye(n)])
 
 
 def braking_loop_radius(plant, gains, dt: float, q0) -> float:
@@ -104,8 +104,11 @@ def damping_gains(plant, dt: float, pole: float = DEFAULT_POLE) -> np.ndarray:
     _, Bd = _zoh(A, B, dt)
     g = np.diag(_velocity_map(plant) @ Bd)
     if np.any(g <= 0.0):
-        raise ConfigError("safety.safe_stop", f"= 'damping' needs every joint's velocity to "
-                                              f"follow its input; one-step gains {g.tolist()}")
+        raise ConfigError(
+            "safety.safe_stop",
+            f"= 'damping' needs every joint's velocity to "
+            f"follow its input; one-step gains {g.tolist()}",
+        )
     gains = (1.0 - pole) / g
     # the middle, the rest nearest 0, and both ends of every joint's ROM; where gravity makes
     # the rest unstable (a leg above horizontal), braking must not make it worse
@@ -119,12 +122,16 @@ def damping_gains(plant, dt: float, pole: float = DEFAULT_POLE) -> np.ndarray:
     zero = np.zeros(plant.n_joints)
     bounds = [max(1.0 - 1e-9, braking_loop_radius(plant, zero, dt, p)) for p in points]
     for _ in range(20):
-        if all(braking_loop_radius(plant, gains, dt, p) < b for p, b in zip(points, bounds,
-                                                                             strict=True)):
+        if all(
+            braking_loop_radius(plant, gains, dt, p) < b
+            for p, b in zip(points, bounds, strict=True)
+        ):
             return gains
         gains = 0.5 * gains
-    raise ConfigError("safety.safe_stop", "= 'damping': no stable braking gains found for "
-                                          f"{plant.name} at dt = {dt:g} s")
+    raise ConfigError(
+        "safety.safe_stop",
+        f"= 'damping': no stable braking gains found for {plant.name} at dt = {dt:g} s",
+    )
 
 
 @dataclass(frozen=True)
@@ -145,12 +152,14 @@ class SafeStop:
     def __post_init__(self) -> None:
         check_choice("safety.safe_stop", self.mode, SAFE_STOP_MODES)
         if len(self.gains) != len(self.limits):
-            raise ConfigError("safe_stop.gains", f"has {len(self.gains)} values, expected "
-                                                 f"{len(self.limits)}")
+            raise ConfigError(
+                "safe_stop.gains", f"has {len(self.gains)} values, expected {len(self.limits)}"
+            )
 
     @classmethod
-    def for_plant(cls, plant, dt: float, mode: str = DEFAULT_SAFE_STOP,
-                  pole: float = DEFAULT_POLE) -> SafeStop:
+    def for_plant(
+        cls, plant, dt: float, mode: str = DEFAULT_SAFE_STOP, pole: float = DEFAULT_POLE
+    ) -> SafeStop:
         """The law for ``plant`` at control period ``dt`` (s)."""
         check_choice("safety.safe_stop", mode, SAFE_STOP_MODES)
         limits = tuple(float(lim.u_max) for lim in plant.limits)
@@ -170,20 +179,23 @@ class SafeStop:
         return damping_input(dq, self.gains, self.limits)
 
 
-def supervised_input(supervisor, safe_stop: SafeStop, t: float, q, dq, u,
-                     now: float | None = None) -> np.ndarray:
+def supervised_input(
+    supervisor, safe_stop: SafeStop, t: float, q, dq, u, now: float | None = None
+) -> np.ndarray:
     """The plant node's input for one step: the supervisor's checks, then the safe stop.
 
     ``supervisor.filter_input`` (``exo_sim.safety.PlantSupervisor``: limits, watchdogs,
     e-stop state, ramp-in) and, while the state is ESTOP, ``safe_stop.input(dq)`` instead
     of the commands. ``plant_sim`` and the offline worst-case tests call this one function.
     """
-    return np.array(supervised_values(supervisor, safe_stop, t, q, dq,
-                                      np.asarray(u, dtype=float).tolist(), now))
+    return np.array(
+        supervised_values(supervisor, safe_stop, t, q, dq, np.asarray(u, dtype=float).tolist(), now)
+    )
 
 
-def supervised_values(supervisor, safe_stop: SafeStop, t: float, q, dq, u: list,
-                      now: float | None = None) -> list:
+def supervised_values(
+    supervisor, safe_stop: SafeStop, t: float, q, dq, u: list, now: float | None = None
+) -> list:
     """:func:`supervised_input` on plain float lists (``u``: list; returns a new list)."""
     out = supervisor.filter_values(t, q, dq, u, now)
     if supervisor.state is SafetyState.ESTOP:

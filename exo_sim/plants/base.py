@@ -95,8 +95,12 @@ class Plant:
         u = np.asarray(u)
         dtype = np.result_type(x, u, float)
         out = np.empty((self.n_states, 1), dtype=dtype)
-        self.deriv_kernel(np.ascontiguousarray(x, dtype=dtype).reshape(-1, 1),
-                          np.ascontiguousarray(u, dtype=dtype).reshape(-1, 1), self.params, out)
+        self.deriv_kernel(
+            np.ascontiguousarray(x, dtype=dtype).reshape(-1, 1),
+            np.ascontiguousarray(u, dtype=dtype).reshape(-1, 1),
+            self.params,
+            out,
+        )
         return out[:, 0]
 
     def saturate_input(self, u) -> np.ndarray:
@@ -117,8 +121,7 @@ class Plant:
         K.saturate(u, self.u_max, us)
         xs = x.reshape(-1, 1).copy()
         w = np.empty((5, self.n_states, 1))
-        K.rk4_step(self.kind, xs, us, self.params, dt, self.substeps,
-                   w[0], w[1], w[2], w[3], w[4])
+        K.rk4_step(self.kind, xs, us, self.params, dt, self.substeps, w[0], w[1], w[2], w[3], w[4])
         return xs[:, 0]
 
     def stepper(self) -> Callable[[np.ndarray, np.ndarray, float], np.ndarray]:
@@ -234,8 +237,10 @@ def _make_stepper(plant: Plant):
     x0 = np.asarray(plant.initial_state(), dtype=float) + 1e-3 * rng.standard_normal(n)
     u0 = 2.0 * rng.standard_normal(m)
     try:
-        same = all(np.array_equal(step(x0, u * u0, 1e-3), plant.step(x0, u * u0, 1e-3))
-                   for u in (1.0, 10.0))
+        same = all(
+            np.array_equal(step(x0, u * u0, 1e-3), plant.step(x0, u * u0, 1e-3))
+            for u in (1.0, 10.0)
+        )
     except Exception:  # noqa: BLE001 - any kernel signature change: use plant.step
         same = False
     return step if same else plant.step

@@ -31,13 +31,47 @@ from exo_sim.plants.base import JointLimits, Plant, check_substeps
 
 #: Table 2 values, one leg (L is the default of docs/models.md#lle-inductance, 1.372 mH).
 LLE_TABLE2 = {
-    "m1": 0.387, "m2": 0.4, "l1": 0.41, "l2": 0.43, "d1": 0.2, "d2": 0.21,
-    "I1": 0.0055, "I2": 0.0064, "Km": 1.92, "R": 3.7, "L": 1.372e-3, "Kc": 0.016,
-    "Kg": 8.0, "B": 0.035, "tau_max": 9.6, "g": 9.81,
+    "m1": 0.387,
+    "m2": 0.4,
+    "l1": 0.41,
+    "l2": 0.43,
+    "d1": 0.2,
+    "d2": 0.21,
+    "I1": 0.0055,
+    "I2": 0.0064,
+    "Km": 1.92,
+    "R": 3.7,
+    "L": 1.372e-3,
+    "Kc": 0.016,
+    "Kg": 8.0,
+    "B": 0.035,
+    "tau_max": 9.6,
+    "g": 9.81,
 }
-_PARAM_ORDER = ("m1", "m2", "l1", "l2", "d1", "d2", "I1", "I2", "Km", "R", "L", "Kc", "Kg",
-                "B", "tau_max", "g", "hip_stop_lo", "hip_stop_hi", "knee_stop_lo",
-                "knee_stop_hi", "k_stop", "c_stop")
+_PARAM_ORDER = (
+    "m1",
+    "m2",
+    "l1",
+    "l2",
+    "d1",
+    "d2",
+    "I1",
+    "I2",
+    "Km",
+    "R",
+    "L",
+    "Kc",
+    "Kg",
+    "B",
+    "tau_max",
+    "g",
+    "hip_stop_lo",
+    "hip_stop_hi",
+    "knee_stop_lo",
+    "knee_stop_hi",
+    "k_stop",
+    "c_stop",
+)
 INDUCTANCE = {"mH": 1.372e-3, "H": 1.372}
 DEFAULT_SUBSTEPS = {"mH": 4, "H": 1}
 U_MAX = 12.0
@@ -51,8 +85,12 @@ K_STOP = 2.0e4
 C_STOP = 15.0
 
 
-def lle_params(inductance: str = "mH", end_stops: bool = True, stop_margin: float = STOP_MARGIN,
-               **overrides: float) -> np.ndarray:
+def lle_params(
+    inductance: str = "mH",
+    end_stops: bool = True,
+    stop_margin: float = STOP_MARGIN,
+    **overrides: float,
+) -> np.ndarray:
     """Flat parameter vector of one leg (order of ``exo_sim._kernels_lle``).
 
     ``overrides`` replace Table 2 values by name (e.g. ``B=0, Km=0, Kc=0`` to remove friction
@@ -66,16 +104,25 @@ def lle_params(inductance: str = "mH", end_stops: bool = True, stop_margin: floa
     settable = (*LLE_TABLE2, "k_stop", "c_stop")
     for key, value in overrides.items():
         if key not in settable:
-            raise ConfigError(f"lle.{key}",
-                              f"is not a parameter; allowed: {', '.join(settable)}")
+            raise ConfigError(f"lle.{key}", f"is not a parameter; allowed: {', '.join(settable)}")
         lo = 1e-9 if key in ("L", "R") else 0.0
         vals[key] = check_range(f"lle.{key}", value, lo, 1e9 if "stop" in key else 1e6)
     if end_stops:
-        vals.update(hip_stop_lo=HIP_ROM[0] - margin, hip_stop_hi=HIP_ROM[1] + margin,
-                    knee_stop_lo=KNEE_ROM[0] - margin, knee_stop_hi=KNEE_ROM[1] + margin)
+        vals.update(
+            hip_stop_lo=HIP_ROM[0] - margin,
+            hip_stop_hi=HIP_ROM[1] + margin,
+            knee_stop_lo=KNEE_ROM[0] - margin,
+            knee_stop_hi=KNEE_ROM[1] + margin,
+        )
     else:
-        vals.update(hip_stop_lo=-np.inf, hip_stop_hi=np.inf, knee_stop_lo=-np.inf,
-                    knee_stop_hi=np.inf, k_stop=0.0, c_stop=0.0)
+        vals.update(
+            hip_stop_lo=-np.inf,
+            hip_stop_hi=np.inf,
+            knee_stop_lo=-np.inf,
+            knee_stop_hi=np.inf,
+            k_stop=0.0,
+            c_stop=0.0,
+        )
     return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
 
 
@@ -110,19 +157,28 @@ class LLELeg(Plant):
     output_kernel = staticmethod(K.positions_q2)
     deriv_kernel = staticmethod(KL.lle_leg_deriv)
 
-    def __init__(self, side: str = "left", inductance: str = "mH", substeps: int | None = None,
-                 end_stops: bool = True, stop_margin: float = STOP_MARGIN,
-                 **overrides: float) -> None:
+    def __init__(
+        self,
+        side: str = "left",
+        inductance: str = "mH",
+        substeps: int | None = None,
+        end_stops: bool = True,
+        stop_margin: float = STOP_MARGIN,
+        **overrides: float,
+    ) -> None:
         self.side = check_choice("side", side, ("left", "right"))
         self.inductance = check_choice("inductance", inductance, INDUCTANCE)
         self.end_stops = bool(end_stops)
         self.params = lle_params(inductance, end_stops, stop_margin, **overrides)
-        self.substeps = check_substeps(DEFAULT_SUBSTEPS[inductance] if substeps is None
-                                       else substeps)
+        self.substeps = check_substeps(
+            DEFAULT_SUBSTEPS[inductance] if substeps is None else substeps
+        )
         self.joint_names = (f"{side}_hip", f"{side}_knee")
         tau = float(self.params[KL.P_TAU_MAX])
-        self.limits = (JointLimits(self.joint_names[0], *HIP_ROM, V_MAX, U_MAX, tau),
-                       JointLimits(self.joint_names[1], *KNEE_ROM, V_MAX, U_MAX, tau))
+        self.limits = (
+            JointLimits(self.joint_names[0], *HIP_ROM, V_MAX, U_MAX, tau),
+            JointLimits(self.joint_names[1], *KNEE_ROM, V_MAX, U_MAX, tau),
+        )
         self.q_index = np.array([0, 1])
         self.dq_index = np.array([2, 3])
         self.i_index = np.array([4, 5])
@@ -154,8 +210,11 @@ class LLELeg(Plant):
         tau = self.gravity_torque(q)
         tau_max = self.param("tau_max")
         if np.any(np.abs(tau) > tau_max):
-            raise ConfigError(f"{self.name}.q", f"= {q} needs gravity torque {tau} beyond "
-                                                f"the allowed range [-{tau_max}, {tau_max}] N·m")
+            raise ConfigError(
+                f"{self.name}.q",
+                f"= {q} needs gravity torque {tau} beyond "
+                f"the allowed range [-{tau_max}, {tau_max}] N·m",
+            )
         kt = self.param("Kg") * self.param("Km")
         if kt == 0.0:
             if np.any(tau != 0.0):
@@ -188,11 +247,18 @@ class LLE(Plant):
     output_kernel = staticmethod(K.positions_lle)
     deriv_kernel = staticmethod(KL.lle_deriv)
 
-    def __init__(self, inductance: str = "mH", substeps: int | None = None,
-                 end_stops: bool = True, stop_margin: float = STOP_MARGIN,
-                 **overrides: float) -> None:
-        self.legs = (LLELeg("left", inductance, substeps, end_stops, stop_margin, **overrides),
-                     LLELeg("right", inductance, substeps, end_stops, stop_margin, **overrides))
+    def __init__(
+        self,
+        inductance: str = "mH",
+        substeps: int | None = None,
+        end_stops: bool = True,
+        stop_margin: float = STOP_MARGIN,
+        **overrides: float,
+    ) -> None:
+        self.legs = (
+            LLELeg("left", inductance, substeps, end_stops, stop_margin, **overrides),
+            LLELeg("right", inductance, substeps, end_stops, stop_margin, **overrides),
+        )
         self.inductance = inductance
         self.end_stops = bool(end_stops)
         self.substeps = self.legs[0].substeps
@@ -217,8 +283,9 @@ class LLE(Plant):
 
     def equilibrium_state(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
-        return np.concatenate([self.legs[0].equilibrium_state(q[:2]),
-                               self.legs[1].equilibrium_state(q[2:])])
+        return np.concatenate(
+            [self.legs[0].equilibrium_state(q[:2]), self.legs[1].equilibrium_state(q[2:])]
+        )
 
     def _equilibrium_input_of_state(self, x) -> np.ndarray:
         return self.legs[0].param("R") * np.asarray(x)[self.i_index]

@@ -43,9 +43,19 @@ class LTIPlant(Plant):
     deriv_kernel = staticmethod(KT.lti_deriv)
     output_kernel = staticmethod(KT.lti_output)
 
-    def __init__(self, A, B, C, D=None, *, joint_names: Sequence[str] | None = None,
-                 u_max=np.inf, limits: Sequence[JointLimits] | None = None,
-                 substeps: int = 1, name: str = "lti") -> None:
+    def __init__(
+        self,
+        A,
+        B,
+        C,
+        D=None,
+        *,
+        joint_names: Sequence[str] | None = None,
+        u_max=np.inf,
+        limits: Sequence[JointLimits] | None = None,
+        substeps: int = 1,
+        name: str = "lti",
+    ) -> None:
         A = np.atleast_2d(np.asarray(check_finite("A", A), dtype=float))
         B = np.atleast_2d(np.asarray(check_finite("B", B), dtype=float))
         C = np.atleast_2d(np.asarray(check_finite("C", C), dtype=float))
@@ -56,21 +66,25 @@ class LTIPlant(Plant):
             raise ConfigError("B", f"has shape {B.shape}, expected ({n}, m)")
         m = B.shape[1]
         if C.shape != (m, n):
-            raise ConfigError("C", f"has shape {C.shape}, expected ({m}, {n}): one output "
-                                   "per input")
+            raise ConfigError(
+                "C", f"has shape {C.shape}, expected ({m}, {n}): one output per input"
+            )
         if D is not None and np.any(np.asarray(D, dtype=float) != 0.0):
             raise ConfigError("D", f"= {np.asarray(D)} must be zero (strictly proper plant)")
         self.A, self.B, self.C = A, B, C
         self.name = name
         self.n_states = n
-        self.joint_names = tuple(joint_names) if joint_names is not None else tuple(
-            f"y{j}" for j in range(m))
+        self.joint_names = (
+            tuple(joint_names) if joint_names is not None else tuple(f"y{j}" for j in range(m))
+        )
         if len(self.joint_names) != m:
             raise ConfigError("joint_names", f"has {len(self.joint_names)} names, expected {m}")
         if limits is None:
             um = np.broadcast_to(np.asarray(u_max, dtype=float), (m,))
-            limits = tuple(JointLimits(nm, -np.inf, np.inf, np.inf, float(um[j]), np.inf)
-                           for j, nm in enumerate(self.joint_names))
+            limits = tuple(
+                JointLimits(nm, -np.inf, np.inf, np.inf, float(um[j]), np.inf)
+                for j, nm in enumerate(self.joint_names)
+            )
         self.limits = tuple(limits)
         self.params = lti_params(A, B, C)
         self.substeps = check_substeps(substeps)
@@ -78,8 +92,9 @@ class LTIPlant(Plant):
     @classmethod
     def from_tf(cls, num, den, **kw) -> LTIPlant:
         """SISO plant from a transfer function ``num(s)/den(s)`` (highest power first)."""
-        A, B, C, D = scipy.signal.tf2ss(np.atleast_1d(num).astype(float),
-                                        np.atleast_1d(den).astype(float))
+        A, B, C, D = scipy.signal.tf2ss(
+            np.atleast_1d(num).astype(float), np.atleast_1d(den).astype(float)
+        )
         if np.any(np.abs(D) > 0.0):
             raise ConfigError("num", f"= {num} gives a non-strictly-proper plant (D = {D})")
         return cls(A, B, C, **kw)

@@ -39,10 +39,14 @@ from exo_sim.plants.base import JointLimits, Plant, check_substeps
 from exo_sim.plants.lti import LTIPlant
 
 # eq. 9, literally
-RAX1_A = np.array([[0.0, -5.5510e-13, 0.0, 0.0],
-                   [1.0, 0.0, 0.0, 0.0],
-                   [0.0, 0.0, 0.0, -25.8600],
-                   [0.0, 0.0, 1.0, 0.0]])
+RAX1_A = np.array(
+    [
+        [0.0, -5.5510e-13, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, -25.8600],
+        [0.0, 0.0, 1.0, 0.0],
+    ]
+)
 RAX1_B = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
 RAX1_C = np.array([[0.0, 31.66, 0.0, 0.0], [0.0, 0.0, 0.0, 6.3760]])
 RAX1_U_MAX_LINEAR = 10.0
@@ -56,16 +60,55 @@ U_MAX = 24.0
 
 _A1, _A2, _M1, _M2 = 0.594, 1.058, 1.5, 0.5
 RAX1_TABLE2 = {
-    "a1": _A1, "a2": _A2, "d1": 0.2, "m1": _M1, "m2": _M2,
-    "ac1": _A1 / 2.0, "ac2": _A2 / 2.0,
-    "I1": _M1 * _A1 ** 2 / 12.0, "I2": _M2 * _A2 ** 2 / 12.0, "g": 9.81,
-    "Kt": 70.5e-3, "R": 0.343, "L": 0.264e-3, "Kb": 0.023, "Jm": 306e-6, "Bm": 0.03e-3,
-    "N1": GEAR[0], "N2": GEAR[1],
-    "tau_max1": GEAR[0] * MOTOR_MAX_TORQUE, "tau_max2": GEAR[1] * MOTOR_MAX_TORQUE,
+    "a1": _A1,
+    "a2": _A2,
+    "d1": 0.2,
+    "m1": _M1,
+    "m2": _M2,
+    "ac1": _A1 / 2.0,
+    "ac2": _A2 / 2.0,
+    "I1": _M1 * _A1**2 / 12.0,
+    "I2": _M2 * _A2**2 / 12.0,
+    "g": 9.81,
+    "Kt": 70.5e-3,
+    "R": 0.343,
+    "L": 0.264e-3,
+    "Kb": 0.023,
+    "Jm": 306e-6,
+    "Bm": 0.03e-3,
+    "N1": GEAR[0],
+    "N2": GEAR[1],
+    "tau_max1": GEAR[0] * MOTOR_MAX_TORQUE,
+    "tau_max2": GEAR[1] * MOTOR_MAX_TORQUE,
 }
-_PARAM_ORDER = ("a1", "a2", "d1", "m1", "m2", "ac1", "ac2", "I1", "I2", "g", "Kt", "R", "L",
-                "Kb", "Jm", "Bm", "N1", "N2", "tau_max1", "tau_max2", "j1_stop_lo", "j1_stop_hi",
-                "j2_stop_lo", "j2_stop_hi", "k_stop", "c_stop")
+_PARAM_ORDER = (
+    "a1",
+    "a2",
+    "d1",
+    "m1",
+    "m2",
+    "ac1",
+    "ac2",
+    "I1",
+    "I2",
+    "g",
+    "Kt",
+    "R",
+    "L",
+    "Kb",
+    "Jm",
+    "Bm",
+    "N1",
+    "N2",
+    "tau_max1",
+    "tau_max2",
+    "j1_stop_lo",
+    "j1_stop_hi",
+    "j2_stop_lo",
+    "j2_stop_hi",
+    "k_stop",
+    "c_stop",
+)
 #: Mechanical end stops (not in the paper; docs/models.md): rad beyond the ROM, contact
 #: stiffness N·m/rad and damping N·m·s/rad (the reflected rotor inertia, ≈ 7 kg·m², is large).
 STOP_MARGIN = 0.05
@@ -77,8 +120,10 @@ DEFAULT_SUBSTEPS = 3
 
 
 def _limits(u_max: float, tau: tuple[float, float]) -> tuple[JointLimits, ...]:
-    return tuple(JointLimits(nm, ROM[j][0], ROM[j][1], MOTOR_MAX_SPEED / GEAR[j], u_max, tau[j])
-                 for j, nm in enumerate(JOINT_NAMES))
+    return tuple(
+        JointLimits(nm, ROM[j][0], ROM[j][1], MOTOR_MAX_SPEED / GEAR[j], u_max, tau[j])
+        for j, nm in enumerate(JOINT_NAMES)
+    )
 
 
 class RAX1Linear(LTIPlant):
@@ -86,13 +131,20 @@ class RAX1Linear(LTIPlant):
 
     def __init__(self, u_max: float = RAX1_U_MAX_LINEAR, substeps: int = 1) -> None:
         u_max = check_range("u_max", u_max, 1e-9, 1e6)
-        super().__init__(RAX1_A, RAX1_B, RAX1_C, joint_names=JOINT_NAMES,
-                         limits=_limits(u_max, (np.inf, np.inf)), substeps=substeps,
-                         name="rax1_linear")
+        super().__init__(
+            RAX1_A,
+            RAX1_B,
+            RAX1_C,
+            joint_names=JOINT_NAMES,
+            limits=_limits(u_max, (np.inf, np.inf)),
+            substeps=substeps,
+            name="rax1_linear",
+        )
 
 
-def rax1_params(end_stops: bool = True, stop_margin: float = STOP_MARGIN,
-                **overrides: float) -> np.ndarray:
+def rax1_params(
+    end_stops: bool = True, stop_margin: float = STOP_MARGIN, **overrides: float
+) -> np.ndarray:
     """Flat parameter vector (order of ``_kernels_rax1``); ``overrides`` replace values by
     name (e.g. ``Bm=0, Kt=0, Kb=0`` removes friction and motor coupling; ``k_stop``,
     ``c_stop`` the end-stop contact). The end stops sit ``stop_margin`` rad (in [0, 1])
@@ -102,16 +154,25 @@ def rax1_params(end_stops: bool = True, stop_margin: float = STOP_MARGIN,
     settable = (*RAX1_TABLE2, "k_stop", "c_stop")
     for key, value in overrides.items():
         if key not in settable:
-            raise ConfigError(f"rax1.{key}",
-                              f"is not a parameter; allowed: {', '.join(settable)}")
+            raise ConfigError(f"rax1.{key}", f"is not a parameter; allowed: {', '.join(settable)}")
         lo = 1e-9 if key in ("L", "R", "N1", "N2") else 0.0
         vals[key] = check_range(f"rax1.{key}", value, lo, 1e9 if "stop" in key else 1e6)
     if end_stops:
-        vals.update(j1_stop_lo=ROM[0][0] - margin, j1_stop_hi=ROM[0][1] + margin,
-                    j2_stop_lo=ROM[1][0] - margin, j2_stop_hi=ROM[1][1] + margin)
+        vals.update(
+            j1_stop_lo=ROM[0][0] - margin,
+            j1_stop_hi=ROM[0][1] + margin,
+            j2_stop_lo=ROM[1][0] - margin,
+            j2_stop_hi=ROM[1][1] + margin,
+        )
     else:
-        vals.update(j1_stop_lo=-np.inf, j1_stop_hi=np.inf, j2_stop_lo=-np.inf,
-                    j2_stop_hi=np.inf, k_stop=0.0, c_stop=0.0)
+        vals.update(
+            j1_stop_lo=-np.inf,
+            j1_stop_hi=np.inf,
+            j2_stop_lo=-np.inf,
+            j2_stop_hi=np.inf,
+            k_stop=0.0,
+            c_stop=0.0,
+        )
     return np.array([vals[k] for k in _PARAM_ORDER], dtype=float)
 
 
@@ -132,8 +193,13 @@ class RAX1Nonlinear(Plant):
     deriv_kernel = staticmethod(KR.rax1_deriv)
     output_kernel = staticmethod(K.positions_q2)
 
-    def __init__(self, substeps: int | None = None, end_stops: bool = True,
-                 stop_margin: float = STOP_MARGIN, **overrides: float) -> None:
+    def __init__(
+        self,
+        substeps: int | None = None,
+        end_stops: bool = True,
+        stop_margin: float = STOP_MARGIN,
+        **overrides: float,
+    ) -> None:
         self.end_stops = bool(end_stops)
         self.params = rax1_params(end_stops, stop_margin, **overrides)
         self.substeps = check_substeps(DEFAULT_SUBSTEPS if substeps is None else substeps)
@@ -164,8 +230,9 @@ class RAX1Nonlinear(Plant):
     def gravity_torque(self, q) -> np.ndarray:
         """(2,) φ(q) (N·m): ``[0, m2 g ac2 sin q2]``."""
         q = np.asarray(q, dtype=float)
-        return np.array([0.0, self.param("m2") * self.param("g") * self.param("ac2")
-                         * np.sin(q[1])])
+        return np.array(
+            [0.0, self.param("m2") * self.param("g") * self.param("ac2") * np.sin(q[1])]
+        )
 
     def equilibrium_state(self, q) -> np.ndarray:
         """At rest at ``q`` with currents that hold gravity."""
@@ -173,8 +240,10 @@ class RAX1Nonlinear(Plant):
         tau = self.gravity_torque(q)
         tau_max = np.array([self.param("tau_max1"), self.param("tau_max2")])
         if np.any(np.abs(tau) > tau_max):
-            raise ConfigError(f"{self.name}.q", f"= {q} needs gravity torque {tau} beyond the "
-                                                f"allowed range ±{tau_max} N·m")
+            raise ConfigError(
+                f"{self.name}.q",
+                f"= {q} needs gravity torque {tau} beyond the allowed range ±{tau_max} N·m",
+            )
         kt = self._torque_constants()
         if np.any((kt == 0.0) & (tau != 0.0)):
             raise ConfigError(f"{self.name}.q", f"= {q} cannot be held with Kt = 0")

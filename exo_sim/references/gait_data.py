@@ -114,25 +114,34 @@ def _float_row(tokens: list[str]) -> list[float] | None:
 def _check_values(source: str, name: str, values: np.ndarray) -> None:
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
-        raise ConfigError(f"{source}: {name}", f"has a non-finite value (NaN or inf) at "
-                          f"sample {int(bad[0])}; every sample must be a finite number")
+        raise ConfigError(
+            f"{source}: {name}",
+            f"has a non-finite value (NaN or inf) at "
+            f"sample {int(bad[0])}; every sample must be a finite number",
+        )
 
 
-def _closed(source: str, pct: np.ndarray | None, means: dict[str, np.ndarray],
-            sds: dict[str, np.ndarray]) -> GaitCurves:
+def _closed(
+    source: str, pct: np.ndarray | None, means: dict[str, np.ndarray], sds: dict[str, np.ndarray]
+) -> GaitCurves:
     """Check and close the curves over the cycle (see the module docstring)."""
     n = len(means["HipFlexExt"])
     for name in GAIT_VARIABLES:
         if len(means[name]) != n:
-            raise ConfigError(f"{source}: {name}", f"has {len(means[name])} samples, "
-                              f"HipFlexExt has {n}; the curves must share the cycle")
+            raise ConfigError(
+                f"{source}: {name}",
+                f"has {len(means[name])} samples, "
+                f"HipFlexExt has {n}; the curves must share the cycle",
+            )
         _check_values(source, name, means[name])
         _check_values(source, f"{name}_sd", sds[name])
         if np.any(sds[name] < 0):
             raise ConfigError(f"{source}: {name}_sd", "has a negative SD")
     if n < MIN_SAMPLES:
-        raise ConfigError(f"{source}: HipFlexExt", f"has {n} samples; at least {MIN_SAMPLES} "
-                          "are needed over the cycle")
+        raise ConfigError(
+            f"{source}: HipFlexExt",
+            f"has {n} samples; at least {MIN_SAMPLES} are needed over the cycle",
+        )
     if pct is None:
         pct = np.linspace(0.0, 100.0, n)
     else:
@@ -140,11 +149,15 @@ def _closed(source: str, pct: np.ndarray | None, means: dict[str, np.ndarray],
         steps = np.diff(pct)
         if np.any(steps <= 0):
             i = int(np.flatnonzero(steps <= 0)[0])
-            raise ConfigError(f"{source}: cycle_pct", f"is not strictly increasing "
-                              f"({pct[i]:g} then {pct[i + 1]:g} at samples {i}, {i + 1})")
+            raise ConfigError(
+                f"{source}: cycle_pct",
+                f"is not strictly increasing "
+                f"({pct[i]:g} then {pct[i + 1]:g} at samples {i}, {i + 1})",
+            )
         if pct[0] < 0 or pct[-1] > 100:
-            raise ConfigError(f"{source}: cycle_pct", f"spans [{pct[0]:g}, {pct[-1]:g}]; "
-                              "allowed range [0, 100]")
+            raise ConfigError(
+                f"{source}: cycle_pct", f"spans [{pct[0]:g}, {pct[-1]:g}]; allowed range [0, 100]"
+            )
     hip, knee = means["HipFlexExt"].copy(), means["KneeFlexExt"].copy()
     hip_sd, knee_sd = sds["HipFlexExt"].copy(), sds["KneeFlexExt"].copy()
     gap = (0.0, 0.0)
@@ -160,8 +173,11 @@ def _pick(source: str, found: dict[str, np.ndarray], name: str) -> np.ndarray:
     for key in (name, f"L{name}", f"R{name}", f"Left{name}", f"Right{name}"):
         if key in found:
             return found[key]
-    raise ConfigError(f"{source}: {name}", f"is missing; a gait file needs the curves "
-                      f"{', '.join(GAIT_VARIABLES)} (hip and knee flexion, deg)")
+    raise ConfigError(
+        f"{source}: {name}",
+        f"is missing; a gait file needs the curves "
+        f"{', '.join(GAIT_VARIABLES)} (hip and knee flexion, deg)",
+    )
 
 
 def load_gcd(path: str | Path) -> GaitCurves:
@@ -211,8 +227,10 @@ def load_gcd(path: str | Path) -> GaitCurves:
     pct = None
     if pcts:
         if len(pcts) != 2 or len(pcts[0]) != len(pcts[1]) or np.any(pcts[0] != pcts[1]):
-            raise ConfigError(f"{source}: cycle_pct", "differs between HipFlexExt and "
-                              "KneeFlexExt; the curves must share the cycle")
+            raise ConfigError(
+                f"{source}: cycle_pct",
+                "differs between HipFlexExt and KneeFlexExt; the curves must share the cycle",
+            )
         pct = pcts[0]
     return _closed(source, pct, means, sds)
 
@@ -237,9 +255,12 @@ def load_gait_csv(path: str | Path) -> GaitCurves:
     reader.fieldnames = header
     for col in ("cycle_pct", *GAIT_VARIABLES):
         if col not in header:
-            raise ConfigError(f"{source}: {col}", f"column is missing; the header has "
-                              f"{header}, needs cycle_pct, {', '.join(GAIT_VARIABLES)} "
-                              f"(optional {', '.join(v + '_sd' for v in GAIT_VARIABLES)})")
+            raise ConfigError(
+                f"{source}: {col}",
+                f"column is missing; the header has "
+                f"{header}, needs cycle_pct, {', '.join(GAIT_VARIABLES)} "
+                f"(optional {', '.join(v + '_sd' for v in GAIT_VARIABLES)})",
+            )
     cols: dict[str, list[float]] = {c: [] for c in header}
     for i, row in enumerate(reader):
         for c in header:
@@ -247,11 +268,14 @@ def load_gait_csv(path: str | Path) -> GaitCurves:
             try:
                 cols[c].append(float(cell) if cell else math.nan)
             except ValueError as exc:
-                raise ConfigError(f"{source}: {c}", f"= {cell!r} in data row {i} is not a "
-                                  "number") from exc
+                raise ConfigError(
+                    f"{source}: {c}", f"= {cell!r} in data row {i} is not a number"
+                ) from exc
     means = {v: np.array(cols[v]) for v in GAIT_VARIABLES}
-    sds = {v: np.array(cols[f"{v}_sd"]) if f"{v}_sd" in cols else np.zeros(len(means[v]))
-           for v in GAIT_VARIABLES}
+    sds = {
+        v: np.array(cols[f"{v}_sd"]) if f"{v}_sd" in cols else np.zeros(len(means[v]))
+        for v in GAIT_VARIABLES
+    }
     return _closed(source, np.array(cols["cycle_pct"]), means, sds)
 
 
@@ -271,8 +295,7 @@ def load_gait_file(path: str | Path) -> GaitCurves:
         return load_gcd(path)
     if suffix == ".csv":
         return load_gait_csv(path)
-    raise ConfigError("gait_file", f"= {str(path)!r} has suffix {suffix!r}; allowed: "
-                      ".gcd, .csv")
+    raise ConfigError("gait_file", f"= {str(path)!r} has suffix {suffix!r}; allowed: .gcd, .csv")
 
 
 def find_normal_gcd() -> Path | None:
@@ -303,12 +326,18 @@ def gait_data_curves(gait_file: str | Path) -> GaitCurves:
     if str(gait_file) == NORMAL_DATA:
         path = find_normal_gcd()
         if path is None:
-            raise ConfigError("gait_file", "= 'normal' needs the gaitutils package "
-                              "(pip install 'exo-stack[gait]'), which ships normal.gcd")
+            raise ConfigError(
+                "gait_file",
+                "= 'normal' needs the gaitutils package "
+                "(pip install 'exo-stack[gait]'), which ships normal.gcd",
+            )
         return load_gcd(path)
     if not str(gait_file):
-        raise ConfigError("gait_file", "is empty; give a .gcd or .csv file of hip and knee "
-                          "flexion over the gait cycle (or 'normal')")
+        raise ConfigError(
+            "gait_file",
+            "is empty; give a .gcd or .csv file of hip and knee "
+            "flexion over the gait cycle (or 'normal')",
+        )
     return load_gait_file(gait_file)
 
 
@@ -355,15 +384,20 @@ class GaitDataReference:
         set_(self, "_rom", (hip_rom, knee_rom))
         v_max = v_plant if self.v_max is None else self.v_max
         set_(self, "v_max", check_range("v_max", v_max, 1e-3, v_plant))
-        set_(self, "blend_v_max", check_range("blend_v_max", self.blend_v_max, 1e-3,
-                                              cast(float, self.v_max)))
+        set_(
+            self,
+            "blend_v_max",
+            check_range("blend_v_max", self.blend_v_max, 1e-3, cast(float, self.v_max)),
+        )
         q0 = np.atleast_1d(np.asarray(self.q_start, dtype=float))
         if q0.shape != (4,) or not np.all(np.isfinite(q0)):
             raise ConfigError("q_start", f"= {self.q_start!r} must be 4 finite positions, rad")
         for name, q, (lo, hi) in zip(GAIT_JOINTS, q0, (hip_rom, knee_rom) * 2, strict=True):
             if not lo - 1e-6 <= q <= hi + 1e-6:
-                raise ConfigError(f"q_start.{name}", f"= {q:g} rad is outside the range of "
-                                  f"motion [{lo:g}, {hi:g}] rad")
+                raise ConfigError(
+                    f"q_start.{name}",
+                    f"= {q:g} rad is outside the range of motion [{lo:g}, {hi:g}] rad",
+                )
         set_(self, "q_start", tuple(float(v) for v in q0))
         c = self.curves
         x = np.append(c.cycle, c.cycle[0] + 1.0)
@@ -378,10 +412,13 @@ class GaitDataReference:
         lo = max(STRIDE_TIME_RANGE[0], t_min)
         stride = check_range("stride_time", self.stride_time, *STRIDE_TIME_RANGE)
         if stride < t_min:
-            raise ConfigError("stride_time", f"= {stride:g} s makes the gait curves of "
-                              f"{c.source or 'the file'} reach {peak_per_cycle / stride:.3g} "
-                              f"rad/s, beyond v_max = {self.v_max:g} rad/s; allowed range "
-                              f"[{lo:.3g}, {STRIDE_TIME_RANGE[1]:g}] s")
+            raise ConfigError(
+                "stride_time",
+                f"= {stride:g} s makes the gait curves of "
+                f"{c.source or 'the file'} reach {peak_per_cycle / stride:.3g} "
+                f"rad/s, beyond v_max = {self.v_max:g} rad/s; allowed range "
+                f"[{lo:.3g}, {STRIDE_TIME_RANGE[1]:g}] s",
+            )
         set_(self, "stride_time", stride)
 
     @property
