@@ -49,6 +49,14 @@ class DropReason(StrEnum):
     EMPTY = "empty"
     STALE = "stale"
     MALFORMED = "malformed"
+    #: exo_msgs_py.inputs: longer than MAX_INPUT_BYTES (dropped unparsed)
+    OVERSIZE = "oversize"
+    #: exo_msgs_py.inputs: beyond the topic's slow-path budget of the cycle (unparsed)
+    OVER_BUDGET = "over_budget"
+    #: exo_msgs_py.inputs: a stamp that does not fit the receiver's schedule
+    WRONG_STAMP = "wrong_stamp"
+    #: a command from another process on the control host's command topics (ignored)
+    FOREIGN = "foreign"
 
 
 @dataclass(frozen=True)

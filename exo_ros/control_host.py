@@ -64,8 +64,12 @@ from typing import Any
 
 import numpy as np
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 
 from exo_msgs_py import convert, topics
+from exo_msgs_py.inputs import INPUT_DEPTH
+from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, warn_unknown_parameters
 from exo_ros.nodes.pid_controller import PIDControllerNode
 from exo_ros.nodes.plant_sim import PlantSimNode
@@ -77,6 +81,11 @@ HOST_NODE = "control_host"
 CYCLE_WINDOW = 2000
 #: Real time, running late: one executor pass (services, parameters) at least this often.
 LATE_SPIN_NS = 5_000_000
+#: The foreign-command watch: best effort (it matches every writer), keep-last INPUT_DEPTH
+#: (what a flood pushes out is counted as lost, from the sequence numbers).
+FOREIGN_QOS = QoSProfile(depth=INPUT_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+FOREIGN_VERDICT = Verdict(False, DropReason.FOREIGN,
+                          "a command from another process: the host's come in memory")
 
 
 class PublicationQueue:
@@ -231,6 +240,7 @@ class ControlHostNode(ExoNode):
         ]
         if self.plant.pub_clock is not None:
             self.hot_publishers.append(self.plant.pub_clock)
+        self.watch_foreign_commands()
         self.followed = self.plant.safety.state
         self.u = np.zeros(len(self.plant.joints))
         #: publications of one cycle (state, clock, 2 references, command + state per PID)
@@ -453,6 +463,52 @@ class ControlHostNode(ExoNode):
             if self.context.ok():
                 raise
 
+    # -- foreign commands (issue #17) -----------------------------------------------------
+    def watch_foreign_commands(self) -> None:
+        """Subscribe to every ``/exo/<joint>/command``: a message there from another
+        process is *foreign*: counted per message (``input.<topic>.dropped``, reason
+        ``foreign``) and ignored; the host's commands come in memory and are never read
+        back. The host's own publications are told apart by the writer's GUID prefix (one
+        DDS participant per process): they are counted as ``own`` only."""
+        self.foreign_ports = []
+        for _, pid in self.pids:
+            topic = topics.command_topic(pid.joint)
+            port = self.raw_subscription(
+                JointState, topic, bytes, bytes, lambda m: m,
+                lambda _m, _t=topic: self.refuse_foreign(_t),
+                FOREIGN_QOS, max_bytes=sys.maxsize, ignore=self.is_own_writer,
+            )
+            self.foreign_ports.append(port)
+        self.own_prefix = self.participant_prefix()
+
+    def participant_prefix(self) -> bytes | None:
+        """The GUID prefix (first 12 bytes) of this process's DDS participant, from the
+        host's own subscription endpoint and the hosted PID's command publisher."""
+        if not self.pids:
+            return None
+        topic = topics.command_topic(self.pids[0][1].joint)
+        mine = {bytes(e.endpoint_gid)[:12] for e in self.get_subscriptions_info_by_topic(topic)
+                if e.node_name == self.get_name()}
+        pid_name = self.pids[0][1].get_name()
+        theirs = {bytes(e.endpoint_gid)[:12] for e in self.get_publishers_info_by_topic(topic)
+                  if e.node_name == pid_name}
+        both = mine & theirs
+        if len(both) != 1:
+            self.get_logger().warning(
+                f"cannot tell this process's DDS participant ({len(both)} candidates): "
+                "the host's own commands are counted as foreign")
+            return None
+        return both.pop()
+
+    def is_own_writer(self, gid: bytes | None) -> bool:
+        """True for a writer of this process (the hosted PIDs' command publishers)."""
+        prefix = getattr(self, "own_prefix", None)
+        return gid is not None and prefix is not None and gid[:12] == prefix
+
+    def refuse_foreign(self, topic: str) -> None:
+        """A foreign command: never applied (raises the ``foreign`` drop)."""
+        raise DroppedMessage(topic, FOREIGN_VERDICT)
+
     # -- diagnostics ----------------------------------------------------------------------
     def foreign_command_publishers(self) -> dict[str, int]:
         """Publishers on ``/exo/<joint>/command`` other than the host's own (issue #17):
@@ -485,6 +541,11 @@ class ControlHostNode(ExoNode):
         }
         level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
         foreign = self.foreign_command_publishers()
+        foreign_msgs = sum(p.dropped + p.lost for p in getattr(self, "foreign_ports", ()))
+        values["foreign_commands"] = foreign_msgs  # per message: input.<topic>.* has them
+        if foreign_msgs:
+            level = convert.LEVEL_WARN
+            msg = f"{foreign_msgs} foreign command(s) on the command topics (ignored)"
         if foreign:
             values["foreign_command_publishers"] = ", ".join(
                 f"{t} ({n})" for t, n in foreign.items()

@@ -69,6 +69,7 @@ class ExoNode(Node):
         self.exit_code = EXIT_OK
         self.dropped: dict[str, int] = {}
         self.drops = DropCounters()  # dropped messages by topic and reason (docs/safety.md)
+        self.inputs: list = []  # exo_ros.nodes.inputs.InputPort of every input topic
         self._diag_pub = None
         self._diag_timer = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -173,33 +174,45 @@ class ExoNode(Node):
         validate: Validator,
         handle: Callable[[Any], None],
         qos_profile: Any,
+        period_ns: int | None = None,
+        **kw: Any,
     ):
-        """Subscribe to ``topic`` with serialized (CDR ``bytes``) messages.
+        """Subscribe to the input ``topic`` with serialized (CDR ``bytes``) messages.
 
+        An :class:`exo_ros.nodes.inputs.InputPort` (issue #17, ``docs/safety.md``): a
+        message longer than ``exo_msgs_py.inputs.MAX_INPUT_BYTES`` is dropped unparsed;
         ``fast(b)`` returns the value for ``handle`` when ``b`` is certainly valid (the
-        ``exo_msgs_py.fastcdr`` template ``match`` of the graph's own publishers), else None.
-        Every other message takes the :meth:`guarded` path ``handle(validate(parse(b)))``:
-        ``parse`` builds a view with the ROS message's fields, so ``validate`` (the same
-        hook as for message objects) drops, counts and logs it exactly as before.
+        ``exo_msgs_py.fastcdr`` template ``match`` of the graph's own publishers), else None;
+        every other message takes the slow path ``handle(validate(parse(b)))`` within the
+        topic's budget per control cycle (``period_ns``, default 1 ms; the node renews it at
+        each step with :meth:`new_input_cycle`), beyond which it is dropped unparsed.
+        ``handle`` may raise ``DroppedMessage`` (a wrong stamp) to drop the value. Every
+        message is counted: ``sent = taken + dropped + lost`` per topic in ``/diagnostics``.
+        Returns the port (its ``sub`` is the rclpy subscription).
         """
-        slow = self.guarded(topic, lambda b: validate(parse(b)), handle)
-        context = self.context
+        from exo_ros.nodes.inputs import InputPort
 
-        def cb(b: bytes) -> None:
-            try:
-                value = fast(b)
-            except Exception:  # noqa: BLE001 - never trust a peer's bytes: slow path decides
-                value = None
-            if value is None:
-                slow(b)
-                return
-            try:
-                handle(value)
-            except Exception:
-                if context.ok():
-                    raise  # a real error (stopping: see guarded)
+        port = InputPort(
+            self, msg_type, topic, fast=fast, parse=parse, validate=validate, handle=handle,
+            qos_profile=qos_profile,
+            period_ns=1_000_000 if period_ns is None else period_ns, **kw,
+        )
+        self.inputs.append(port)
+        return port
 
-        return self.create_subscription(msg_type, topic, cb, qos_profile, raw=True)
+    def new_input_cycle(self) -> None:
+        """Renew the slow-path budget of every input topic (called at each control step)."""
+        for port in self.inputs:
+            port.new_cycle()
+
+    def poll_inputs(self, limit: int = 0) -> int:
+        """Take what waits in every input reader (at most ``limit`` per topic, default its
+        budget of one cycle plus one): see :meth:`exo_ros.nodes.inputs.InputPort.poll`."""
+        return sum(port.poll(limit or port.budget + 1) for port in self.inputs)
+
+    def input_values(self) -> list[tuple[str, str]]:
+        """``/diagnostics`` key/values of every input topic (sent, taken, dropped, lost)."""
+        return [kv for port in self.inputs for kv in port.diagnostic_values()]
 
     # -- diagnostics ---------------------------------------------------------------------
     def start_diagnostics(
@@ -219,8 +232,13 @@ class ExoNode(Node):
         that a run shorter than the period still leaves its final status in the bag.
         """
         try:
+            from exo_msgs_py.inputs import INPUT_DEPTH
+
+            self.poll_inputs(INPUT_DEPTH)  # what waits is counted before it is reported
             statuses = list(self._make_status())
-            statuses.append(counters_status(self.get_name(), self.drops))
+            statuses.append(
+                counters_status(self.get_name(), self.drops, extra=self.input_values())
+            )
         except Exception as exc:  # a diagnostics bug must not stop control
             statuses = [
                 convert.diagnostic_status(

@@ -64,12 +64,14 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, fastcdr, qos, topics
+from exo_msgs_py.inputs import INPUT_DEPTH, MAX_STAMP_LEAD_S, REALTIME_INPUT_DEPTH
 from exo_msgs_py.validation import (
     DroppedMessage,
     DropReason,
@@ -98,6 +100,14 @@ from exo_sim.safety import (
 #: are only placeholders — real gains come from the params YAML).
 DEFAULT_GAINS = {"kp": 0.0, "ki": 0.0, "kd": 0.0, "b": 1.0, "c": 1.0, "n": 100.0}
 READ_ONLY = ("robot", "joint", "rate_hz", "mode")
+_STAMP_OK = Verdict(True)
+
+
+def input_qos(depth: int) -> QoSProfile:
+    """The PID's input subscriptions: the data topics' QoS with a keep-last ``depth``."""
+    d = qos.DATA_QOS
+    return QoSProfile(history=d.history, depth=depth, reliability=d.reliability,
+                      durability=d.durability)
 #: Default of ``safety.max_growth_rate`` (1/s): faster-growing gain updates are rejected.
 DEFAULT_MAX_GROWTH_RATE = 10.0
 
@@ -177,8 +187,10 @@ class PIDControllerNode(ExoNode):
         self.pub_state = self.create_publisher(
             Float64MultiArray, topics.controller_state_topic(self.joint), qos.DATA_QOS
         )
-        # lockstep: lose nothing; real time: act on the newest sample, skip stale ones
-        sub_qos = qos.DATA_QOS if self.mode == "lockstep" else qos.LATEST_QOS
+        # lockstep: lose nothing; real time: act on the newest sample, skip stale ones. The
+        # depths bound the backlog a flood can build (exo_msgs_py.inputs)
+        sub_qos = input_qos(INPUT_DEPTH if self.mode == "lockstep" else REALTIME_INPUT_DEPTH)
+        self.lead_ns = int(MAX_STAMP_LEAD_S * 1e9)
         #: hosted: the host's supervisor (``request_estop`` calls it instead of the service)
         self.estop_hook = None
         if not hosted:  # hosted: state, reference and safety state come in memory
@@ -200,8 +212,9 @@ class PIDControllerNode(ExoNode):
             self.fast_reference,
             fastcdr.parse_trajectory,
             self.validate_reference,
-            self.on_reference,
+            self.take_reference,
             sub_qos,
+            period_ns=convert.dt_ns_of_rate(self.rate_hz),
         )
         self.raw_subscription(
             JointState,
@@ -209,8 +222,9 @@ class PIDControllerNode(ExoNode):
             self.fast_state,
             fastcdr.parse_joint_state,
             self.validate_state,
-            self.on_state,
+            self.take_state,
             sub_qos,
+            period_ns=convert.dt_ns_of_rate(self.rate_hz),
         )
         self.create_subscription(
             String, topics.SAFETY_STATE, self.on_safety_state, qos.SAFETY_STATE_QOS
@@ -331,6 +345,37 @@ class PIDControllerNode(ExoNode):
         if not math.isfinite(r):
             raise ConfigError("reference.positions", f"[{self.joint}] = {r} must be finite")
         return convert.time_to_ns(msg.header.stamp), r
+
+    def stamp_verdict(self, stamp: int, what: str) -> Verdict:
+        """A state or reference fits the schedule: not older than the last state answered,
+        not more than ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S`` ahead of it."""
+        last = self.last_stamp
+        if last is None:
+            return _STAMP_OK
+        if stamp < last:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"{what} stamp {stamp} ns is older than the last state answered "
+                           f"({last} ns)")
+        if stamp - last > self.lead_ns:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"{what} stamp {stamp} ns is more than {MAX_STAMP_LEAD_S:g} s ahead "
+                           f"of the last state answered ({last} ns)")
+        return _STAMP_OK
+
+    def take_state(self, value: tuple[int, float]) -> None:
+        """A state from ``/joint_states``: check its stamp, then :meth:`on_state`."""
+        verdict = self.stamp_verdict(value[0], "state")
+        if not verdict.ok:
+            raise DroppedMessage(topics.JOINT_STATES, verdict)
+        self.on_state(value)
+        self.new_input_cycle()  # one control step: the next one's input budget
+
+    def take_reference(self, value: tuple[int, float]) -> None:
+        """A reference from ``/exo/reference``: check its stamp, then :meth:`on_reference`."""
+        verdict = self.stamp_verdict(value[0], "reference")
+        if not verdict.ok:
+            raise DroppedMessage(topics.REFERENCE, verdict)
+        self.on_reference(value)
 
     def on_reference(self, value: tuple[int, float]) -> None:
         """Store a reference; answer a pending state of the same stamp."""

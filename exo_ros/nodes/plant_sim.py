@@ -83,7 +83,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, fastcdr, qos, topics
-from exo_msgs_py.validation import check_command, require
+from exo_msgs_py.inputs import INPUT_DEPTH
+from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, check_command, require
 from exo_ros.hardware import SensorModel, SimulatedHardware
 from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
@@ -101,6 +102,18 @@ from exo_sim.safety import (
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
+#: The command subscriptions: reliable, keep-last ``exo_msgs_py.inputs.INPUT_DEPTH`` (a
+#: flood overwrites at most that backlog, counted as lost; lockstep has one command per
+#: joint in flight).
+INPUT_QOS = QoSProfile(
+    history=qos.DATA_QOS.history,
+    depth=INPUT_DEPTH,
+    reliability=qos.DATA_QOS.reliability,
+    durability=qos.DATA_QOS.durability,
+)
+
+
+_STAMP_OK = Verdict(True)
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
@@ -281,6 +294,7 @@ class PlantSimNode(ExoNode):
             else None
         )
         self.gate = LockstepGate(self.controlled)
+        # the command inputs (exo_ros.nodes.inputs: bounded per cycle, counted exactly)
         for j in () if hosted else self.controlled:  # hosted: commands come in memory
             codec = fastcdr.CommandEncoder(j)
             self.raw_subscription(
@@ -289,8 +303,9 @@ class PlantSimNode(ExoNode):
                 codec.match,
                 fastcdr.parse_joint_state,
                 lambda m, _j=j: self.validate_command(_j, m),
-                lambda v, _j=j: self.on_command(_j, *v),
-                qos.DATA_QOS,
+                lambda v, _j=j: self.take_command(_j, *v),
+                INPUT_QOS,
+                period_ns=self.dt_ns,
             )
         self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
         self.pub_description = publish_robot_description(self, self.robot)
@@ -443,6 +458,31 @@ class PlantSimNode(ExoNode):
             self.trace_wall.append(time.monotonic_ns())
         return t_ns, y
 
+    def take_command(self, joint: str, stamp: int, u: float) -> None:
+        """A command from the topic: check its stamp (:meth:`command_stamp_verdict`), then
+        :meth:`on_command`; a wrong stamp raises ``DroppedMessage`` (counted, not used)."""
+        verdict = self.command_stamp_verdict(joint, stamp)
+        if not verdict.ok:
+            raise DroppedMessage(topics.command_topic(joint), verdict)
+        self.on_command(joint, stamp, u)
+
+    def command_stamp_verdict(self, joint: str, stamp: int) -> Verdict:
+        """A command answers a state this plant published: its stamp is on the step grid,
+        not later than the current step, and (real time) not older than the joint's last
+        command taken. Anything else is a ``wrong_stamp`` (a foreign or replayed command)."""
+        t0 = 0 if self.mode == "lockstep" else getattr(self, "_t0_ns", None)
+        if t0 is None:
+            return Verdict(False, DropReason.WRONG_STAMP, f"stamp {stamp} ns: no state yet")
+        now = self.k * self.dt_ns + t0
+        if (stamp - t0) % self.dt_ns or stamp > now:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"stamp {stamp} ns is not a published state's (step grid "
+                           f"{t0} + k * {self.dt_ns} ns, k <= {self.k})")
+        if self.mode != "lockstep" and stamp < self.u_stamp[self.index[joint]]:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"stamp {stamp} ns is older than the last command taken")
+        return _STAMP_OK
+
     def on_command(self, joint: str, stamp: int, u: float) -> None:
         """Store a command; in lockstep, step once every joint answered the current stamp."""
         i = self.index[joint]
@@ -461,6 +501,7 @@ class PlantSimNode(ExoNode):
                 self.end_run()
                 return
             self.gate.open(self.stamp_ns())
+            self.new_input_cycle()  # the next step's input budget
             self.publish_state()
 
     def advance(self, u_k: np.ndarray) -> None:
@@ -499,6 +540,9 @@ class PlantSimNode(ExoNode):
         now = time.monotonic()
         if now - self._last_progress < 0.2:
             return
+        self.poll_inputs(INPUT_DEPTH)  # a command the executor was not told about
+        if self.done.done() or now - self._last_progress < 0.2:
+            return  # (it completed the step)
         if self.gate.stamp is not None and self.state_bytes:
             self.pub_state.publish(self.state_bytes)
             if self.pub_clock is not None:
@@ -599,6 +643,7 @@ class PlantSimNode(ExoNode):
                 wall[i] = now - start
             prev_now = now
             i += 1
+            self.new_input_cycle()  # the next period's input budget
             if self.n_steps and i >= self.n_steps:
                 return True
         return False

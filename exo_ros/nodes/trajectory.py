@@ -50,11 +50,13 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, fastcdr, qos, topics
-from exo_msgs_py.validation import check_joint_state, require
+from exo_msgs_py.inputs import INPUT_DEPTH, MAX_STAMP_LEAD_S
+from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, check_joint_state, require
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
 from exo_sim.errors import ConfigError
 from exo_sim.references import (
@@ -72,6 +74,13 @@ TRAJECTORY_MODES = topics.TRAJECTORY_MODES
 EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
 BLOCK_STEPS = 1000
+#: The ``/joint_states`` subscription: the data QoS with the input depth (exo_msgs_py.inputs).
+INPUT_QOS = QoSProfile(
+    history=qos.DATA_QOS.history,
+    depth=INPUT_DEPTH,
+    reliability=qos.DATA_QOS.reliability,
+    durability=qos.DATA_QOS.durability,
+)
 
 
 class ReferenceBlock:
@@ -170,6 +179,7 @@ class TrajectoryNode(ExoNode):
         self.encoder = fastcdr.ReferenceEncoder(self.joints)
         self.block = ReferenceBlock(self.reference, self.dt) if self.reference else None
         self.joint_states_codec = fastcdr.JointStateEncoder(self.joints)
+        self.lead_steps = int(MAX_STAMP_LEAD_S * self.rate_hz)
         self.pub = self.create_publisher(JointTrajectory, topics.REFERENCE, qos.DATA_QOS)
         if not hosted:  # hosted: the control host hands each state over in memory
             self.raw_subscription(
@@ -178,8 +188,9 @@ class TrajectoryNode(ExoNode):
                 self.fast_state,
                 fastcdr.parse_joint_state,
                 self.validate_state,
-                self.on_state,
-                qos.DATA_QOS,
+                self.take_state,
+                INPUT_QOS,
+                period_ns=self.dt_ns,
             )
         self.start_diagnostics(self.make_status)
         what = (
@@ -204,6 +215,22 @@ class TrajectoryNode(ExoNode):
         require(topics.JOINT_STATES, check_joint_state(msg, self.known, self.joints))
         t_ns, q, _, _ = convert.joint_state_to_arrays(msg, self.joints)
         return t_ns, q
+
+    def take_state(self, value: tuple[int, np.ndarray]) -> None:
+        """A state from ``/joint_states``: check its stamp, then :meth:`on_state`.
+
+        After the first state, a state earlier than the last one answered, or more than
+        ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S`` ahead of it, is a ``wrong_stamp`` (dropped).
+        """
+        if self.t0_ns is not None and self.last_state_k >= 0:
+            k = (value[0] - self.t0_ns + self.dt_ns // 2) // self.dt_ns
+            if k < self.last_state_k or k - self.last_state_k > self.lead_steps:
+                raise DroppedMessage(topics.JOINT_STATES, Verdict(
+                    False, DropReason.WRONG_STAMP,
+                    f"state stamp {value[0]} ns is step {k}, the last state answered is step "
+                    f"{self.last_state_k} (allowed: up to {MAX_STAMP_LEAD_S:g} s ahead)"))
+        self.on_state(value)
+        self.new_input_cycle()  # one step: the next one's input budget
 
     def on_state(self, value: tuple[int, np.ndarray]) -> None:
         """Answer state t_k with the reference for t_{k+1} (and t_k if not yet sent)."""

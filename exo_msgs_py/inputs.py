@@ -1,0 +1,47 @@
+"""Input budgets of the graph's nodes: how much work one input topic may cost per cycle.
+
+Issue #17: a flood of bad messages on an input topic (``/exo/<joint>/command``,
+``/joint_states``, ``/exo/reference``) must never starve the control loop. Every input
+subscription of a node (``exo_ros.nodes.inputs.InputPort``) follows these rules, in this
+order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
+
+1. *Size*: a message longer than :data:`MAX_INPUT_BYTES` is dropped before it is parsed
+   (reason ``oversize``). The graph's messages carry at most a few joints: the largest
+   valid one (an LLE ``JointState`` with four joints) is under 200 bytes; 8 KiB leaves room
+   for frame ids, other publishers' padding and multi-point references.
+2. *Control path first*: a message in the exact layout of the graph's own publisher
+   (``exo_msgs_py.fastcdr`` ``match``) is used at once, whatever the budget.
+3. *Budget*: any other message takes the slow path (parse, then ``exo_msgs_py.validation``);
+   at most :data:`SLOW_PATH_BUDGET` of them per topic per control cycle (a step of the node,
+   or one control period of wall time, whichever comes first). The rest of the cycle's
+   slow-path messages are dropped unparsed (reason ``over_budget``).
+4. *Stamps*: a message whose stamp does not fit the receiver's schedule (older than the
+   newest one it used, or more than :data:`MAX_STAMP_LEAD_S` ahead of it) is dropped
+   (reason ``wrong_stamp``).
+
+The reader history of an input subscription is :data:`INPUT_DEPTH` samples (lockstep) or
+:data:`REALTIME_INPUT_DEPTH` (real-time PID readers): what a flood pushes out of it before
+the node takes it is *lost*, and counted exactly from the publication sequence numbers
+(``sent = taken + dropped + lost`` per topic in ``/diagnostics``).
+"""
+
+from __future__ import annotations
+
+#: Longest input message taken to the parser, bytes (longer: dropped as ``oversize``).
+MAX_INPUT_BYTES = 8192
+#: Slow-path (non-template) messages validated per input topic per control cycle.
+SLOW_PATH_BUDGET = 2
+#: Reader history of an input subscription, samples (lockstep, and the plant's commands).
+INPUT_DEPTH = 100
+#: Reader history of the real-time PID's inputs (it acts on the newest state).
+REALTIME_INPUT_DEPTH = 8
+#: A stamp more than this ahead of the newest one used is dropped as ``wrong_stamp``, s.
+MAX_STAMP_LEAD_S = 1.0
+
+__all__ = [
+    "INPUT_DEPTH",
+    "MAX_INPUT_BYTES",
+    "MAX_STAMP_LEAD_S",
+    "REALTIME_INPUT_DEPTH",
+    "SLOW_PATH_BUDGET",
+]

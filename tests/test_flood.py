@@ -1,0 +1,187 @@
+"""Bad-input floods (issue #17 section 2): exact counts, bounded input work, no starvation.
+
+Real processes over DDS: a fuzzer process (``tests/flood_fuzzer.py``) floods a node's input
+topics with bad messages (NaN, inf, wrong names, empty arrays, 10,000-element arrays, wrong
+stamps); the node's ``/diagnostics`` must then show, per input topic,
+``sent = taken + dropped + lost`` exactly, with ``sent`` equal to what the fuzzer published
+(its own count, not the node's reading of it). The graph tests check that a flooded graph
+runs to its end without a fault and loses no state. No timing is asserted (the flood
+benchmark, bench/bench_flood.py, holds the speed targets).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from graph_helpers import GraphClient, NodeGroup, isolated_env
+
+ROOT = Path(__file__).resolve().parents[1]
+FUZZER = [sys.executable, str(ROOT / "tests" / "flood_fuzzer.py")]
+
+
+def input_status(client: GraphClient, node: str) -> dict[str, str]:
+    """The key/values of the newest ``<node>: input`` status on ``/diagnostics``."""
+    for arr in reversed(client.messages("/diagnostics")):
+        for st in arr.status:
+            if st.name == f"{node}: input":
+                return {kv.key: kv.value for kv in st.values}
+    return {}
+
+
+def counts(values: dict[str, str], topic: str) -> dict[str, int]:
+    """``sent, taken, dropped, lost`` of ``topic`` (KeyError before the change)."""
+    return {k: int(values[f"input.{topic}.{k}"]) for k in ("sent", "taken", "dropped", "lost")}
+
+
+def run_fuzzer(env, topics, *, robot: str, count: int = 0, duration: float = 0.0,
+               rate: float = 2000.0, extra=(), timeout: float = 240.0) -> dict:
+    """Run the fuzzer process to its end; return its JSON summary."""
+    cmd = [*FUZZER, "--robot", robot, "--rate", str(rate), "--wait-match", "--start-delay",
+           "1.0", *extra]
+    cmd += ["--count", str(count)] if count else ["--duration", str(duration)]
+    for t in topics:
+        cmd += ["--topic", t]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout,
+                         cwd=str(ROOT))
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def wait_counts(client: GraphClient, node: str, expected: dict[str, int], timeout: float):
+    """Wait until ``node`` reports ``sent == expected[topic]`` on every topic; return counts."""
+    def done() -> bool:
+        v = input_status(client, node)
+        try:
+            return all(counts(v, t)["sent"] == n for t, n in expected.items())
+        except KeyError:
+            return False
+
+    try:
+        client.wait_for(done, timeout, f"{node} counting every message of the flood")
+    except TimeoutError as exc:
+        last = [(st.name, st.message) for arr in client.messages("/diagnostics")[-5:]
+                for st in arr.status]
+        raise AssertionError(f"{exc}; last input status: {input_status(client, node)}; "
+                             f"last statuses: {last}") from exc
+    v = input_status(client, node)
+    return {t: counts(v, t) for t in expected}, v
+
+
+@pytest.mark.timeout(300)
+def test_plant_counts_a_command_flood_exactly(ros_env):
+    """A lockstep plant waiting for its controllers; 3,000 bad commands per joint at the
+    fuzzer's full speed (far above 2 kHz: the reader history overflows). Every one is
+    accounted for: sent (= the fuzzer's count) = taken + dropped + lost; none is taken."""
+    env = isolated_env(base=ros_env)
+    topics = ["/exo/j1/command", "/exo/j2/command"]
+    n = 3000
+    with NodeGroup(env=env) as g, GraphClient("flood_client") as client:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        client.collect("/diagnostics", DiagnosticArray)
+        g.start("plant_sim", {"robot": "rax1", "mode": "lockstep"})
+        summary = run_fuzzer(env, topics, robot="rax1", count=n)
+        assert summary["published"] == {t: n for t in topics}
+        got, values = wait_counts(client, "plant_sim", {t: n for t in topics}, 60.0)
+        g.check_alive()
+    for t in topics:
+        c = got[t]
+        assert c["sent"] == n == c["taken"] + c["dropped"] + c["lost"], (t, c)
+        assert c["taken"] == 0, (t, c)  # nothing bad reached the plant
+        assert c["dropped"] > 0, (t, c)
+    reasons = {k.rsplit(".", 1)[-1] for k in values if k.startswith("dropped./exo/")}
+    assert {"oversize", "wrong_stamp"} <= reasons, reasons  # cheap checks did their job
+
+
+@pytest.mark.timeout(300)
+def test_pid_counts_a_state_and_reference_flood_exactly(ros_env):
+    """A PID node alone, flooded on /joint_states and /exo/reference: exact sums."""
+    env = isolated_env(base=ros_env)
+    topics = ["/joint_states", "/exo/reference"]
+    n = 2000
+    with NodeGroup(env=env) as g, GraphClient("flood_client") as client:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        client.collect("/diagnostics", DiagnosticArray)
+        g.start("pid_controller", {"robot": "rax1", "joint": "j1"}, name="pid_j1")
+        summary = run_fuzzer(env, topics, robot="rax1", count=n)
+        assert summary["published"] == {t: n for t in topics}
+        got, _ = wait_counts(client, "pid_j1", {t: n for t in topics}, 60.0)
+        g.check_alive()
+    for t in topics:
+        c = got[t]
+        assert c["sent"] == n == c["taken"] + c["dropped"] + c["lost"], (t, c)
+        assert c["dropped"] > 0, (t, c)
+
+
+def _graph(g: NodeGroup, mode: str, duration: float, rate_hz: float, trace: Path) -> None:
+    gains = ROOT / "exo_ros" / "config" / "rax1_abc_gains.yaml"
+    common = {"robot": "rax1", "mode": mode, "rate_hz": rate_hz}
+    for j in ("j1", "j2"):
+        g.start("pid_controller", {**common, "joint": j}, name=f"pid_{j}",
+                params_files=[gains] if gains.exists() else [])
+    g.start("trajectory", {"robot": "rax1", "rate_hz": rate_hz})
+    g.start("plant_sim", {**common, "duration": duration, "trace_file": str(trace)})
+
+
+INPUTS = ["/exo/j1/command", "/exo/j2/command", "/joint_states", "/exo/reference"]
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
+    """The RAX-1 graph under a 2 kHz flood on every input topic: the plant runs its whole
+    duration, no fault is latched, it never leaves RUNNING, every step's state reaches a
+    reliable reader, and every node's counts add up (sent = taken + dropped + lost)."""
+    import numpy as np
+
+    env = isolated_env(base=ros_env)
+    duration = 4.0 if mode == "realtime" else 2.0
+    rate_hz = 500.0 if mode == "realtime" else 1000.0
+    trace = tmp_path / "trace.npz"
+    with NodeGroup(env=env, log_dir=tmp_path / "logs") as g, GraphClient("flood_client") as c:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        c.collect("/diagnostics", DiagnosticArray)
+        c.collect("/joint_states", JointState)
+        from exo_msgs_py import qos
+
+        c.collect("/exo/safety_state", String, qos=qos.SAFETY_STATE_QOS)
+        _graph(g, mode, duration, rate_hz, trace)
+        fuzz = subprocess.Popen(
+            [*FUZZER, "--robot", "rax1", "--rate", "2000", "--duration", str(3 * duration + 20),
+             "--wait-match", *sum((["--topic", t] for t in INPUTS), [])],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT))
+        try:
+            rc = g.wait_exit("plant_sim", timeout=400)
+        finally:
+            fuzz.terminate()  # the fuzzer's own SIGTERM: it is not in a DDS start-up
+            fuzz.communicate(timeout=30)
+        assert rc == 0, g.logs()
+        n_steps = int(round(duration * rate_hz))
+        states = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                  for m in c.messages("/joint_states")
+                  if list(m.name) == ["j1", "j2"] and m.header.stamp.sec < 2_000_000_000}
+        plant_values = input_status(c, "plant_sim")
+        safety = [m.data for m in c.messages("/exo/safety_state")]
+        faults = [st.message for arr in c.messages("/diagnostics") for st in arr.status
+                  if st.level == b"\x02"]
+        logs = g.logs(40)
+    tr = np.load(trace)
+    assert len(tr["t_ns"]) == n_steps
+    # every step's state reached the reliable reader (the plant's stamps, fuzz excluded)
+    assert set(tr["t_ns"].tolist()) <= states, len(set(tr["t_ns"].tolist()) - states)
+    assert "ESTOP" not in safety, (safety, faults, logs)
+    assert not faults, faults
+    for t in ("/exo/j1/command", "/exo/j2/command"):
+        k = counts(plant_values, t)
+        assert k["sent"] == k["taken"] + k["dropped"] + k["lost"], (t, k)
+        assert k["taken"] >= n_steps, (t, k)  # every step's command was used
+        assert k["dropped"] > 0, (t, k)  # the flood reached the plant
