@@ -16,8 +16,11 @@ order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
    or one control period of wall time, whichever comes first). The rest of the cycle's
    slow-path messages are dropped unparsed (reason ``over_budget``).
 4. *Stamps*: a message whose stamp does not fit the receiver's schedule (older than the
-   newest one it used, or more than :data:`MAX_STAMP_LEAD_S` ahead of it) is dropped
-   (reason ``wrong_stamp``).
+   newest one it used, more than :data:`MAX_STAMP_LEAD_S` ahead of it, or ahead of the wall
+   clock by more than that: :func:`from_the_future`) is dropped (reason ``wrong_stamp``).
+   Lockstep stamps are sim time from 0, real-time stamps the wall clock's schedule: neither
+   is ever ahead of the wall clock, so the first message a node takes cannot lock it onto a
+   stamp years ahead.
 
 The reader history of an input subscription is :data:`INPUT_DEPTH` samples (lockstep) or
 :data:`REALTIME_INPUT_DEPTH` (real-time PID readers): what a flood pushes out of it before
@@ -38,7 +41,20 @@ REALTIME_INPUT_DEPTH = 8
 #: A stamp more than this ahead of the newest one used is dropped as ``wrong_stamp``, s.
 MAX_STAMP_LEAD_S = 1.0
 
+
+
+def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
+    """True if ``stamp_ns`` is more than :data:`MAX_STAMP_LEAD_S` ahead of the wall clock
+    ``now_ns`` (default ``time.time_ns()``): no publisher of the graph stamps so."""
+    if now_ns is None:
+        import time
+
+        now_ns = time.time_ns()
+    return stamp_ns - now_ns > MAX_STAMP_LEAD_S * 1e9
+
+
 __all__ = [
+    "from_the_future",
     "INPUT_DEPTH",
     "MAX_INPUT_BYTES",
     "MAX_STAMP_LEAD_S",

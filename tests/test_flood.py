@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,8 +19,8 @@ holds exactly per topic: ``sent`` is what the writers wrote (their highest seque
 (overwritten in the reader's keep-last history by a flood, written before the reader matched,
 or lost in transport). Fast DDS 3.2 does not raise the DDS sample-lost event for a sample
 overwritten in a keep-last reader history (checked: 495 of 500 samples overwritten, no
-event), so the event count is reported beside (``dds_message_lost``) but the ledger is the
-exact figure.
+event), so the event cannot give this count; the ledger does, and no event handler is
+installed.
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.subscription import Subscription
 
 from exo_msgs_py.inputs import MAX_INPUT_BYTES, SLOW_PATH_BUDGET
@@ -164,13 +163,15 @@ class InputPort:
         self.taken = 0
         self.dropped = 0
         self.own = 0
-        self.dds_message_lost = 0
         self.slow_left = self.budget
         self.window_end = 0
         node.dropped.setdefault(topic, 0)
-        events = SubscriptionEventCallbacks(message_lost=self.on_message_lost)
+        # no message-lost event handler: Fast DDS does not raise it for samples overwritten
+        # in the reader history (the ledger counts those), and with one on a flooded
+        # subscription rclpy 9.1's EventsExecutor stopped delivering the subscription's
+        # messages in some runs (seen in tests/test_flood.py)
         self.sub = node.create_subscription(
-            msg_type, topic, self.on_message, qos_profile, raw=True, event_callbacks=events
+            msg_type, topic, self.on_message, qos_profile, raw=True
         )
         self.sequenced = with_message_info(self.sub)
 
@@ -207,10 +208,6 @@ class InputPort:
                 n += 1
                 self.on_message(r[0], r[1])
         return n
-
-    def on_message_lost(self, info: Any) -> None:
-        """The DDS message-lost event (reported beside the ledger's exact count)."""
-        self.dds_message_lost = int(getattr(info, "total_count", self.dds_message_lost))
 
     def on_message(self, msg: Any, info: Any = None) -> None:
         """The subscription callback: one message (``(bytes, info)`` or ``bytes, info``)."""
@@ -274,7 +271,7 @@ class InputPort:
         return self.ledger.lost
 
     def diagnostic_values(self) -> list[tuple[str, str]]:
-        """``input.<topic>.sent|taken|dropped|lost|publishers|dds_message_lost``."""
+        """``input.<topic>.sent|taken|dropped|lost|publishers`` (and ``own``)."""
         p = f"input.{self.topic}."
         kv = [
             (p + "sent", self.ledger.sent),
@@ -282,7 +279,6 @@ class InputPort:
             (p + "dropped", self.dropped),
             (p + "lost", self.ledger.lost),
             (p + "publishers", len(self.ledger.high)),
-            (p + "dds_message_lost", self.dds_message_lost),
         ]
         if self.ignore is not None:
             kv.append((p + "own", self.own))

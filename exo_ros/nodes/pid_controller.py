@@ -71,7 +71,12 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, fastcdr, qos, topics
-from exo_msgs_py.inputs import INPUT_DEPTH, MAX_STAMP_LEAD_S, REALTIME_INPUT_DEPTH
+from exo_msgs_py.inputs import (
+    INPUT_DEPTH,
+    MAX_STAMP_LEAD_S,
+    REALTIME_INPUT_DEPTH,
+    from_the_future,
+)
 from exo_msgs_py.validation import (
     DroppedMessage,
     DropReason,
@@ -347,8 +352,13 @@ class PIDControllerNode(ExoNode):
         return convert.time_to_ns(msg.header.stamp), r
 
     def stamp_verdict(self, stamp: int, what: str) -> Verdict:
-        """A state or reference fits the schedule: not older than the last state answered,
-        not more than ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S`` ahead of it."""
+        """A state or reference fits the schedule: not ahead of the wall clock, not older
+        than the last state answered, not more than ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S``
+        ahead of it."""
+        if from_the_future(stamp):
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"{what} stamp {stamp} ns is ahead of the wall clock by more than "
+                           f"{MAX_STAMP_LEAD_S:g} s")
         last = self.last_stamp
         if last is None:
             return _STAMP_OK

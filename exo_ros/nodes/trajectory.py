@@ -55,7 +55,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, fastcdr, qos, topics
-from exo_msgs_py.inputs import INPUT_DEPTH, MAX_STAMP_LEAD_S
+from exo_msgs_py.inputs import INPUT_DEPTH, MAX_STAMP_LEAD_S, from_the_future
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, check_joint_state, require
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, run_node
 from exo_sim.errors import ConfigError
@@ -219,9 +219,15 @@ class TrajectoryNode(ExoNode):
     def take_state(self, value: tuple[int, np.ndarray]) -> None:
         """A state from ``/joint_states``: check its stamp, then :meth:`on_state`.
 
-        After the first state, a state earlier than the last one answered, or more than
-        ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S`` ahead of it, is a ``wrong_stamp`` (dropped).
+        A state stamped ahead of the wall clock (``exo_msgs_py.inputs.from_the_future``) is
+        a ``wrong_stamp`` (dropped); after the first state, so is a state earlier than the
+        last one answered, or more than ``exo_msgs_py.inputs.MAX_STAMP_LEAD_S`` ahead of it.
         """
+        if from_the_future(value[0]):
+            raise DroppedMessage(topics.JOINT_STATES, Verdict(
+                False, DropReason.WRONG_STAMP,
+                f"state stamp {value[0]} ns is ahead of the wall clock by more than "
+                f"{MAX_STAMP_LEAD_S:g} s"))
         if self.t0_ns is not None and self.last_state_k >= 0:
             k = (value[0] - self.t0_ns + self.dt_ns // 2) // self.dt_ns
             if k < self.last_state_k or k - self.last_state_k > self.lead_steps:
