@@ -143,12 +143,18 @@ def main(argv=None) -> int:
     if not a.duration and not a.count:
         p.error("give --duration or --count")
 
+    import signal
+
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
 
     from exo_msgs_py.qos import DATA_DEPTH
 
-    rclpy.init()
+    stop = []  # SIGINT/SIGTERM end the flood; the summary is still printed
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"flood_fuzzer_{os.getpid()}")
     qos = QoSProfile(depth=DATA_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     pubs = []
@@ -158,7 +164,7 @@ def main(argv=None) -> int:
     published = {t: 0 for t in a.topic}
     try:
         if a.wait_match:
-            while not all(pub.get_subscription_count() for _, pub, _ in pubs):
+            while not stop and not all(pub.get_subscription_count() for _, pub, _ in pubs):
                 time.sleep(0.02)
             time.sleep(0.3)  # the other side's matching completes too
         time.sleep(a.start_delay)
@@ -166,7 +172,7 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         end = t0 + a.duration if a.duration else math.inf
         i = 0
-        while True:
+        while not stop:
             if a.count and i >= a.count:
                 break
             now = time.monotonic()
@@ -183,7 +189,8 @@ def main(argv=None) -> int:
                     if left > 0.002:
                         time.sleep(left - 0.001)
         wall = max(time.monotonic() - t0, 1e-9)
-        time.sleep(a.linger)
+        if not stop:
+            time.sleep(a.linger)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

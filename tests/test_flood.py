@@ -165,18 +165,27 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
             fuzz.communicate(timeout=30)
         assert rc == 0, g.logs()
         n_steps = int(round(duration * rate_hz))
-        states = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-                  for m in c.messages("/joint_states")
-                  if list(m.name) == ["j1", "j2"] and m.header.stamp.sec < 2_000_000_000}
+        tr = np.load(trace)
+        stepped = set(tr["t_ns"].tolist())
+
+        def states() -> set[int]:
+            return {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                    for m in c.messages("/joint_states")
+                    if list(m.name) == ["j1", "j2"] and m.header.stamp.sec < 2_000_000_000}
+
+        try:  # the last states may still be in flight when the plant has exited
+            c.wait_for(lambda: stepped <= states(), 30.0, "every step's state")
+        except TimeoutError:
+            pass  # asserted below, with the count
         plant_values = input_status(c, "plant_sim")
         safety = [m.data for m in c.messages("/exo/safety_state")]
         faults = [st.message for arr in c.messages("/diagnostics") for st in arr.status
                   if st.level == b"\x02"]
         logs = g.logs(40)
-    tr = np.load(trace)
+        missing = stepped - states()
     assert len(tr["t_ns"]) == n_steps
     # every step's state reached the reliable reader (the plant's stamps, fuzz excluded)
-    assert set(tr["t_ns"].tolist()) <= states, len(set(tr["t_ns"].tolist()) - states)
+    assert not missing, f"{len(missing)} of {n_steps} states lost"
     assert "ESTOP" not in safety, (safety, faults, logs)
     assert not faults, faults
     for t in ("/exo/j1/command", "/exo/j2/command"):
@@ -184,3 +193,49 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
         assert k["sent"] == k["taken"] + k["dropped"] + k["lost"], (t, k)
         assert k["taken"] >= n_steps, (t, k)  # every step's command was used
         assert k["dropped"] > 0, (t, k)  # the flood reached the plant
+
+
+@pytest.mark.timeout(600)
+def test_control_host_counts_foreign_commands_per_message_and_ignores_them(ros_env, tmp_path):
+    """The control host in real time (500 Hz), and a second process publishing 2,000
+    well-formed commands u = 7.77 V per joint on /exo/<joint>/command: each is counted
+    (sent = the fuzzer's count = dropped as foreign + lost), none is taken, the host's own
+    commands are not counted as foreign, and no input the supervisor applied is 7.77 V."""
+    import numpy as np
+    from test_control_host import host_params
+
+    env = isolated_env(base=ros_env)
+    gains = ROOT / "exo_ros" / "config" / "rax1_abc_gains.yaml"
+    trace = tmp_path / "host.npz"
+    params = host_params(tmp_path, "rax1", {"mode": "realtime", "rate_hz": 500.0,
+                                            "duration": 12.0, "trace_file": str(trace)},
+                         {"rate_hz": 500.0})
+    # host_params writes lockstep PIDs at 1 kHz: the hosted nodes follow the plant here
+    import yaml
+
+    doc = yaml.safe_load(params.read_text())
+    for j in ("j1", "j2"):
+        doc[f"pid_{j}"]["ros__parameters"].update(mode="realtime", rate_hz=500.0)
+    params.write_text(yaml.safe_dump(doc))
+    topics = ["/exo/j1/command", "/exo/j2/command"]
+    n = 2000
+    with NodeGroup(env=env, log_dir=tmp_path / "logs") as g, GraphClient("host_client") as c:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        c.collect("/diagnostics", DiagnosticArray)
+        g.start("control_host", params_files=[gains, params])
+        c.wait_for(lambda: input_status(c, "control_host"), 120.0, "the host's diagnostics")
+        summary = run_fuzzer(env, topics, robot="rax1", count=n,
+                             extra=["--foreign-valid", "7.77"])
+        assert summary["published"] == {t: n for t in topics}
+        got, values = wait_counts(c, "control_host", {t: n for t in topics}, 60.0)
+        rc = g.wait_exit("control_host", 300.0)
+        assert rc == 0, g.logs()
+    for t in topics:
+        k = got[t]
+        assert k["sent"] == n == k["taken"] + k["dropped"] + k["lost"], (t, k)
+        assert k["taken"] == 0, (t, k)
+        assert int(values[f"dropped.{t}.foreign"]) == k["dropped"], values
+        assert int(values[f"input.{t}.own"]) > 0, values  # the host's own, not foreign
+    u = np.load(trace)["u"]
+    assert len(u) and not np.any(np.isclose(u, 7.77)), "a foreign command was applied"

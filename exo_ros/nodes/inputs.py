@@ -238,17 +238,18 @@ class InputPort:
             if value is None:
                 self.drop(Verdict(False, DropReason.MALFORMED, "refused by the validator"))
                 return
+        # counted before the handler runs: it may end the run and publish the final
+        # diagnostics (plant_sim.end_run) from inside, which must already count this one
+        self.taken += 1
         try:
             self.handle(value)
         except DroppedMessage as exc:
+            self.taken -= 1
             self.drop(exc.verdict)
-            return
         except Exception:
-            self.taken += 1
             if self.node.context.ok():
                 raise
-            return  # stopping: the context was shut down under us (see ExoNode.guarded)
-        self.taken += 1
+            # stopping: the context was shut down under us (see ExoNode.guarded)
 
     def drop(self, verdict: Verdict) -> None:
         """Count a dropped message (by reason; the first of each reason is logged)."""
