@@ -33,7 +33,7 @@ from __future__ import annotations
 #: Longest input message taken to the parser, bytes (longer: dropped as ``oversize``).
 MAX_INPUT_BYTES = 8192
 #: Slow-path (non-template) messages validated per input topic per control cycle.
-SLOW_PATH_BUDGET = 2
+SLOW_PATH_BUDGET = 8
 #: Reader history of an input subscription, samples (lockstep, and the plant's commands).
 INPUT_DEPTH = 100
 #: Reader history of the real-time PID's inputs (it acts on the newest state).

@@ -183,7 +183,8 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
                   if st.level == b"\x02"]
         logs = g.logs(40)
         missing = stepped - states()
-    assert len(tr["t_ns"]) == n_steps
+    # the whole duration (in real time the trace holds the n - 1 stepped intervals)
+    assert len(tr["t_ns"]) == (n_steps if mode == "lockstep" else n_steps - 1)
     # every step's state reached the reliable reader (the plant's stamps, fuzz excluded)
     assert not missing, f"{len(missing)} of {n_steps} states lost"
     assert "ESTOP" not in safety, (safety, faults, logs)
