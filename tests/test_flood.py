@@ -125,7 +125,9 @@ def _graph(g: NodeGroup, mode: str, duration: float, rate_hz: float, trace: Path
     for j in ("j1", "j2"):
         g.start("pid_controller", {**common, "joint": j}, name=f"pid_{j}",
                 params_files=[gains] if gains.exists() else [])
-    g.start("trajectory", {"robot": "rax1", "rate_hz": rate_hz})
+    # a 0..30 deg abduction: the loop's own tracking error stays far below the 0.5 rad
+    # fault threshold, so a fault here is the flood's
+    g.start("trajectory", {"robot": "rax1", "rate_hz": rate_hz, "range_deg": [0.0, 30.0]})
     g.start("plant_sim", {**common, "duration": duration, "trace_file": str(trace)})
 
 
@@ -174,11 +176,13 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
         g.start("recorder", {"output_dir": str(tmp_path / "bags"), "bag_name": "flood",
                              "mode": mode})
         c.wait_for(lambda: "recorder" in c.node.get_node_names(), 120.0, "the recorder")
-        _graph(g, mode, duration, rate_hz, trace)
+        # the fuzzer first: it floods from the moment every input topic has a reader (the
+        # plant's command readers exist from its start), through start-up and the run
         fuzz = subprocess.Popen(
-            [*FUZZER, "--robot", "rax1", "--rate", "2000", "--duration", str(3 * duration + 20),
+            [*FUZZER, "--robot", "rax1", "--rate", "2000", "--duration", "100000",
              "--wait-match", *sum((["--topic", t] for t in INPUTS), [])],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(ROOT))
+        _graph(g, mode, duration, rate_hz, trace)
         try:
             rc = g.wait_exit("plant_sim", timeout=400)
         finally:

@@ -533,6 +533,19 @@ class PlantSimNode(ExoNode):
         self.hw.write(u_k, self.stamp_ns())
         self.k += 1
 
+    def wait_states_acked(self, timeout_s: float = 5.0) -> None:
+        """At the end of a run, wait (bounded) until every reliable reader of
+        ``/joint_states`` acknowledged the states: a writer that goes away takes the
+        unacknowledged ones with it (a recorder that a flood delayed lost the last 0.4 s)."""
+        try:
+            from rclpy.duration import Duration
+
+            if self.pub_state.get_subscription_count():
+                self.pub_state.wait_for_all_acked(Duration(seconds=timeout_s))
+        except Exception:  # noqa: BLE001 - stopping (context shut down by a signal)
+            if self.context.ok():
+                raise
+
     def lockstep_watchdog(self) -> None:
         """Re-publish the current state while waiting; log who is missing, periodically."""
         if self.done.done():
@@ -574,6 +587,7 @@ class PlantSimNode(ExoNode):
         self.get_logger().info(f"done: {self.k} steps ({self.k * self.dt:g} s)")
         self.write_trace()
         self.publish_diagnostics()  # the final status, also of a run shorter than 1 s
+        self.wait_states_acked()
         self.finish(EXIT_OK)
 
     # -- real time -----------------------------------------------------------------------
@@ -603,6 +617,7 @@ class PlantSimNode(ExoNode):
             self.get_logger().info(self.realtime_summary())
             self.write_trace()
             self.publish_diagnostics()  # the final status
+            self.wait_states_acked()
             self.finish(EXIT_OK)
 
     def step_on_clock(self, executor, ctl_idx: np.ndarray) -> bool:
