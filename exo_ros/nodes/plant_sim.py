@@ -537,6 +537,8 @@ class PlantSimNode(ExoNode):
         """At the end of a run, wait (bounded) until every reliable reader of
         ``/joint_states`` acknowledged the states: a writer that goes away takes the
         unacknowledged ones with it (a recorder that a flood delayed lost the last 0.4 s)."""
+        if self.hosted:
+            return  # the control host flushes its queue and waits itself (flush)
         try:
             from rclpy.duration import Duration
 
