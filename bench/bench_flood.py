@@ -224,6 +224,7 @@ def main(argv=None) -> int:
     p.add_argument("--flood-rate", type=float, default=2000.0, help="bad msg/s per topic")
     p.add_argument("--fuzzers", type=int, default=2, help="fuzzer processes")
     p.add_argument("--host", action="store_true", help="also the control host")
+    p.add_argument("--host-only", action="store_true", help="only the control host")
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = p.parse_args(argv)
     t0 = time.monotonic()
@@ -231,7 +232,9 @@ def main(argv=None) -> int:
     ok = True
     with tempfile.TemporaryDirectory(prefix="bench_flood_") as d:
         tmp = Path(d)
-        for dep in ("distributed", "host") if args.host else ("distributed",):
+        deps = ("host",) if args.host_only else ("distributed", "host") if args.host else (
+            "distributed",)
+        for dep in deps:
             if args.mode in ("realtime", "both"):
                 ok &= realtime(dep, args, tmp)
             if args.mode in ("lockstep", "both"):
