@@ -69,7 +69,8 @@ def start_fuzzers(env, n: int, rate: float, log_dir: Path) -> list[tuple[subproc
         if not mine:
             continue
         cmd = [sys.executable, str(FUZZER), "--robot", "lle", "--rate", str(rate),
-               "--duration", "100000", "--wait-match", "--linger", "0"]
+               "--duration", "100000", "--linger", "0"]  # no --wait-match: hosted, /joint_states
+        # and /exo/reference may have no reader at all (lockstep, no recorder)
         for t in mine:
             cmd += ["--topic", t]
         out = log_dir / f"fuzzer_{i}.json"
