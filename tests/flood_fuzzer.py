@@ -191,6 +191,11 @@ def main(argv=None) -> int:
         wall = max(time.monotonic() - t0, 1e-9)
         if not stop:
             time.sleep(a.linger)
+            from rclpy.duration import Duration
+
+            for _, pub, _ in pubs:  # a writer that goes away takes unacknowledged samples
+                if pub.get_subscription_count():
+                    pub.wait_for_all_acked(Duration(seconds=10.0))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -189,7 +189,7 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
             rc = g.wait_exit("plant_sim", timeout=400)
         finally:
             fuzz.terminate()  # the fuzzer's own SIGTERM: it is not in a DDS start-up
-            fuzz.communicate(timeout=30)
+            fuzz_out, fuzz_err = fuzz.communicate(timeout=30)
         assert rc == 0, g.logs()
         n_steps = int(round(duration * rate_hz))
         tr = np.load(trace)
@@ -223,7 +223,7 @@ def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):
         # lockstep: every step's command was used; real time: the PID answers the newest
         # state, and on a loaded machine it may skip some (counted as stale by the plant)
         assert k["taken"] >= (n_steps if mode == "lockstep" else 1), (t, k)
-        assert k["dropped"] > 0, (t, k)  # the flood reached the plant
+        assert k["dropped"] > 0, (t, k, fuzz_out[-500:], fuzz_err[-1500:])  # flood reached it
 
 
 @pytest.mark.timeout(600)
