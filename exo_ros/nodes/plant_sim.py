@@ -84,7 +84,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, fastcdr, qos, topics
-from exo_msgs_py.validation import check_command, require
+from exo_msgs_py.inputs import INPUT_DEPTH
+from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, check_command, require
 from exo_ros.hardware import SensorModel, SimulatedHardware
 from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
@@ -102,8 +103,18 @@ from exo_sim.safety import (
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
-#: After the last step: wait at most this long (s) for the readers' acknowledgements.
-ACKED_TIMEOUT_S = 10.0
+#: The command subscriptions: reliable, keep-last ``exo_msgs_py.inputs.INPUT_DEPTH`` (a
+#: flood overwrites at most that backlog, counted as lost; lockstep has one command per
+#: joint in flight).
+INPUT_QOS = QoSProfile(
+    history=qos.DATA_QOS.history,
+    depth=INPUT_DEPTH,
+    reliability=qos.DATA_QOS.reliability,
+    durability=qos.DATA_QOS.durability,
+)
+
+
+_STAMP_OK = Verdict(True)
 
 
 # --- pure helpers (no ROS) ---------------------------------------------------------------
@@ -291,6 +302,7 @@ class PlantSimNode(ExoNode):
             else None
         )
         self.gate = LockstepGate(self.controlled)
+        # the command inputs (exo_ros.nodes.inputs: bounded per cycle, counted exactly)
         for j in () if hosted else self.controlled:  # hosted: commands come in memory
             codec = fastcdr.CommandEncoder(j)
             self.raw_subscription(
@@ -299,8 +311,9 @@ class PlantSimNode(ExoNode):
                 codec.match,
                 fastcdr.parse_joint_state,
                 lambda m, _j=j: self.validate_command(_j, m),
-                lambda v, _j=j: self.on_command(_j, *v),
-                qos.DATA_QOS,
+                lambda v, _j=j: self.take_command(_j, *v),
+                INPUT_QOS,
+                period_ns=self.dt_ns,
             )
         self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
         self.pub_description = publish_robot_description(self, self.robot)
@@ -455,6 +468,31 @@ class PlantSimNode(ExoNode):
             self.trace_wall.append(time.monotonic_ns())
         return t_ns, y
 
+    def take_command(self, joint: str, stamp: int, u: float) -> None:
+        """A command from the topic: check its stamp (:meth:`command_stamp_verdict`), then
+        :meth:`on_command`; a wrong stamp raises ``DroppedMessage`` (counted, not used)."""
+        verdict = self.command_stamp_verdict(joint, stamp)
+        if not verdict.ok:
+            raise DroppedMessage(topics.command_topic(joint), verdict)
+        self.on_command(joint, stamp, u)
+
+    def command_stamp_verdict(self, joint: str, stamp: int) -> Verdict:
+        """A command answers a state this plant published: its stamp is on the step grid,
+        not later than the current step, and (real time) not older than the joint's last
+        command taken. Anything else is a ``wrong_stamp`` (a foreign or replayed command)."""
+        t0 = 0 if self.mode == "lockstep" else getattr(self, "_t0_ns", None)
+        if t0 is None:
+            return Verdict(False, DropReason.WRONG_STAMP, f"stamp {stamp} ns: no state yet")
+        now = self.k * self.dt_ns + t0
+        if (stamp - t0) % self.dt_ns or stamp > now:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"stamp {stamp} ns is not a published state's (step grid "
+                           f"{t0} + k * {self.dt_ns} ns, k <= {self.k})")
+        if self.mode != "lockstep" and stamp < self.u_stamp[self.index[joint]]:
+            return Verdict(False, DropReason.WRONG_STAMP,
+                           f"stamp {stamp} ns is older than the last command taken")
+        return _STAMP_OK
+
     def on_command(self, joint: str, stamp: int, u: float) -> None:
         """Store a command; in lockstep, step once every joint answered the current stamp."""
         i = self.index[joint]
@@ -473,6 +511,7 @@ class PlantSimNode(ExoNode):
                 self.end_run()
                 return
             self.gate.open(self.stamp_ns())
+            self.new_input_cycle()  # the next step's input budget
             self.publish_state()
 
     def advance(self, u_k) -> None:
@@ -509,6 +548,19 @@ class PlantSimNode(ExoNode):
         hw.write(u, self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns))
         self.k += 1
 
+    def wait_states_acked(self, timeout_s: float = 10.0) -> None:
+        """At the end of a run, wait (bounded) until every reliable reader of this node's
+        topics (``/joint_states``, ``/clock``, ...) acknowledged what was published: a
+        writer that goes away takes the unacknowledged samples with it (a recorder that a
+        flood or a loaded machine delayed lost the last steps)."""
+        if self.hosted:
+            return  # the control host flushes its queue and waits itself (flush)
+        try:
+            self.wait_all_acked(timeout_s)
+        except Exception:  # stopping (context shut down by a signal): re-raised otherwise
+            if self.context.ok():
+                raise
+
     def lockstep_watchdog(self) -> None:
         """Re-publish the current state while waiting; log who is missing, periodically."""
         if self.done.done():
@@ -516,6 +568,9 @@ class PlantSimNode(ExoNode):
         now = time.monotonic()
         if now - self._last_progress < 0.2:
             return
+        self.poll_inputs(INPUT_DEPTH)  # a command the executor was not told about
+        if self.done.done() or now - self._last_progress < 0.2:
+            return  # (it completed the step)
         if self.gate.stamp is not None and self.state_bytes:
             self.pub_state.publish(self.state_bytes)
             if self.pub_clock is not None:
@@ -547,7 +602,7 @@ class PlantSimNode(ExoNode):
         self.get_logger().info(f"done: {self.k} steps ({self.k * self.dt:g} s)")
         self.write_trace()
         self.publish_diagnostics()  # the final status, also of a run shorter than 1 s
-        self.wait_all_acked(ACKED_TIMEOUT_S)  # the recorder gets the last steps
+        self.wait_states_acked()
         self.finish(EXIT_OK)
 
     # -- real time -----------------------------------------------------------------------
@@ -577,7 +632,7 @@ class PlantSimNode(ExoNode):
             self.get_logger().info(self.realtime_summary())
             self.write_trace()
             self.publish_diagnostics()  # the final status
-            self.wait_all_acked(ACKED_TIMEOUT_S)
+            self.wait_states_acked()
             self.finish(EXIT_OK)
 
     def step_on_clock(self, executor, ctl_idx: np.ndarray) -> bool:
@@ -618,6 +673,7 @@ class PlantSimNode(ExoNode):
                 wall[i] = now - start
             prev_now = now
             i += 1
+            self.new_input_cycle()  # the next period's input budget
             if self.n_steps and i >= self.n_steps:
                 return True
         return False
