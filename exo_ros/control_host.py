@@ -63,6 +63,10 @@ spin_margin_us : float
 
 The stepping mode, rate, duration, trace file and ``sched_priority`` are ``plant_sim``'s
 parameters, as in the distributed graph.
+
+About 780 lines, over the project's 600: the publication queue, the lockstep and real-time
+cycles and the host's diagnostics share the cycle's state; the queue
+(:class:`PublicationQueue`) is the candidate for its own module.
 """
 
 from __future__ import annotations

@@ -9,6 +9,11 @@ Exit codes: 0 normal end (or signal), 2 bad configuration (``ConfigError``, mess
 stderr and in the log), 1 unexpected error, 128 + signal number when the stop was forced
 (a second SIGINT/SIGTERM, or still stopping ``EXO_STOP_DEADLINE_S`` = 10 s after the first:
 ``exo_ros.nodes.force_exit``, after :meth:`ExoNode.on_forced_exit`).
+
+About 690 lines, over the project's 600: the base class every node derives from (start-up,
+parameters, diagnostics, guarded callbacks, input ports' wiring) and :func:`run_node` with its
+signal handling; the pieces without ROS live in :mod:`exo_ros.nodes` and
+:mod:`exo_ros.nodes.inputs`. A candidate for a split into parameters / diagnostics / run.
 """
 
 from __future__ import annotations

@@ -51,6 +51,11 @@ in ESTOP, ramp-in from the measured position after a reset).
 
 Parameter files: ``pid_<joint>: {ros__parameters: {...}}`` or ``/**: {ros__parameters: ...}``
 (``--ros-args --params-file FILE``), as ``exo-tune`` writes them.
+
+About 690 lines, over the project's 600: one node class, used by both deployments (its own
+process, or hosted with :meth:`PIDControllerNode.host_step`); the law is
+:mod:`exo_sim.pid`, the guard :mod:`exo_sim.safety`. Its parameter and gain-push handling is
+the candidate for a split.
 """
 
 from __future__ import annotations

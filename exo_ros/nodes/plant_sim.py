@@ -64,6 +64,11 @@ Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety st
 published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
 ``docs/safety.md``. The robot's URDF is published once on ``/robot_description``
 (:mod:`exo_ros.robot_description`).
+
+About 850 lines, over the project's 600: one node class used by both deployments, with the
+lockstep protocol, the real-time loop, the supervisor's wiring and the trace; the laws are
+in :mod:`exo_sim` (plants, safety, safe stop) and :mod:`exo_ros.hardware`. The real-time
+loop and the trace are the candidates for their own modules.
 """
 
 from __future__ import annotations

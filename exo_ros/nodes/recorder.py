@@ -47,6 +47,10 @@ Derived channels: every ``/joint_states`` message is followed in the bag by its 
 and the first one by ``/tf_static`` (:mod:`exo_ros.bag.tf`); not when ``exclude_topics``
 names ``/tf``, or ``topics`` is set without it.
 """
+# About 630 lines, over the project's 600: one node whose parts share its subscription and
+# writer state (discovery, taps, the control host's in-memory topics, the bounded stop); the
+# bag format itself is in exo_ros.bag. (A comment, not the docstring: --help prints that.)
+
 
 from __future__ import annotations
 
