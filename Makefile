@@ -48,6 +48,10 @@ test: $(STAMP)
 unit: $(STAMP)
 	$(BIN)/python -m pytest -q -m unit $(ARGS)
 
+# the load-sensitive whole-graph flood tests (marker `stress`), not part of `make test`
+stress: $(STAMP)
+	$(BIN)/python -m pytest -q -m stress $(ARGS)
+
 # mypy: [tool.mypy] in pyproject.toml. `ruff format --check` covers the packages without ROS;
 # the rest of the code is not formatted by ruff (yet).
 lint: $(STAMP)

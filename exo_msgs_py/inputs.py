@@ -20,7 +20,9 @@ order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
    clock by more than that: :func:`from_the_future`) is dropped (reason ``wrong_stamp``).
    Lockstep stamps are sim time from 0, real-time stamps the wall clock's schedule: neither
    is ever ahead of the wall clock, so the first message a node takes cannot lock it onto a
-   stamp years ahead.
+   stamp years ahead. The lead check against the newest stamp used applies to lockstep
+   (sim-time) schedules only: real-time stamps are bounded by the wall clock already, and a
+   restarted real-time plant's first stamps are later than the last one used by the gap.
 
 The reader history of an input subscription is :data:`INPUT_DEPTH` samples (lockstep) or
 :data:`REALTIME_INPUT_DEPTH` (real-time PID readers): what a flood pushes out of it before
@@ -40,7 +42,6 @@ INPUT_DEPTH = 100
 REALTIME_INPUT_DEPTH = 8
 #: A stamp more than this ahead of the newest one used is dropped as ``wrong_stamp``, s.
 MAX_STAMP_LEAD_S = 1.0
-
 
 
 def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:

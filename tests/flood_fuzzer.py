@@ -12,7 +12,8 @@ values, a stamp off the step grid and years ahead). The messages are built with 
 message classes and ``rclpy.serialization`` once, then published serialized. Publishers are
 reliable, keep-last 1000 (the data topics' QoS). With ``--wait-match`` the fuzzer waits until
 every publisher has a subscription before it starts. At the end it prints one JSON line:
-``{"published": {topic: n}, "rate_hz": {topic: achieved}, "kinds": [...]}``.
+``{"published": {topic: n}, "refused": {topic: n}, "rate_hz": ..., "kinds": [...]}`` (refused:
+the middleware refused the publication, "cannot publish data", on a loaded machine).
 ``--foreign-valid U`` sends instead well-formed commands ``u = U`` stamped on the grid (the
 control host's "foreign commands").
 """
@@ -146,6 +147,7 @@ def main(argv=None) -> int:
     import signal
 
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
@@ -162,6 +164,7 @@ def main(argv=None) -> int:
         msg_type, payloads = messages_for(topic, a.robot, a.foreign_valid)
         pubs.append((topic, node.create_publisher(msg_type, topic, qos), payloads))
     published = {t: 0 for t in a.topic}
+    refused = {t: 0 for t in a.topic}
     try:
         if a.wait_match:
             while not stop and not all(pub.get_subscription_count() for _, pub, _ in pubs):
@@ -179,7 +182,11 @@ def main(argv=None) -> int:
             if now >= end:
                 break
             for topic, pub, payloads in pubs:
-                pub.publish(payloads[i % len(payloads)])
+                try:
+                    pub.publish(payloads[i % len(payloads)])
+                except RCLError:  # "cannot publish data": Fast DDS refused it (loaded machine)
+                    refused[topic] += 1
+                    continue
                 published[topic] += 1
             i += 1
             if period:
@@ -201,6 +208,7 @@ def main(argv=None) -> int:
         rclpy.try_shutdown()
     print(json.dumps({
         "published": published,
+        "refused": refused,
         "rate_hz": {t: n / wall for t, n in published.items()},
         "kinds": list(KINDS) if a.foreign_valid is None else ["foreign_valid"],
     }), flush=True)

@@ -75,6 +75,36 @@ def kv(status) -> dict[str, str]:
     return {v.key: v.value for v in status.values}
 
 
+def estop_time(client: GraphClient) -> float | None:
+    """Sim time (s) of the last e-stop (its ``estop`` fault on /diagnostics), or None."""
+    t = None
+    for s in statuses(client):
+        v = kv(s)
+        if v.get("reason") == "estop" and "t" in v:
+            t = float(v["t"])
+    return t
+
+
+def last_state_time(client: GraphClient) -> float:
+    """Stamp (s) of the newest /joint_states the client has received (-inf: none)."""
+    msgs = client.messages("/joint_states")
+    if not msgs:
+        return -math.inf
+    st = msgs[-1].header.stamp
+    return st.sec + st.nanosec * 1e-9
+
+
+def wait_after_estop(client: GraphClient, seconds: float, timeout: float = 300.0) -> None:
+    """Wait until the client has seen ``seconds`` (sim) of states after the e-stop's own
+    time: a count of states received since the call returned is not, when the client
+    lags behind a fast lockstep plant (it collected /diagnostics and /joint_states)."""
+    client.wait_for(lambda: estop_time(client) is not None, timeout,
+                    "the e-stop's fault on /diagnostics")
+    t_e = estop_time(client)
+    client.wait_for(lambda: last_state_time(client) >= t_e + seconds, timeout,
+                    f"{seconds:g} s (sim) after the e-stop")
+
+
 def level(status) -> int:
     lv = status.level
     return lv[0] if isinstance(lv, (bytes, bytearray)) else int(lv)
@@ -619,9 +649,11 @@ def test_unstable_gains_rejected_or_caught_before_leaving_the_rom(graph, client,
         180,
         "the graph in ESTOP",
     )
-    n_at_estop = len(client.messages("/joint_states"))
-    client.wait_for(lambda: len(client.messages("/joint_states")) >= n_at_estop + 2 * rate,
-                    300, "2 s (sim) of the plant in ESTOP")
+    # 2 s (sim) after the fault's own time (a count of states received since the client saw
+    # ESTOP is not, when the client lags behind the fast lockstep plant)
+    t_fault = float(kv(first)["t"])
+    client.wait_for(lambda: last_state_time(client) >= t_fault + 2.0, 300,
+                    "2 s (sim) of the plant in ESTOP")
     assert graph["plant_sim"].stop(60) == 0, graph.logs()
     d = load_trace(trace)
     u, q1 = d["u"], d["q"][:, 0]
@@ -665,22 +697,7 @@ def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph
     res = call_trigger(client, "/exo/estop")
     assert res.success, res.message
 
-    def estop_t() -> float | None:
-        for s in statuses(client):
-            if kv(s).get("reason") == "estop" and "t" in kv(s):
-                return float(kv(s)["t"])
-        return None
-
-    client.wait_for(lambda: estop_t() is not None, 120, "the e-stop's fault on /diagnostics")
-    t_estop = estop_t()
-
-    def seen_t() -> float:
-        st = client.messages("/joint_states")[-1].header.stamp
-        return st.sec + st.nanosec * 1e-9
-
-    # 0.8 s (sim) in ESTOP, from the e-stop's own time: a count of states received since the
-    # call returned is not, when the client lags behind a fast lockstep plant
-    client.wait_for(lambda: seen_t() >= t_estop + 0.8, 120, "0.8 s in ESTOP")
+    wait_after_estop(client, 0.8, 120)  # 0.8 s (sim) in ESTOP
     again = call_trigger(client, "/exo/estop")
     assert again.success and "already" in again.message
     res = call_trigger(client, "/exo/reset")

@@ -13,9 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from graph_helpers import GraphClient, NodeGroup, isolated_env
 from sensor_msgs.msg import JointState
-from test_faults import call_trigger
+from test_faults import call_trigger, wait_after_estop
 
 from exo_msgs_py import topics
 
@@ -42,6 +43,7 @@ def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path
         g.start("trajectory", {"robot": "lle", "rate_hz": rate, "mode": "gait"})
         client = GraphClient("test_issue17_client")
         client.collect(topics.JOINT_STATES, JointState)
+        client.collect(topics.DIAGNOSTICS, DiagnosticArray)
         try:
             client.wait_for(lambda: len(client.messages(topics.JOINT_STATES)) > 0.5 * rate,
                             300, "0.5 s of gait")
@@ -56,9 +58,7 @@ def test_u_min_5_is_refused_in_a_running_lle_graph_and_the_estop_brakes(tmp_path
                             300, "the gait goes on")
             stop = call_trigger(client, topics.ESTOP, timeout=30.0)
             assert stop.success, stop.message
-            n = len(client.messages(topics.JOINT_STATES))
-            client.wait_for(lambda: len(client.messages(topics.JOINT_STATES)) > n + rate,
-                            300, "1 s (sim) after the e-stop")
+            wait_after_estop(client, 1.0)  # from the e-stop's own time, not a lagging count
             assert g["plant_sim"].stop(60) == 0, g.logs()
         finally:
             client.close()

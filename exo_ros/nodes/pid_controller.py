@@ -375,7 +375,10 @@ class PIDControllerNode(ExoNode):
             return Verdict(False, DropReason.WRONG_STAMP,
                            f"{what} stamp {stamp} ns is older than the last state answered "
                            f"({last} ns)")
-        if stamp - last > self.lead_ns:
+        # lockstep only: real-time stamps are the wall clock's schedule, which the check
+        # against the wall clock above bounds; a restarted real-time plant's stamps are
+        # later than the last state answered by the restart's gap, and must be taken
+        if self.mode == "lockstep" and stamp - last > self.lead_ns:
             return Verdict(False, DropReason.WRONG_STAMP,
                            f"{what} stamp {stamp} ns is more than {MAX_STAMP_LEAD_S:g} s ahead "
                            f"of the last state answered ({last} ns)")

@@ -47,6 +47,7 @@ stride_time : float
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -68,6 +69,10 @@ from exo_sim.references import (
 )
 from exo_sim.references.gait_data import GaitDataReference, gait_data_curves
 from exo_sim.rom import EXERCISES
+
+#: A first state stamped within this of the wall clock starts a wall-clock (real-time)
+#: schedule; lockstep stamps are sim time from 0 (1970), never near it.
+WALL_SCHEDULE_NS = 60_000_000_000
 
 TRAJECTORY_MODES = topics.TRAJECTORY_MODES
 #: The joints ``exercise_joint`` may name (RAX-1's; '' = the exercise's own joint).
@@ -174,6 +179,8 @@ class TrajectoryNode(ExoNode):
         self.t0_ns: int | None = None
         self.q_start: np.ndarray | None = None
         self.last_state_k = -1
+        #: the states' stamps are the wall clock's (real time), not sim time (lockstep)
+        self.wall_schedule = False
         self.published_upto = -1
         self.n_published = 0
         self.encoder = fastcdr.ReferenceEncoder(self.joints)
@@ -228,9 +235,14 @@ class TrajectoryNode(ExoNode):
                 False, DropReason.WRONG_STAMP,
                 f"state stamp {value[0]} ns is ahead of the wall clock by more than "
                 f"{MAX_STAMP_LEAD_S:g} s"))
+        if self.t0_ns is None:  # the first state tells the schedule: wall clock or sim time
+            self.wall_schedule = abs(time.time_ns() - value[0]) <= WALL_SCHEDULE_NS
         if self.t0_ns is not None and self.last_state_k >= 0:
             k = (value[0] - self.t0_ns + self.dt_ns // 2) // self.dt_ns
-            if k < self.last_state_k or k - self.last_state_k > self.lead_steps:
+            # real time: no lead check (the wall-clock check bounds it; a restarted plant's
+            # stamps are later by the restart's gap and must be taken)
+            ahead = not self.wall_schedule and k - self.last_state_k > self.lead_steps
+            if k < self.last_state_k or ahead:
                 raise DroppedMessage(topics.JOINT_STATES, Verdict(
                     False, DropReason.WRONG_STAMP,
                     f"state stamp {value[0]} ns is step {k}, the last state answered is step "
