@@ -18,7 +18,7 @@ INSTALL_DEPS := pyproject.toml setup.py ros/package.xml ros/resource/exo_ros \
 	$(wildcard ros/lib/exo_ros/*) $(wildcard exo_ros/config/*.yaml) \
 	$(wildcard exo_ros/launch/*.launch.py) $(wildcard exo_ros/urdf/*.urdf)
 
-.PHONY: demo test unit lint bench clean venv
+.PHONY: demo test unit stress lint bench clean venv
 
 $(STAMP): $(INSTALL_DEPS)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
