@@ -703,8 +703,7 @@ def test_estop_then_reset_resumes_from_the_current_position_without_a_jump(graph
     res = call_trigger(client, "/exo/reset")
     assert res.success, res.message
     assert not call_trigger(client, "/exo/reset").success  # nothing to reset any more
-    st = client.messages("/joint_states")[-1].header.stamp
-    t_reset = st.sec + st.nanosec * 1e-9  # sim time the client had seen at the reset
+    t_reset = last_state_time(client)  # sim time the client had seen at the reset
 
     def controllers_past(t: float) -> bool:
         for j in LLE:
