@@ -49,7 +49,9 @@ record : bool
     the recorder stamps what it takes; every other topic (``/diagnostics``, ``/rosout``,
     ...) through its DDS taps. The bag holds what the standalone recorder would record
     from the host (tests/test_control_host_record.py), without a second process taking
-    about 11 messages per step. Needs ``publish`` true.
+    about 11 messages per step. Its bag encoder (MCAP, zstd, the derived ``/tf``) runs
+    in a child process fed through a pipe (:mod:`exo_ros.bag.process`), which finishes
+    the bag even if the host is killed. Needs ``publish`` true.
 wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
     matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
@@ -326,7 +328,9 @@ class ControlHostNode(ExoNode):
         (and are still published on DDS), every other topic through its DDS taps."""
         from exo_ros.nodes.recorder import Recorder
 
-        rec = Recorder()
+        # the bag encoder in a child process (exo_ros.bag.process): on a thread of this
+        # process it shared the interpreter lock with the cycle (0.5-5 ms waits at 1 kHz)
+        rec = Recorder(writer_process=True)
         self.recorder = rec
         if self.plant.mode == "realtime":
             # a graph query costs 0.1-1 ms, run in the slack of a cycle: new topics are
@@ -762,7 +766,7 @@ class ControlHostNode(ExoNode):
         rec = self.recorder
         if rec is not None:
             try:
-                rec.out.close()
+                rec.out.detach()  # the child finishes the bag when its pipe ends
             except Exception:  # noqa: BLE001 - exiting anyway
                 pass
         for node in self.inner:

@@ -18,7 +18,10 @@
   direct take costs a few µs, and messages wait in the DDS reader history meanwhile
   (depth >= ``queue_depth``). Taking only appends ``(topic, time, bytes)`` to a queue; a
   writer thread (:class:`exo_ros.bag.threaded.QueuedBagWriter`) writes the MCAP file.
-  The node itself is spun by an executor thread (parameter services).
+  Composed into the control host (``record:=true``) the encoder runs in a child process
+  instead (:class:`exo_ros.bag.process.ProcessBagWriter`): the host's real-time cycle
+  then shares its interpreter lock with nothing but a pipe sender. The node itself is
+  spun by an executor thread (parameter services).
 - Time: with sim time (``time_source`` ``sim``, or ``auto`` with ``use_sim_time``, the
   graph's ``mode`` = ``lockstep``, or a ``/clock`` publisher at start) the log time is
   the sim time: the header stamp for messages that begin with a ``std_msgs/Header``, the
@@ -75,6 +78,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from exo_msgs_py import topics
 from exo_ros.bag import stopping
+from exo_ros.bag.process import ProcessBagWriter
 from exo_ros.bag.schema import schema_text
 from exo_ros.bag.tf import TfBagWriter
 from exo_ros.bag.threaded import QueuedBagWriter
@@ -191,7 +195,7 @@ def _type_hash_str(info: Any) -> str:
 class Recorder(Node):
     """Record every topic to a bag (see the module docstring)."""
 
-    def __init__(self, **kw: Any) -> None:
+    def __init__(self, *, writer_process: bool = False, **kw: Any) -> None:
         super().__init__("recorder", **kw)
         p = self._param
         out_dir = Path(p("output_dir", "bags"))
@@ -208,16 +212,22 @@ class Recorder(Node):
         split_mb = float(p("split_size_mb", 0.0))
         split_s = float(p("split_duration_s", 0.0))
         self.bag_dir = unique_bag_dir(out_dir, name)
-        writer = BagWriter(
-            self.bag_dir,
-            chunk_size=int(p("chunk_size_kb", 1024)) * 1024,
-            chunk_interval=float(p("chunk_interval_s", 1.0)),
-            split_size=int(split_mb * 1e6) if split_mb > 0 else None,
-            split_duration=split_s if split_s > 0 else None,
-            custom_data={"recorder": "exo_ros.nodes.recorder"},
-        )
+        settings = {
+            "chunk_size": int(p("chunk_size_kb", 1024)) * 1024,
+            "chunk_interval": float(p("chunk_interval_s", 1.0)),
+            "split_size": int(split_mb * 1e6) if split_mb > 0 else None,
+            "split_duration": split_s if split_s > 0 else None,
+            "custom_data": {"recorder": "exo_ros.nodes.recorder"},
+        }
         derive_tf = topics.TF not in self.exclude and (not self.only or topics.TF in self.only)
-        self.out = QueuedBagWriter(TfBagWriter(writer, enabled=derive_tf))  # + derived /tf
+        self.out: QueuedBagWriter | ProcessBagWriter
+        if writer_process:  # the encoder in a child process (exo_ros.bag.process)
+            self.out = ProcessBagWriter(
+                {"bag_dir": str(self.bag_dir), "derive_tf": derive_tf, **settings}
+            )
+        else:  # the encoder on a thread of this process; + the derived /tf
+            writer = BagWriter(self.bag_dir, **settings)
+            self.out = QueuedBagWriter(TfBagWriter(writer, enabled=derive_tf))
         graph_mode = p("mode", "")  # the launcher's global ``mode`` (lockstep|realtime)
         self.sim_time = time_source == "sim" or (
             time_source == "auto"
