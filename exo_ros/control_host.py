@@ -56,6 +56,9 @@ wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
     matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
     the recorder holds every step).
+wait_topics : str[]
+    The hot-path topics ``wait_subscribers`` applies to (default ``['']``: all of them),
+    e.g. one ``controller_state`` that a plotting client must see from the first cycle.
 spin_period_us : float
     Lockstep: process services, parameters and timers at least this often (µs of wall
     time, default 20000: one executor pass costs 0.5-1 ms on a loaded 2-core machine).
@@ -86,11 +89,13 @@ from sensor_msgs.msg import JointState
 from exo_msgs_py import convert, topics
 from exo_msgs_py.inputs import INPUT_DEPTH
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict
+from exo_ros.host_diagnostics import DiagnosticsSchedule
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, warn_unknown_parameters
 from exo_ros.nodes.pid_controller import PIDControllerNode
 from exo_ros.nodes.plant_sim import PlantSimNode
 from exo_ros.nodes.trajectory import TrajectoryNode
 from exo_sim.errors import ConfigError
+from exo_sim.metrics import percentiles
 
 HOST_NODE = "control_host"
 #: Cycles over which ``/diagnostics`` computes the cycle-time percentiles.
@@ -99,8 +104,12 @@ CYCLE_WINDOW = 2000
 LATE_SPIN_NS = 5_000_000
 #: Real time with the in-host recorder: the interpreter's thread switch interval, s.
 REALTIME_SWITCH_INTERVAL_S = 1e-4
+#: Real time: what a diagnostics status leaves of the margin before the deadline, ns.
+DIAGNOSTICS_GUARD_NS = 30_000
 #: Real time: slack (ns) that the housekeeping of an executor pass needs before it runs.
 HOUSEKEEPING_NS = 400_000
+#: s between two counts of the foreign publishers on the command topics (diagnostics).
+FOREIGN_RECOUNT_S = 5.0
 #: Real time with the in-host recorder: s between two looks for new topics.
 REALTIME_DISCOVERY_S = 1.0
 #: The foreign-command watch: best effort (it matches every writer), keep-last INPUT_DEPTH
@@ -247,6 +256,9 @@ class ControlHostNode(ExoNode):
         )
         if not 0 <= self.wait_subscribers <= 100:
             raise ConfigError("wait_subscribers", f"= {self.wait_subscribers} is outside [0, 100]")
+        self.wait_topics = [t for t in self.param(
+            "wait_topics", [""], "hot-path topics wait_subscribers applies to ([''] = all)"
+        ) if t]
         self.spin_period_ns = int(
             self.param_float("spin_period_us", 20000.0, 10.0, 1e6, "lockstep service period")
             * 1e3
@@ -272,9 +284,17 @@ class ControlHostNode(ExoNode):
             except Exception:
                 self.destroy_inner()
                 raise
+        try:
+            self.waited_publishers()  # wait_topics checked at start
+        except ConfigError:
+            self.destroy_inner()
+            raise
         self.cycle_ns = np.zeros(CYCLE_WINDOW, dtype=np.int64)
         self.cycles = 0
-        self.start_diagnostics(self.make_status)
+        # every hosted node's diagnostics (and the host's own) are published by the host,
+        # in the slack of its cycles (exo_ros.host_diagnostics), not by executor timers
+        self.start_diagnostics(self.make_status, timer=False)
+        self.diagnostics = DiagnosticsSchedule([], time.monotonic_ns())
         self.get_logger().info(
             f"control host: {', '.join(n.get_name() for n in self.inner)} in one process, "
             f"{self.plant.mode} at {self.plant.rate_hz:g} Hz, publications "
@@ -441,10 +461,13 @@ class ControlHostNode(ExoNode):
     def warm_up(self) -> None:
         """Run each PID kernel once before the first cycle (numba loads or compiles it on
         the first call: on the clock that would be a stall of the first cycles). The
-        controller is reset at its first real step, so this leaves no trace."""
+        controller is reset at its first real step, so this leaves no trace. Publish every
+        node's diagnostics (their first status can take milliseconds: a PID's stability
+        check) and measure what the next ones cost."""
         for _, pid in self.pids:
             pid.ctrl.step_values(0.0, 0.0)
             pid.ctrl.reset(0.0)
+        self.diagnostics.prime()
 
     def decimate(self) -> None:
         """Publications of the next cycle on or off (``publish_every``)."""
@@ -459,6 +482,10 @@ class ControlHostNode(ExoNode):
             executor.add_node(node)
         if self.recorder is not None:
             executor.add_node(self.recorder)
+        self.diagnostics = DiagnosticsSchedule(
+            [self, *(n for n in self.inner if getattr(n, "_make_status", None))],
+            time.monotonic_ns(),
+        )
         try:
             if not self.wait_for_subscribers(executor):
                 return
@@ -483,14 +510,24 @@ class ControlHostNode(ExoNode):
         for p in self.hot_publishers:
             p.refresh()
 
+    def waited_publishers(self) -> list[QueuedPublisher]:
+        """The hot-path publishers ``wait_subscribers`` applies to (``wait_topics``)."""
+        hot = {p.topic_name: p for p in self.hot_publishers}
+        unknown = [t for t in self.wait_topics if t not in hot]
+        if unknown:
+            raise ConfigError("wait_topics", f"= {unknown}: not hot-path topics of this host "
+                              f"({', '.join(sorted(hot))})")
+        return [hot[t] for t in self.wait_topics] if self.wait_topics else list(hot.values())
+
     def wait_for_subscribers(self, executor) -> bool:
         """``wait_subscribers``: wait until every hot-path publisher is matched that often."""
         if self.wait_subscribers <= 0 or not self.publish:
             return True
+        waited = self.waited_publishers()
         last_log = 0.0
         while self.running():
             short = [
-                p.topic_name for p in self.hot_publishers if p.refresh() < self.wait_subscribers
+                p.topic_name for p in waited if p.refresh() < self.wait_subscribers
             ]
             if not short:
                 return True
@@ -500,6 +537,7 @@ class ControlHostNode(ExoNode):
                 self.get_logger().info(
                     f"waiting for {self.wait_subscribers} subscriber(s) on: " + ", ".join(short)
                 )
+            self.diagnostics.run_due(time.monotonic_ns())
             self.spin_until(executor, time.monotonic_ns() + 50_000_000)
         return False
 
@@ -534,6 +572,7 @@ class ControlHostNode(ExoNode):
                     break
                 self.refresh_counts()
                 self.service_recorder()
+                self.diagnostics.run_due(clock())
                 next_spin = clock() + period
 
     def realtime_loop(self, executor) -> None:
@@ -573,6 +612,7 @@ class ControlHostNode(ExoNode):
         last_spin = next_refresh = start
         self.refresh_counts()
         missed, err_max = plant.missed, plant.err_max_ns
+        diagnostics = self.diagnostics
         try:
             while True:
                 deadline = start + i * dt_ns
@@ -600,6 +640,11 @@ class ControlHostNode(ExoNode):
                         next_refresh = t + LATE_SPIN_NS
                         t = clock()
                         left = deadline - margin - t
+                    # one node's diagnostics, if the slack holds it: its cost is measured,
+                    # so it may use the margin too (kept for the executor's overruns)
+                    if diagnostics.run(t, left + margin - DIAGNOSTICS_GUARD_NS):
+                        t = clock()
+                        left = deadline - margin - t
                     if left > 50_000:
                         executor.spin_until_future_complete(
                             self.done, timeout_sec=left * 1e-9
@@ -616,6 +661,7 @@ class ControlHostNode(ExoNode):
                         self.refresh_counts()
                         self.service_recorder()
                         next_refresh = t + LATE_SPIN_NS
+                    diagnostics.run(t, 0)  # only an overdue one
                 while clock() < deadline:
                     pass
                 now = clock()
@@ -706,6 +752,17 @@ class ControlHostNode(ExoNode):
         raise DroppedMessage(topic, FOREIGN_VERDICT)
 
     # -- diagnostics ----------------------------------------------------------------------
+    def cached_foreign_publishers(self) -> dict[str, int]:
+        """:meth:`foreign_command_publishers`, re-counted every
+        :data:`FOREIGN_RECOUNT_S` at most: a graph query per command topic costs 0.1-0.2
+        ms, too much for the slack of every status (the foreign *commands* are counted per
+        message, in ``input.<topic>.*``, whatever this count says)."""
+        now = time.monotonic()
+        if now >= getattr(self, "_foreign_next", 0.0):
+            self._foreign = self.foreign_command_publishers()
+            self._foreign_next = now + FOREIGN_RECOUNT_S
+        return self._foreign
+
     def foreign_command_publishers(self) -> dict[str, int]:
         """Publishers on ``/exo/<joint>/command`` other than the host's own (issue #17):
         their commands are ignored (the host's come in memory, it has no subscription)."""
@@ -721,12 +778,13 @@ class ControlHostNode(ExoNode):
         """Diagnostics: cycles, cycle time, publication queue, foreign publishers."""
         n = min(self.cycles, CYCLE_WINDOW)
         ct = self.cycle_ns[:n] * 1e-6 if n else np.zeros(1)
+        ct_p50, ct_p99 = percentiles(ct, (50, 99))
         values: dict[str, object] = {
             "mode": self.plant.mode,
             "nodes": ", ".join(node.get_name() for node in self.inner),
             "cycles": self.cycles,
-            "cycle_time_p50_ms": f"{float(np.percentile(ct, 50)):.4f}",
-            "cycle_time_p99_ms": f"{float(np.percentile(ct, 99)):.4f}",
+            "cycle_time_p50_ms": f"{float(ct_p50):.4f}",
+            "cycle_time_p99_ms": f"{float(ct_p99):.4f}",
             "cycle_time_max_ms": f"{float(ct.max()):.4f}",
             "publish": self.publish,
             "publish_every": self.publish_every,
@@ -738,8 +796,10 @@ class ControlHostNode(ExoNode):
         }
         if self.record:
             values["messages_recorded_in_memory"] = sum(self.queue.recorded.values())
+        # statuses published without the slack for them (a possibly late cycle each)
+        values["diagnostics_overdue"] = self.diagnostics.overdue()
         level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
-        foreign = self.foreign_command_publishers()
+        foreign = self.cached_foreign_publishers()
         foreign_msgs = sum(p.dropped + p.lost for p in getattr(self, "foreign_ports", ()))
         values["foreign_commands"] = foreign_msgs  # per message: input.<topic>.* has them
         if foreign_msgs:

@@ -231,3 +231,19 @@ def test_launcher_composed_puts_the_control_nodes_in_one_host(tmp_path):
     bad = load_config("lle_gait", ["nodes.pid_left_hip.parameters.joint=right_hip"])
     with pytest.raises(ConfigError, match="nodes.pid_left_hip"):
         composed_commands(bad, tmp_path)
+
+
+def test_wait_topics_that_are_not_hot_path_topics_are_refused_at_start(tmp_path):
+    """``wait_topics`` names a topic the host does not publish on its hot path: a
+    configuration error naming the parameter and the topics it may hold, not a hang."""
+    from exo_ros.nodes.common import EXIT_CONFIG
+
+    params = host_params(tmp_path, "lle", {"duration": 0.1}, {"mode": "gait"},
+                         host={"wait_subscribers": 1, "wait_topics": ["/exo/typo/state"]})
+    with NodeGroup(env=isolated_env(), log_dir=tmp_path / "logs") as g:
+        g.start("control_host", params_files=[REPO / "exo_ros/config/lle_abbo_gains.yaml",
+                                              params])
+        assert g.wait_exit("control_host", TIMEOUT) == EXIT_CONFIG
+        log = g["control_host"].output()
+    assert "wait_topics" in log and "/exo/typo/state" in log and "/joint_states" in log
+    assert "Traceback" not in log

@@ -37,6 +37,7 @@ def start_composed(
     pid: dict | None = None,
     trajectory: dict | None = None,
     pid_per_joint: dict | None = None,
+    host: dict | None = None,
 ) -> None:
     """``test_faults.start_graph`` for the control host: the same parameters per node, one
     process labelled ``plant_sim`` (its end is the plant's end)."""
@@ -46,7 +47,7 @@ def start_composed(
         # the zero-input ESTOP ('short'), as test_faults checks it; the braking law: test_safe_stop
         "plant_sim": {**common, "safety.safe_stop": "short", **plant},
         "trajectory": {"robot": robot, "rate_hz": plant["rate_hz"], **trajectory},
-        "control_host": {},
+        "control_host": host or {},
     }
     for j in joints:
         sections[f"pid_{j}"] = {
@@ -162,6 +163,10 @@ def _rom_clamped(g: NodeGroup, c, tmp_path) -> None:
         },
         pid={"safety.soft_margin": margin, "controller_state_every": every},
         trajectory={"mode": "gait"},
+        # the client's controller_state subscriptions matched before the first cycle (on a
+        # loaded machine DDS discovery can outlast the host's start-up)
+        host={"wait_subscribers": 1,
+              "wait_topics": [f"/exo/{j}/controller_state" for j in tf.LLE]},
     )  # fmt: skip
     assert g.wait_exit("plant_sim", 300) == 0, g.logs()
     d = tf.load_trace(trace)

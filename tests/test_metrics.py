@@ -209,3 +209,28 @@ def test_step_instant_and_the_reason_for_non_steps():
     assert m.step_instant([0.0, 0.5, 0.0]) is None
     assert m.step_metrics_reason([0.0, 0.0, 0.5]) is None
     assert "not a step" in m.step_metrics_reason(np.sin(np.linspace(0, 3, 50)))
+
+
+def test_percentiles_equal_numpys_bit_for_bit():
+    """exo_sim.metrics.percentiles against numpy's own np.percentile (method 'linear'),
+    on samples of every size from 1 to 3,000, scales over 12 decades, ties included."""
+    from exo_sim.metrics import percentiles
+
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        n = int(rng.integers(1, 3000))
+        x = rng.normal(size=n) * 10 ** rng.uniform(-6, 6)
+        if rng.random() < 0.2:
+            x = np.round(x, 1)  # ties
+        q = [0.0, 100.0, 50.0, 99.0, *rng.uniform(0, 100, size=4)]
+        assert np.array_equal(percentiles(x, q), np.percentile(x, q))
+
+
+def test_percentiles_refuse_empty_and_out_of_range():
+    from exo_sim.errors import ConfigError
+    from exo_sim.metrics import percentiles
+
+    with pytest.raises(ConfigError, match="empty"):
+        percentiles([], 50)
+    with pytest.raises(ConfigError, match=r"\[0, 100\]"):
+        percentiles([1.0, 2.0], [50, 101])

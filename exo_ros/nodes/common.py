@@ -223,11 +223,23 @@ class ExoNode(Node):
 
     # -- diagnostics ---------------------------------------------------------------------
     def start_diagnostics(
-        self, make_status: Callable[[], Iterable[DiagnosticStatus]], period_s: float = 1.0
+        self,
+        make_status: Callable[[], Iterable[DiagnosticStatus]],
+        period_s: float = 1.0,
+        timer: bool | None = None,
     ) -> None:
-        """Publish ``make_status()`` on ``/diagnostics`` every ``period_s`` of wall time."""
+        """Publish ``make_status()`` on ``/diagnostics`` every ``period_s`` of wall time.
+
+        ``timer`` (default: not :attr:`hosted`): a timer of the node's executor publishes
+        them. Hosted, the control host calls :meth:`publish_diagnostics` itself, in the
+        slack of its cycles (:class:`exo_ros.host_diagnostics.DiagnosticsSchedule`): a
+        timer callback of about 0.1-1 ms fired by the executor would make a cycle late.
+        """
         self._ensure_diag_pub()
         self._make_status = make_status
+        self.diagnostics_period_s = period_s
+        if self.hosted if timer is None else not timer:
+            return
         self._diag_timer = self.create_timer(
             period_s, self.publish_diagnostics, clock=self._steady
         )

@@ -96,6 +96,7 @@ from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
+from exo_sim.metrics import percentiles
 from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_values
 from exo_sim.safety import (
     DEFAULT_HARD_MARGIN,
@@ -752,13 +753,14 @@ class PlantSimNode(ExoNode):
         w = wall[lo:n].astype(float) * 1e-9
         err = np.abs(np.diff(w) - self.dt) * 1e3
         late = (w - np.arange(lo, n) * self.dt) * 1e3
+        err_p50, err_p99 = percentiles(err, (50, 99))  # np.percentile's, 8x faster
         return {
             "rate_target_hz": self.rate_hz,
             "rate_achieved_hz": (n - 1) / ((wall[n - 1] - wall[0]) * 1e-9),
-            "period_error_p50_ms": float(np.percentile(err, 50)),
-            "period_error_p99_ms": float(np.percentile(err, 99)),
+            "period_error_p50_ms": float(err_p50),
+            "period_error_p99_ms": float(err_p99),
             "period_error_max_ms": self.err_max_ns * 1e-6,
-            "lateness_p99_ms": float(np.percentile(late, 99)),
+            "lateness_p99_ms": float(percentiles(late, 99)[0]),
             "missed_steps": self.missed,
             "stale_commands": self.stale,
         }
