@@ -49,11 +49,12 @@ record : bool
     the recorder stamps what it takes; every other topic (``/diagnostics``, ``/rosout``,
     ...) through its DDS taps. The bag holds what the standalone recorder would record
     from the host (tests/test_control_host_record.py), without a second process taking
-    about 11 messages per step. Needs ``publish`` true.
+    about 11 messages per step. Needs ``publish`` true. ``exo-launch --composed --record``
+    sets it.
 wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
-    matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
-    the recorder holds every step).
+    matched subscriptions (default 0; ``exo-launch --composed --record`` with a recorder
+    among the config's ``nodes``, its own process, sets 1, so that it holds every step).
 spin_period_us : float
     Lockstep: process services, parameters and timers at least this often (µs of wall
     time, default 20000: one executor pass costs 0.5-1 ms on a loaded 2-core machine).

@@ -21,6 +21,7 @@ from exo_ros.graph_config import (
     HOST_EXECUTABLE,
     HOSTED_EXECUTABLES,
     RECORDER_EXECUTABLE,
+    RECORDER_NODE,
     GraphConfig,
     NodeSpec,
     ParamValue,
@@ -31,6 +32,7 @@ __all__ = [
     "composed_commands",
     "format_param_value",
     "graph_commands",
+    "hosted_node_names",
     "node_command",
     "write_params_file",
 ]
@@ -165,17 +167,25 @@ def composed_commands(
     record: bool = False,
 ) -> list[tuple[NodeSpec, list[str]]]:
     """:func:`graph_commands` for ``--composed``: the plant, PID and trajectory nodes in one
-    ``control_host`` process; every other node (tuner, recorder) its own process.
+    ``control_host`` process; every other node (tuner, ...) its own process.
 
     The hosted nodes keep their names and parameters: one params file (written to
     ``params_dir``) holds a section per node with its flattened parameters (global ones
     merged in), after the config's params files, so explicit parameters still win.
 
+    ``record``: the recorder (``config.recorder``) is composed into the host too
+    (``control_host.record: true``, its parameters in the file's ``recorder`` section, as
+    the standalone recorder gets them by ``-p``): the hot-path topics reach its bag in
+    memory instead of through DDS (~11 takes per step in a second process). A recorder
+    given as a node of ``nodes`` stays its own process (the host then waits for it:
+    ``wait_subscribers: 1``). Without ``record``, no recorder is added.
+
     Raises
     ------
     ConfigError
         A hosted node that the host cannot run as configured (a PID node not named
-        ``pid_<joint>``, a remapping, non-ROS arguments, two plants).
+        ``pid_<joint>``, a remapping, non-ROS arguments, two plants; a recorder with
+        remappings, arguments or a params file with sections for other nodes).
     """
     hosted = [s for s in config.nodes if s.executable in HOSTED_EXECUTABLES]
     others = [s for s in config.nodes if s.executable not in HOSTED_EXECUTABLES]
@@ -196,18 +206,30 @@ def composed_commands(
                 raise ConfigError(
                     where, f"--composed needs a PID node named pid_<joint> (joint = {joint!r})"
                 )
-        if spec.remappings:
-            raise ConfigError(f"{where}.remappings", "are not supported with --composed")
-        if spec.arguments:
-            raise ConfigError(f"{where}.arguments", "are not supported with --composed")
+        _check_hostable(where, spec)
     files: list[Path] = []
     for spec in hosted:
         files += [f for f in spec.params_files if f not in files]
-    host_params: dict[str, ParamValue] = {"wait_subscribers": 1} if record else {}
+    separate_recorder = any(s.executable == RECORDER_EXECUTABLE for s in others)
+    in_host = record and not separate_recorder
     by_node: dict[str, Mapping[str, Any]] = {spec.name: spec.parameters for spec in hosted}
+    timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
+    host_params: dict[str, ParamValue] = {}
+    if in_host:
+        rec = config.recorder
+        _check_hostable("recorder", rec)
+        for f in rec.params_files:
+            if f not in files:  # read by every node of the host: only its own section
+                _check_recorder_file(f)
+                files.append(f)
+        host_params["record"] = True
+        by_node[rec.name] = rec.parameters
+        if rec.sigint_timeout is not None:  # the host finishes the bag when it stops
+            timeouts.append(rec.sigint_timeout)
+    elif record:  # the recorder of ``nodes``, its own process: it gets every step
+        host_params["wait_subscribers"] = 1
     by_node[HOST_EXECUTABLE] = host_params
     path = write_params_file(Path(params_dir) / "control_host_params.yaml", by_node)
-    timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
     host = NodeSpec(
         name=HOST_EXECUTABLE,
         executable=HOST_EXECUTABLE,
@@ -219,7 +241,32 @@ def composed_commands(
     cmd = [str(base / HOST_EXECUTABLE), "--ros-args"]  # no __node remap: it would rename all
     for f in host.params_files:
         cmd += ["--params-file", str(f)]
-    specs = list(others)
-    if record and not any(s.executable == RECORDER_EXECUTABLE for s in specs):
-        specs.insert(0, config.recorder)
-    return [(spec, node_command(spec, bin_dir)) for spec in specs] + [(host, cmd)]
+    return [(spec, node_command(spec, bin_dir)) for spec in others] + [(host, cmd)]
+
+
+def hosted_node_names(params_file: str | os.PathLike[str]) -> list[str]:
+    """The nodes a ``control_host`` params file written by :func:`composed_commands` has a
+    section for (``control_host`` itself last), for ``exo-launch --dry-run``."""
+    doc = yaml.safe_load(Path(params_file).read_text()) or {}
+    return [n for n in doc if n != HOST_EXECUTABLE] + [HOST_EXECUTABLE]
+
+
+def _check_hostable(where: str, spec: NodeSpec) -> None:
+    """A node run inside the host has no process of its own: no remappings, no arguments."""
+    if spec.remappings:
+        raise ConfigError(f"{where}.remappings", "are not supported with --composed")
+    if spec.arguments:
+        raise ConfigError(f"{where}.arguments", "are not supported with --composed")
+
+
+def _check_recorder_file(path: Path) -> None:
+    """``recorder.params_file`` with ``--composed --record``: the host reads it for every
+    node it hosts, so a section other than ``recorder`` would reach the control nodes."""
+    doc = yaml.safe_load(path.read_text()) or {}
+    other = [str(k) for k in doc if str(k).lstrip("/") != RECORDER_NODE]
+    if other:
+        raise ConfigError(
+            "recorder.params_file",
+            f"= {str(path)!r} has sections {', '.join(other)}: with --composed --record the "
+            f"control host reads it for every node it hosts; allowed: only {RECORDER_NODE!r}",
+        )

@@ -43,6 +43,7 @@ from exo_ros.graph_commands import (
     composed_commands,
     format_param_value,
     graph_commands,
+    hosted_node_names,
     node_command,
 )
 from exo_ros.graph_config import (
@@ -123,6 +124,7 @@ def _build_parser() -> argparse.ArgumentParser:
             "  exo-launch lle_gait --duration 10\n"
             "  exo-launch rax1_flexion --set global.mode=realtime --set global.rate_hz=500\n"
             "  exo-launch my_graph.yaml --record --dry-run\n"
+            "  exo-launch lle_gait --composed --record --duration 10\n"
             "\n"
             "ROS isolation comes from the environment (ROS_DOMAIN_ID,\n"
             "ROS_AUTOMATIC_DISCOVERY_RANGE), which every node inherits."
@@ -140,14 +142,18 @@ def _build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--record",
         action="store_true",
-        help="also start the recorder node (the config's `recorder` section)",
+        help="also record every topic to a bag (the recorder node, the config's `recorder` "
+        "section; bags/exo_<time>/ by default): its own process, or with --composed inside "
+        "the control host",
     )
     parser.add_argument(
         "--composed",
         action="store_true",
         help="run plant_sim, the pid_<joint> nodes and trajectory in one control_host "
-        "process (same node names, parameters, topics; the control path in memory); "
-        "other nodes (tuner, recorder) stay separate processes",
+        "process (same node names, parameters, topics; the control path in memory); with "
+        "--record the recorder too (control_host.record: the hot-path topics reach the bag "
+        "in memory, the same bag as the standalone recorder's); other nodes (tuner) stay "
+        "separate processes",
     )
     parser.add_argument(
         "--dry-run",
@@ -257,6 +263,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print(f"# {config.description}")
         for spec, cmd in commands:
             flag = "" if spec.required else " (not required)"
+            if spec.executable == HOST_EXECUTABLE:  # which nodes run in that one process
+                inside = hosted_node_names(cmd[-1])[:-1]
+                flag += f": {', '.join(inside)} in one process"
             print(f"# {spec.name}{flag}")
             print(shlex.join(cmd))
         if args.composed:  # the generated file goes away with the launcher: show it

@@ -204,8 +204,8 @@ def test_bag_recorded_from_the_composed_host_holds_every_step(tmp_path):
 
 def test_launcher_composed_puts_the_control_nodes_in_one_host(tmp_path):
     """``exo-launch --composed``: one control_host command, each hosted node's parameters
-    in its own section (global ones merged in, the config's params file first), the
-    recorder separate; a PID node not named pid_<joint> is refused with its field."""
+    in its own section (global ones merged in, the config's params file first), with
+    --record the recorder's too; a PID node not named pid_<joint> is refused with its field."""
     import yaml
 
     from exo_ros.launcher import composed_commands, load_config
@@ -214,20 +214,20 @@ def test_launcher_composed_puts_the_control_nodes_in_one_host(tmp_path):
     cfg = load_config("lle_gait", ["global.mode=realtime"])
     cmds = composed_commands(cfg, tmp_path, "/bin", record=True)
     names = [spec.name for spec, _ in cmds]
-    assert names == ["recorder", "control_host"]
+    assert names == ["control_host"]  # the recorder in the host (record: true)
     host = cmds[-1][1]
     assert host[0] == "/bin/control_host" and "__node" not in " ".join(host)
     files = [host[i + 1] for i, a in enumerate(host) if a == "--params-file"]
     assert files[0].endswith("lle_abbo_gains.yaml")
     doc = yaml.safe_load(Path(files[-1]).read_text())
     assert set(doc) == {
-        "plant_sim", "trajectory", "control_host",
+        "plant_sim", "trajectory", "control_host", "recorder",
         "pid_left_hip", "pid_left_knee", "pid_right_hip", "pid_right_knee",
     }  # fmt: skip
     assert doc["plant_sim"]["ros__parameters"]["mode"] == "realtime"
     assert doc["trajectory"]["ros__parameters"]["mode"] == "gait"  # its own wins
     assert doc["pid_left_knee"]["ros__parameters"]["joint"] == "left_knee"
-    assert doc["control_host"]["ros__parameters"] == {"wait_subscribers": 1}
+    assert doc["control_host"]["ros__parameters"] == {"record": True}
     bad = load_config("lle_gait", ["nodes.pid_left_hip.parameters.joint=right_hip"])
     with pytest.raises(ConfigError, match="nodes.pid_left_hip"):
         composed_commands(bad, tmp_path)

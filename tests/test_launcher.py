@@ -194,6 +194,72 @@ def test_record_adds_recorder_first() -> None:
     assert "time_source:=sim" in cmd
 
 
+def _recorder_params_of(cmd: list[str], tmp_path: Path) -> dict:
+    """The parameters the ``recorder`` node of ``cmd`` gets, as rclpy reads them: every
+    ``--params-file`` and ``-p`` of the command line, merged in order into one file."""
+    from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
+
+    merged: dict = {}
+    args = cmd[cmd.index("--ros-args") + 1:]
+    for i, a in enumerate(args):
+        if a == "--params-file":
+            for k, v in parameter_dict_from_yaml_file(
+                args[i + 1], use_wildcard=True, target_nodes=["recorder"]
+            ).items():
+                merged[k] = parameter_value_to_python(v.value)
+        elif a == "-p":
+            name, _, text = args[i + 1].partition(":=")
+            f = tmp_path / "one_p.yaml"
+            f.write_text(f"recorder:\n  ros__parameters:\n    {name}: {text}\n")
+            (v,) = parameter_dict_from_yaml_file(str(f), target_nodes=["recorder"]).values()
+            merged[name] = parameter_value_to_python(v.value)
+    return merged
+
+
+def test_composed_record_hosts_the_recorder(tmp_path: Path) -> None:
+    """``--composed --record``: no recorder process; the host records
+    (``control_host.record``) with the very parameters the standalone recorder gets, and
+    waits for the recorder's stop allowance (it finishes the bag when it stops)."""
+    from exo_ros.graph_commands import composed_commands
+
+    cfg = load_config("lle_gait", ["recorder.parameters.bag_name=b1"])
+    cmds = composed_commands(cfg, tmp_path, "/bin", record=True)
+    assert [spec.name for spec, _ in cmds] == ["control_host"]
+    host, cmd = cmds[0]
+    assert "/bin/recorder" not in cmd
+    files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+    doc = yaml.safe_load(Path(files[-1]).read_text())
+    assert doc["control_host"]["ros__parameters"] == {"record": True}
+    (standalone_spec, standalone), *_ = graph_commands(cfg, "/bin", record=True)
+    assert standalone_spec.name == "recorder"
+    params = _recorder_params_of(cmd, tmp_path)
+    assert params == _recorder_params_of(standalone, tmp_path)
+    assert params["output_dir"] == "bags" and params["bag_name"] == "b1"
+    assert host.sigint_timeout >= cfg.recorder.sigint_timeout
+    # without --record: no recorder anywhere
+    plain = composed_commands(cfg, tmp_path, "/bin")
+    doc = yaml.safe_load(Path(plain[-1][1][-1]).read_text())
+    assert "recorder" not in doc and doc["control_host"]["ros__parameters"] == {}
+
+
+def test_composed_record_refuses_what_the_host_cannot_run(tmp_path: Path) -> None:
+    from exo_ros.graph_commands import composed_commands
+
+    cfg = load_config("lle_gait", ["recorder.remappings={/a: /b}"])
+    with pytest.raises(ConfigError, match="recorder.remappings"):
+        composed_commands(cfg, tmp_path, record=True)
+    other = tmp_path / "rec.yaml"
+    other.write_text("/**: {ros__parameters: {rate_hz: 500.0}}\n")
+    cfg = load_config("lle_gait", [f"recorder.params_file={other}"])
+    with pytest.raises(ConfigError, match="recorder.params_file .* /\\*\\*"):
+        composed_commands(cfg, tmp_path, record=True)
+    own = tmp_path / "rec_own.yaml"
+    own.write_text("recorder: {ros__parameters: {chunk_size_kb: 64}}\n")
+    cfg = load_config("lle_gait", [f"recorder.params_file={own}"])
+    (_, cmd), = composed_commands(cfg, tmp_path, record=True)
+    assert str(own) in cmd
+
+
 def test_overrides_set_nested_values() -> None:
     data = {"global": {"rate_hz": 1000.0}, "nodes": {"plant_sim": None}}
     apply_overrides(
@@ -366,6 +432,26 @@ def test_dry_run_prints_every_command() -> None:
     assert len(lines) == 7  # recorder, plant, 4 PID, trajectory
     assert all("--ros-args -r __node:=" in ln and "rate_hz:=500" in ln for ln in lines)
     assert any(f"{BIN}/pid_controller" in ln and "joint:=right_knee" in ln for ln in lines)
+
+
+def test_dry_run_composed_record_shows_the_recorder_in_the_host() -> None:
+    res = _run_cli("lle_gait", "--dry-run", "--composed", "--record")
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if not ln.startswith("#")]
+    assert len(lines) == 1 and lines[0].startswith(f"{BIN}/control_host --ros-args")
+    assert ("# control_host: plant_sim, pid_left_hip, pid_left_knee, pid_right_hip, "
+            "pid_right_knee, trajectory, recorder in one process") in res.stdout
+    shown = "\n".join(ln[4:] for ln in res.stdout.splitlines() if ln.startswith("#   "))
+    doc = yaml.safe_load(shown)
+    assert doc["control_host"]["ros__parameters"]["record"] is True
+    assert doc["recorder"]["ros__parameters"]["output_dir"] == "bags"
+
+
+def test_help_describes_composed_record() -> None:
+    res = _run_cli("--help")
+    text = " ".join(res.stdout.split())
+    assert "with --composed inside the control host" in text
+    assert "--composed --record" in text
 
 
 def test_malformed_config_exits_2_naming_the_field(tmp_path: Path) -> None:
@@ -889,3 +975,32 @@ def test_real_lle_graph_runs_and_stops_on_ctrl_c(
     assert np.all(np.isfinite(data["q"]))
     pids = [int(p) for p in re.findall(r"started '\w+' \(pid (\d+)\)", err)]
     assert len(pids) == 6 and not any(_alive(p) for p in pids)
+
+
+@pytest.mark.timeout(360)
+def test_real_composed_record_bag_lands_where_the_standalone_recorder_puts_it(tmp_path) -> None:
+    """``exo-launch lle_gait --composed --record`` (the bundled recorder section: output_dir
+    ``bags``, default bag name): one process, recording in the host, and the bag in
+    ``<cwd>/bags/exo_<YYYYmmdd_HHMMSS>`` as the standalone recorder names it
+    (:func:`exo_ros.nodes.recorder.default_bag_name`), complete: every step of the run."""
+    from exo_ros.bag.reader import Bag
+
+    steps = 200
+    before = time.time()
+    res = subprocess.run(
+        [EXO_LAUNCH, "lle_gait", "--composed", "--record",
+         "--set", f"nodes.plant_sim.parameters.duration={steps / 1000.0}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    logs = res.stdout + res.stderr
+    assert res.returncode == 0, logs[-4000:]
+    assert re.findall(r"started '(\w+)'", res.stderr) == ["control_host"], logs[-4000:]
+    assert "recording in this process to bags/exo_" in logs, logs[-4000:]
+    (bag_dir,) = (tmp_path / "bags").iterdir()
+    m = re.fullmatch(r"exo_(\d{8}_\d{6})", bag_dir.name)
+    assert m, bag_dir.name
+    started = time.mktime(time.strptime(m.group(1), "%Y%m%d_%H%M%S"))
+    assert int(before) - 1 <= started <= time.time(), bag_dir.name
+    bag = Bag(bag_dir)
+    assert len(list(bag.messages([topics.JOINT_STATES]))) == steps
+    assert f"bag bags/{bag_dir.name}:" in logs
