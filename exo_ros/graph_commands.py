@@ -10,6 +10,7 @@ processes are started by :mod:`exo_ros.process_group`.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -34,13 +35,68 @@ __all__ = [
     "graph_commands",
     "hosted_node_names",
     "node_command",
+    "rcl_reads_as_string",
     "write_params_file",
 ]
+
+
+#: Plain scalars that rcl reads as bools (``rcl_yaml_param_parser`` ``get_value``: exactly
+#: these spellings, before it tries ``strtol`` and ``strtod``).
+RCL_BOOL_WORDS = frozenset(
+    "Y y yes Yes YES true True TRUE on On ON N n no No NO false False FALSE off Off OFF".split()
+)
+_STRTOD_WORDS = re.compile(r"(nan|inf|infinity|nan\([0-9a-z_]*\))", re.IGNORECASE)
+_YAML_SPECIAL = "[]{},#&*!|>'\"%@`"
+
+
+def rcl_reads_as_string(text: str) -> bool:
+    """True if rcl types ``text``, given as a plain (unquoted) YAML scalar, as a string.
+
+    rcl's parameter parser (``rcl_yaml_param_parser``, for ``-p name:=value`` and for
+    ``--params-file`` alike) does not follow YAML's type rules: a plain scalar is a bool if
+    it is one of :data:`RCL_BOOL_WORDS`, else an integer if ``strtol(text, 0)`` takes all of
+    it, else a double if ``strtod`` does (``nan``, ``inf``, ``1e5``, ``0x1p3``, `` 5``), else a
+    string. This answers conservatively (False means "quote it"): a text that starts with a
+    letter is a string unless it is a bool word or one of strtod's ``nan``/``inf`` words;
+    one that starts with ``/`` or ``_`` is one; anything else (a digit, a sign, a dot, a
+    space, ...) is not trusted. The text must also stay itself as plain YAML (no
+    indicators such as ``: `` or ``#``, not YAML's ``null``/``~``).
+    """
+    if not text or text in RCL_BOOL_WORDS or _STRTOD_WORDS.fullmatch(text):
+        return False
+    if not (text[0].isascii() and (text[0].isalpha() or text[0] in "/_")):
+        return False
+    if "\n" in text or any(c in text for c in _YAML_SPECIAL):
+        return False
+    try:
+        return yaml.safe_load(text) == text
+    except yaml.YAMLError:
+        return False
+
+
+def _quoted(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+class _ParamsDumper(yaml.SafeDumper):
+    """YAML dumper of parameter files: a string rcl would not read as a string unquoted
+    (:func:`rcl_reads_as_string`) is single-quoted."""
+
+
+def _represent_str(dumper: yaml.SafeDumper, text: str) -> yaml.ScalarNode:
+    style = None if rcl_reads_as_string(text) else "'"
+    return dumper.represent_scalar("tag:yaml.org,2002:str", text, style=style)
+
+
+_ParamsDumper.add_representer(str, _represent_str)
 
 
 def write_params_file(path: str | os.PathLike[str],
                       params_by_node: Mapping[str, Mapping[str, Any]]) -> Path:
     """Write a ROS parameters YAML, ``{<node>: {ros__parameters: {...}}}``.
+
+    Every string that rcl would otherwise type as a number or a bool (``nan``, ``1e5``,
+    ``yes``, ...) is quoted (:func:`rcl_reads_as_string`), so it reaches the node as a string.
 
     Parameters
     ----------
@@ -56,24 +112,23 @@ def write_params_file(path: str | os.PathLike[str],
     """
     path = Path(path)
     doc = {node: {"ros__parameters": dict(p)} for node, p in params_by_node.items()}
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    path.write_text(yaml.dump(doc, Dumper=_ParamsDumper, sort_keys=False))
     return path
 
 
 def format_param_value(value: ParamValue, *, quote_strings: bool = False) -> str:
-    """Format a parameter value for ``-p name:=value`` (rcl parses it as YAML).
+    """Format a parameter value for ``-p name:=value`` (rcl parses it as a YAML scalar).
 
     Floats always carry a decimal point (``1000.0``, ``1.0e-05``), so they stay doubles;
-    strings that YAML would read as another type are quoted.
+    a string stays a string: quoted unless rcl reads it plain as a string
+    (:func:`rcl_reads_as_string`: ``lle`` stays plain, ``nan``, ``1e5``, ``yes`` or ``0x10``
+    are quoted).
 
     Parameters
     ----------
     value : bool, int, float, str or list of them
     quote_strings : bool
-        Quote every string. rcl types an unquoted scalar by what ``strtol``/``strtod``
-        accept, not by YAML's rules, so ``nan``, ``inf`` or ``0x10`` would become numbers;
-        quoted, a string stays a string. (Off by default: ``exo-launch`` prints plain
-        strings, as it always has.)
+        Quote every string, also those that would stay strings plain.
 
     Returns
     -------
@@ -90,14 +145,9 @@ def format_param_value(value: ParamValue, *, quote_strings: bool = False) -> str
             mantissa += ".0"  # YAML 1.1 needs the dot, or "1e-05" reads as a string
         return mantissa + e + exponent
     if isinstance(value, str):
-        try:
-            plain = yaml.safe_load(value) == value and "\n" not in value
-        except yaml.YAMLError:
-            plain = False
-        if (plain and value and not quote_strings
-                and not any(c in value for c in "[]{},#&*!|>'\"%@`")):
+        if not quote_strings and rcl_reads_as_string(value):
             return value
-        return "'" + value.replace("'", "''") + "'"
+        return _quoted(value)
     if isinstance(value, list):
         return "[" + ", ".join(format_param_value(v, quote_strings=quote_strings)
                                for v in value) + "]"

@@ -12,6 +12,7 @@ Three layers:
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -307,6 +308,82 @@ def test_format_param_value_round_trips_through_yaml(value: object) -> None:
 )  # fmt: skip
 def test_format_param_value_examples(value: object, text: str) -> None:
     assert format_param_value(value) == text  # type: ignore[arg-type]
+
+
+#: A node that declares every parameter it is given and prints them as rcl typed them.
+PARAM_PROBE = textwrap.dedent(
+    """\
+    import json, sys
+    import rclpy
+    from rclpy.node import Node
+    rclpy.init(args=sys.argv)
+    node = Node("probe", automatically_declare_parameters_from_overrides=True)
+    out = {}
+    for name, p in node.get_parameters_by_prefix("").items():
+        if name != "use_sim_time":
+            v = p.value
+            if hasattr(v, "tolist") or isinstance(v, (list, tuple)):
+                v = list(v.tolist() if hasattr(v, "tolist") else v)
+            out[name] = [p.type_.name, v]
+    print(json.dumps(out))
+    node.destroy_node()
+    rclpy.shutdown()
+    """
+)
+
+#: Strings rcl would type otherwise if unquoted (its get_value: the YAML 1.1 bool words,
+#: strtol base 0, strtod) and ordinary ones; and a fixed sample of numeric-looking noise.
+TRICKY_STRINGS = [
+    "nan", "NaN", "inf", "-inf", "Infinity", "nan(1)", ".nan", "+.inf", "1e5", "1E-3", "0x10",
+    "0X1p3", "010", "-5", "+5", " 5", "5 ", "1_000", "yes", "Y", "n", "On", "OFF", "True",
+    "true", "no", "null", "~", "", "info", "nano", "lle", "a b", "/tmp/x.npz", "gait",
+    "x: y", "#c", "- a", "[1]", "{a: 1}", "'q'", '"q"', "0", "0.5", ".5", "5.", "e5",
+]
+_rng = __import__("random").Random(20261218)
+TRICKY_STRINGS += sorted({"".join(_rng.choice("0123456789eExXaAnNiIfF.+- _")
+                                  for _ in range(_rng.randint(1, 6))) for _ in range(300)}
+                         - set(TRICKY_STRINGS))
+
+
+def _probe(tmp_path: Path, args: list[str]) -> dict:
+    script = tmp_path / "probe.py"
+    script.write_text(PARAM_PROBE)
+    res = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _expected(value: object) -> list:
+    kind = {bool: "BOOL", int: "INTEGER", float: "DOUBLE", str: "STRING"}
+    if isinstance(value, list):
+        return [kind[type(value[0])] + "_ARRAY", value]
+    return [kind[type(value)], value]
+
+
+@pytest.mark.parametrize("how", ["-p", "params_file"])
+def test_parameters_reach_a_node_with_their_types(tmp_path: Path, how: str) -> None:
+    """What the launcher renders (``-p name:=value`` of :func:`node_command`, the params
+    file of ``--composed``) is what a real rclpy node reads back, type and value: a config
+    string stays a string even where rcl would read it unquoted as a number or a bool."""
+    from exo_ros.graph_commands import write_params_file
+
+    values: dict[str, object] = {f"s{i}": v for i, v in enumerate(TRICKY_STRINGS)}
+    values.update({
+        "b_true": True, "b_false": False, "i_zero": 0, "i_neg": -3, "i_big": 2**62,
+        "f_1e5": 1e5, "f_small": 1e-05, "f_1000": 1000.0, "f_neg": -0.25, "f_big": 1e16,
+        "l_str": ["nan", "1e5", "lle", "yes"], "l_float": [1.0, 2.5, 1e-7], "l_int": [1, -2],
+        "l_bool": [True, False],
+    })  # fmt: skip
+    if how == "-p":
+        spec = NodeSpec(name="probe", executable="probe", parameters=values)  # type: ignore[arg-type]
+        args = node_command(spec, tmp_path)[1:]
+    else:
+        path = write_params_file(tmp_path / "p.yaml", {"probe": values})
+        args = ["--ros-args", "--params-file", str(path)]
+    got = _probe(tmp_path, args)
+    wrong = {k: (v, got.get(k)) for k, v in values.items() if got.get(k) != _expected(v)}
+    assert not wrong, wrong
 
 
 # ---------------------------------------------------------------------------------------------
