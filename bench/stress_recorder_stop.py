@@ -18,8 +18,10 @@ stops the recorder in one of these ways (chosen in turn, the moment at random):
 
 Every cycle must end with exit status 0 and a complete bag: every file has its summary,
 ``metadata.yaml`` decodes by rosbag2's rules (``tests/rosbag2_rules.py``) and its counts
-equal the files' counts and the recorder's own; ``/clock`` and ``/joint_states`` hold the
-steps 0, 1, ..., n-1 without a gap; in ``after`` cycles the counts equal what was sent.
+equal the files' counts and the recorder's own (its closing line: taken per topic, the
+derived ``/tf`` and ``/tf_static``, their sum); every joint state has its ``/tf``;
+``/clock`` and ``/joint_states`` hold the steps 0, 1, ..., n-1 without a gap; in ``after``
+cycles the counts equal what was sent.
 
 Reported: failures (with the cycle's log), the stop time (signal → process gone) median,
 p99 and max, against the stated bound (``exo_ros/bag/stopping.py``, EXIT_BOUND_S), the
@@ -115,8 +117,20 @@ def _check_bag(bag_dir: Path, cyc: Cycle, sent: dict | None, recorder_log: str) 
                                 f"the files hold {file_counts.get(name, 0)}")
     total = sum(file_counts.values())
     cyc.messages = total
-    if f"bag {bag_dir}: {total} messages" not in recorder_log:
-        cyc.problems.append(f"the recorder's log does not say {total} messages")
+    # the recorder's closing line: what it took per topic, the /tf it derived, their sum
+    counts = {t: file_counts.get(t, 0) for t in set(meta_counts) | set(file_counts)}
+    derived = {t: counts.get(t, 0) for t in ("/tf", "/tf_static")}
+    taken = {t: n for t, n in counts.items() if t not in derived}  # 0 too: subscribed
+    from exo_ros.nodes.recorder import summary_line
+
+    expected = summary_line(bag_dir, taken, derived)
+    if expected not in recorder_log:
+        said = [ln for ln in recorder_log.splitlines() if f"bag {bag_dir}:" in ln]
+        cyc.problems.append(f"the recorder's log does not say {expected!r}: {said}")
+    # every recorded joint state has its derived /tf (the traffic's are all parseable)
+    if derived["/tf"] != file_counts.get("/joint_states", 0):
+        cyc.problems.append(f"/tf: {derived['/tf']} derived for "
+                            f"{file_counts.get('/joint_states', 0)} joint states")
     if info["message_count"] != total:
         cyc.problems.append(f"metadata message_count {info['message_count']} != {total}")
     for topic in ("/clock", "/joint_states"):
@@ -142,9 +156,8 @@ def run_cycle(index: int, mode: str, rng: random.Random, work: Path, domain: int
     out = work / f"c{index:04d}"
     out.mkdir(parents=True)
     rec_log = out / "recorder.log"
-    # no derived /tf: the counts checked are those of the traffic the recorder took
-    params = ["-p", f"output_dir:={out / 'bags'}", "-p", "bag_name:=b",
-              "-p", "exclude_topics:=[/tf, /tf_static]"]
+    # with the derived /tf: the recorder's log counts it apart from what it took
+    params = ["-p", f"output_dir:={out / 'bags'}", "-p", "bag_name:=b"]
     if mode == "split":
         params += ["-p", "split_size_mb:=0.05", "-p", "chunk_size_kb:=16"]
     rec = subprocess.Popen([sys.executable, "-m", "exo_ros.nodes.recorder", "--ros-args",

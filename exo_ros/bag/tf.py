@@ -378,6 +378,8 @@ class TfBagWriter:
         self._tf_static: int | None = None
         self._pending: list[tuple[int, int | None, bytes]] = []
         self.enabled = enabled
+        #: derived messages written, by topic (``/tf``, ``/tf_static``)
+        self.derived: dict[str, int] = {topics.TF: 0, topics.TF_STATIC: 0}
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.writer, name)
@@ -441,8 +443,10 @@ class TfBagWriter:
         for (log_time, publish_time, _), (tf, static) in zip(pending, derived, strict=True):
             if static is not None:
                 self.writer.write(self._tf_topic(True), log_time, static, publish_time)
+                self.derived[topics.TF_STATIC] += 1
             if tf is not None:
                 self.writer.write(self._tf_topic(False), log_time, tf, publish_time)
+                self.derived[topics.TF] += 1
 
     def tick(self) -> None:
         """Write the waiting ``/tf``, then the writer's :meth:`~BagWriter.tick`."""

@@ -458,6 +458,21 @@ class StopSignals:
                 pass
 
 
+def summary_line(bag: Path, taken: dict[str, int], derived: dict[str, int]) -> str:
+    """The recorder's closing line: what it took per topic, the derived messages it wrote
+    (``/tf``, ``/tf_static``: :class:`exo_ros.bag.tf.TfBagWriter`), and their sum, which is
+    what the bag holds (its ``metadata.yaml`` ``message_count``).
+
+    ``bag B: took N messages on T topics (/a 10, /b 3); wrote derived /tf 10, /tf_static 1;
+    the bag holds M messages``.
+    """
+    n_taken = sum(taken.values())
+    per_topic = ", ".join(f"{t} {n}" for t, n in sorted(taken.items()))
+    wrote = ", ".join(f"{t} {n}" for t, n in derived.items() if n) or "none"
+    return (f"bag {bag}: took {n_taken} messages on {len(taken)} topics ({per_topic}); "
+            f"wrote derived {wrote}; the bag holds {n_taken + sum(derived.values())} messages")
+
+
 class _BagFinisher:
     """Finish the bag once, from the main thread or from the stop guard."""
 
@@ -477,12 +492,12 @@ class _BagFinisher:
             node = self.node
             try:
                 bag = node.out.close()
-                total = sum(node.received.values())
+                derived = getattr(node.out.writer, "derived", {})
                 after = ("" if self.t_first is None
                          else f", {time.monotonic() - self.t_first:.3f} s after the stop signal")
                 node.get_logger().info(
-                    f"bag {bag}: {total} messages on {len(node.received)} topics "
-                    f"(largest queue {node.out.max_queue}; finished by {by}{after})"
+                    f"{summary_line(bag, node.received, derived)} (largest queue "
+                    f"{node.out.max_queue}; finished by {by}{after})"
                 )
                 self.ok = True
             except Exception as exc:  # noqa: BLE001
