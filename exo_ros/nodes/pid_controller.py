@@ -31,7 +31,8 @@ safety.soft_margin : float
     rad inside the ROM to which references are clamped (default 0).
 safety.tracking_threshold, safety.tracking_window, safety.tracking_release : float
     ``|r - y|`` above the threshold (rad, default 0.5) for longer than the window (s of
-    clock time, default 1.0) is a ``tracking_error`` fault: the node requests ``/exo/estop``.
+    clock time, default 1.0) is a ``tracking_error`` fault: the node holds zero output and
+    requests ``/exo/estop``, retried until served (:mod:`exo_ros.nodes.estop_client`).
     The exceedance ends only after ``release`` s below the threshold (default 0.25).
 safety.state_timeout : float
     Real time: no state for this long (s) is reported as ``state_stale`` (WARN; 0 = 5
@@ -72,7 +73,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from exo_msgs_py import convert, fastcdr, qos, topics
@@ -91,6 +91,7 @@ from exo_msgs_py.validation import (
     require,
 )
 from exo_ros.nodes.common import ExoNode, accept, make_plant, reject, run_node
+from exo_ros.nodes.estop_client import EstopRequest
 from exo_sim.errors import ConfigError
 from exo_sim.pid import ANTI_WINDUP, GAIN_NAMES, PIDConfig, PIDController, validate_gains
 from exo_sim.safety import (
@@ -207,6 +208,7 @@ class PIDControllerNode(ExoNode):
         self.lead_ns = int(MAX_STAMP_LEAD_S * 1e9)
         #: hosted: the host's supervisor (``request_estop`` calls it instead of the service)
         self.estop_hook = None
+        self.estop: EstopRequest | None = None  # the /exo/estop client (distributed graph)
         if not hosted:  # hosted: state, reference and safety state come in memory
             self.subscribe_graph(sub_qos)
         self.add_on_set_parameters_callback(self.check_parameters)
@@ -243,7 +245,7 @@ class PIDControllerNode(ExoNode):
         self.create_subscription(
             String, topics.SAFETY_STATE, self.on_safety_state, qos.SAFETY_STATE_QOS
         )
-        self.estop_client = self.create_client(Trigger, topics.ESTOP)
+        self.estop = EstopRequest(self, clock=self._steady)  # retried until served
         if self.mode == "realtime":
             self.create_timer(0.005, self.check_staleness, clock=self._steady)
 
@@ -626,18 +628,20 @@ class PIDControllerNode(ExoNode):
                 topics.SAFETY_STATE, Verdict(False, DropReason.MALFORMED, repr(msg.data))
             )
             return
+        if self.estop is not None and self.estop.holds(state):
+            return  # our own e-stop request is not seen by the supervisor yet: stay stopped
         self.modes.follow(state)
 
     def request_estop(self, why: str) -> None:
-        """Go to the safe state at once and ask the plant for a graph-wide e-stop."""
+        """Go to the safe state at once and ask the supervisor for a graph-wide e-stop
+        (hosted: in memory; else ``/exo/estop``, retried until served,
+        :class:`~exo_ros.nodes.estop_client.EstopRequest`)."""
         self.modes.estop()
         self.estop_requests += 1
         if self.estop_hook is not None:
             self.estop_hook(f"{self.get_name()}: {why}")
-        elif self.estop_client.service_is_ready():
-            self.estop_client.call_async(Trigger.Request())
-        else:
-            self.get_logger().error(f"{topics.ESTOP} unavailable; holding zero output ({why})")
+        elif self.estop is not None:
+            self.estop.request(why)
 
     def check_staleness(self) -> None:
         """Real time: report once when no joint state came for ``safety.state_timeout``."""
@@ -666,6 +670,7 @@ class PIDControllerNode(ExoNode):
             reference_rate_limited=self.guard.limiter.n_rate_limited,
             stale_states=self.stale_states,
             estop_requests=self.estop_requests,
+            estop_request=self.estop.status() if self.estop is not None else "in memory",
             loop_growth_rate=self.current_growth_rate(),
             stability_check=self.stability_check_text(),
             faults_latched=len(self.guard.latch),
