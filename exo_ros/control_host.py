@@ -85,6 +85,7 @@ from sensor_msgs.msg import JointState
 from exo_msgs_py import convert, topics
 from exo_msgs_py.inputs import INPUT_DEPTH
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict
+from exo_ros.acked import wait_all_acked
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, warn_unknown_parameters
 from exo_ros.nodes.pid_controller import PIDControllerNode
 from exo_ros.nodes.plant_sim import PlantSimNode
@@ -647,11 +648,7 @@ class ControlHostNode(ExoNode):
             return
         try:
             self.queue.drain()
-            from rclpy.duration import Duration
-
-            for p in self.hot_publishers:
-                if p.refresh():
-                    p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
+            wait_all_acked([p.pub for p in self.hot_publishers], timeout_s)
         except Exception:  # stopping (context shut down by a signal): re-raised otherwise
             if self.context.ok():
                 raise

@@ -34,6 +34,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from exo_msgs_py import topics
+from exo_ros.acked import wait_all_acked
 
 JOINTS = topics.joint_names("lle")
 STATE_LABEL = "t,reference,feedback,error,p,i,d,output,saturated"
@@ -99,15 +100,9 @@ class Traffic:
         self.pubs[topic] = (node.create_publisher(msg_type, topic, qos), msg_type)
 
     def wait_acked(self, timeout: float) -> bool:
-        """Wait until every reliable reader acknowledged everything published so far."""
-        from rclpy.duration import Duration
-
-        deadline = time.monotonic() + timeout
-        for pub, _ in self.pubs.values():
-            left = max(0.0, deadline - time.monotonic())
-            if not pub.wait_for_all_acked(Duration(seconds=left)):
-                return False
-        return True
+        """Wait (at most ``timeout`` s in all) until every reliable reader acknowledged
+        everything published so far (:func:`exo_ros.acked.wait_all_acked`)."""
+        return wait_all_acked([pub for pub, _ in self.pubs.values()], timeout)
 
     def matched(self) -> bool:
         """True when every topic has at least one subscriber."""

@@ -307,18 +307,11 @@ class ExoNode(Node):
             True if everything was acknowledged in time (or the context is already shut down
             and there is nothing left to wait for: False).
         """
-        from rclpy.duration import Duration
+        from exo_ros.acked import wait_all_acked
 
         if not self.context.ok():
             return False
-        deadline = time.monotonic() + timeout_s
-        ok = True
-        for pub in list(self.publishers):
-            if pub.get_subscription_count() == 0:
-                continue
-            left = max(0.0, deadline - time.monotonic())
-            ok = pub.wait_for_all_acked(Duration(seconds=left)) and ok
-        return ok
+        return wait_all_acked(list(self.publishers), timeout_s)
 
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
