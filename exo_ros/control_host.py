@@ -51,11 +51,12 @@ record : bool
     from the host (tests/test_control_host_record.py), without a second process taking
     about 11 messages per step. Its bag encoder (MCAP, zstd, the derived ``/tf``) runs
     in a child process fed through a pipe (:mod:`exo_ros.bag.process`), which finishes
-    the bag even if the host is killed. Needs ``publish`` true.
+    the bag even if the host is killed. Needs ``publish`` true. ``exo-launch --composed
+    --record`` sets it.
 wait_subscribers : int
     Before the first cycle, wait until every hot-path publisher has at least this many
-    matched subscriptions (default 0; ``exo-launch --composed --record`` sets 1, so that
-    the recorder holds every step).
+    matched subscriptions (default 0; ``exo-launch --composed --record`` with a recorder
+    among the config's ``nodes``, its own process, sets 1, so that it holds every step).
 wait_topics : str[]
     The hot-path topics ``wait_subscribers`` applies to (default ``['']``: all of them),
     e.g. one ``controller_state`` that a plotting client must see from the first cycle.
@@ -89,6 +90,7 @@ from sensor_msgs.msg import JointState
 from exo_msgs_py import convert, topics
 from exo_msgs_py.inputs import INPUT_DEPTH
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict
+from exo_ros.acked import wait_all_acked
 from exo_ros.host_diagnostics import DiagnosticsSchedule
 from exo_ros.nodes.common import EXIT_CONFIG, ExoNode, warn_unknown_parameters
 from exo_ros.nodes.pid_controller import PIDControllerNode
@@ -696,11 +698,7 @@ class ControlHostNode(ExoNode):
             return
         try:
             self.queue.drain()
-            from rclpy.duration import Duration
-
-            for p in self.hot_publishers:
-                if p.refresh():
-                    p.pub.wait_for_all_acked(Duration(seconds=timeout_s))
+            wait_all_acked([p.pub for p in self.hot_publishers], timeout_s)
         except Exception:  # stopping (context shut down by a signal): re-raised otherwise
             if self.context.ok():
                 raise

@@ -10,6 +10,7 @@ processes are started by :mod:`exo_ros.process_group`.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -21,6 +22,7 @@ from exo_ros.graph_config import (
     HOST_EXECUTABLE,
     HOSTED_EXECUTABLES,
     RECORDER_EXECUTABLE,
+    RECORDER_NODE,
     GraphConfig,
     NodeSpec,
     ParamValue,
@@ -31,14 +33,70 @@ __all__ = [
     "composed_commands",
     "format_param_value",
     "graph_commands",
+    "hosted_node_names",
     "node_command",
+    "rcl_reads_as_string",
     "write_params_file",
 ]
+
+
+#: Plain scalars that rcl reads as bools (``rcl_yaml_param_parser`` ``get_value``: exactly
+#: these spellings, before it tries ``strtol`` and ``strtod``).
+RCL_BOOL_WORDS = frozenset(
+    "Y y yes Yes YES true True TRUE on On ON N n no No NO false False FALSE off Off OFF".split()
+)
+_STRTOD_WORDS = re.compile(r"(nan|inf|infinity|nan\([0-9a-z_]*\))", re.IGNORECASE)
+_YAML_SPECIAL = "[]{},#&*!|>'\"%@`"
+
+
+def rcl_reads_as_string(text: str) -> bool:
+    """True if rcl types ``text``, given as a plain (unquoted) YAML scalar, as a string.
+
+    rcl's parameter parser (``rcl_yaml_param_parser``, for ``-p name:=value`` and for
+    ``--params-file`` alike) does not follow YAML's type rules: a plain scalar is a bool if
+    it is one of :data:`RCL_BOOL_WORDS`, else an integer if ``strtol(text, 0)`` takes all of
+    it, else a double if ``strtod`` does (``nan``, ``inf``, ``1e5``, ``0x1p3``, `` 5``), else a
+    string. This answers conservatively (False means "quote it"): a text that starts with a
+    letter is a string unless it is a bool word or one of strtod's ``nan``/``inf`` words;
+    one that starts with ``/`` or ``_`` is one; anything else (a digit, a sign, a dot, a
+    space, ...) is not trusted. The text must also stay itself as plain YAML (no
+    indicators such as ``: `` or ``#``, not YAML's ``null``/``~``).
+    """
+    if not text or text in RCL_BOOL_WORDS or _STRTOD_WORDS.fullmatch(text):
+        return False
+    if not (text[0].isascii() and (text[0].isalpha() or text[0] in "/_")):
+        return False
+    if "\n" in text or any(c in text for c in _YAML_SPECIAL):
+        return False
+    try:
+        return yaml.safe_load(text) == text
+    except yaml.YAMLError:
+        return False
+
+
+def _quoted(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+class _ParamsDumper(yaml.SafeDumper):
+    """YAML dumper of parameter files: a string rcl would not read as a string unquoted
+    (:func:`rcl_reads_as_string`) is single-quoted."""
+
+
+def _represent_str(dumper: yaml.SafeDumper, text: str) -> yaml.ScalarNode:
+    style = None if rcl_reads_as_string(text) else "'"
+    return dumper.represent_scalar("tag:yaml.org,2002:str", text, style=style)
+
+
+_ParamsDumper.add_representer(str, _represent_str)
 
 
 def write_params_file(path: str | os.PathLike[str],
                       params_by_node: Mapping[str, Mapping[str, Any]]) -> Path:
     """Write a ROS parameters YAML, ``{<node>: {ros__parameters: {...}}}``.
+
+    Every string that rcl would otherwise type as a number or a bool (``nan``, ``1e5``,
+    ``yes``, ...) is quoted (:func:`rcl_reads_as_string`), so it reaches the node as a string.
 
     Parameters
     ----------
@@ -54,24 +112,23 @@ def write_params_file(path: str | os.PathLike[str],
     """
     path = Path(path)
     doc = {node: {"ros__parameters": dict(p)} for node, p in params_by_node.items()}
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    path.write_text(yaml.dump(doc, Dumper=_ParamsDumper, sort_keys=False))
     return path
 
 
 def format_param_value(value: ParamValue, *, quote_strings: bool = False) -> str:
-    """Format a parameter value for ``-p name:=value`` (rcl parses it as YAML).
+    """Format a parameter value for ``-p name:=value`` (rcl parses it as a YAML scalar).
 
     Floats always carry a decimal point (``1000.0``, ``1.0e-05``), so they stay doubles;
-    strings that YAML would read as another type are quoted.
+    a string stays a string: quoted unless rcl reads it plain as a string
+    (:func:`rcl_reads_as_string`: ``lle`` stays plain, ``nan``, ``1e5``, ``yes`` or ``0x10``
+    are quoted).
 
     Parameters
     ----------
     value : bool, int, float, str or list of them
     quote_strings : bool
-        Quote every string. rcl types an unquoted scalar by what ``strtol``/``strtod``
-        accept, not by YAML's rules, so ``nan``, ``inf`` or ``0x10`` would become numbers;
-        quoted, a string stays a string. (Off by default: ``exo-launch`` prints plain
-        strings, as it always has.)
+        Quote every string, also those that would stay strings plain.
 
     Returns
     -------
@@ -88,14 +145,9 @@ def format_param_value(value: ParamValue, *, quote_strings: bool = False) -> str
             mantissa += ".0"  # YAML 1.1 needs the dot, or "1e-05" reads as a string
         return mantissa + e + exponent
     if isinstance(value, str):
-        try:
-            plain = yaml.safe_load(value) == value and "\n" not in value
-        except yaml.YAMLError:
-            plain = False
-        if (plain and value and not quote_strings
-                and not any(c in value for c in "[]{},#&*!|>'\"%@`")):
+        if not quote_strings and rcl_reads_as_string(value):
             return value
-        return "'" + value.replace("'", "''") + "'"
+        return _quoted(value)
     if isinstance(value, list):
         return "[" + ", ".join(format_param_value(v, quote_strings=quote_strings)
                                for v in value) + "]"
@@ -165,17 +217,25 @@ def composed_commands(
     record: bool = False,
 ) -> list[tuple[NodeSpec, list[str]]]:
     """:func:`graph_commands` for ``--composed``: the plant, PID and trajectory nodes in one
-    ``control_host`` process; every other node (tuner, recorder) its own process.
+    ``control_host`` process; every other node (tuner, ...) its own process.
 
     The hosted nodes keep their names and parameters: one params file (written to
     ``params_dir``) holds a section per node with its flattened parameters (global ones
     merged in), after the config's params files, so explicit parameters still win.
 
+    ``record``: the recorder (``config.recorder``) is composed into the host too
+    (``control_host.record: true``, its parameters in the file's ``recorder`` section, as
+    the standalone recorder gets them by ``-p``): the hot-path topics reach its bag in
+    memory instead of through DDS (~11 takes per step in a second process). A recorder
+    given as a node of ``nodes`` stays its own process (the host then waits for it:
+    ``wait_subscribers: 1``). Without ``record``, no recorder is added.
+
     Raises
     ------
     ConfigError
         A hosted node that the host cannot run as configured (a PID node not named
-        ``pid_<joint>``, a remapping, non-ROS arguments, two plants).
+        ``pid_<joint>``, a remapping, non-ROS arguments, two plants; a recorder with
+        remappings, arguments or a params file with sections for other nodes).
     """
     hosted = [s for s in config.nodes if s.executable in HOSTED_EXECUTABLES]
     others = [s for s in config.nodes if s.executable not in HOSTED_EXECUTABLES]
@@ -196,18 +256,30 @@ def composed_commands(
                 raise ConfigError(
                     where, f"--composed needs a PID node named pid_<joint> (joint = {joint!r})"
                 )
-        if spec.remappings:
-            raise ConfigError(f"{where}.remappings", "are not supported with --composed")
-        if spec.arguments:
-            raise ConfigError(f"{where}.arguments", "are not supported with --composed")
+        _check_hostable(where, spec)
     files: list[Path] = []
     for spec in hosted:
         files += [f for f in spec.params_files if f not in files]
-    host_params: dict[str, ParamValue] = {"wait_subscribers": 1} if record else {}
+    separate_recorder = any(s.executable == RECORDER_EXECUTABLE for s in others)
+    in_host = record and not separate_recorder
     by_node: dict[str, Mapping[str, Any]] = {spec.name: spec.parameters for spec in hosted}
+    timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
+    host_params: dict[str, ParamValue] = {}
+    if in_host:
+        rec = config.recorder
+        _check_hostable("recorder", rec)
+        for f in rec.params_files:
+            if f not in files:  # read by every node of the host: only its own section
+                _check_recorder_file(f)
+                files.append(f)
+        host_params["record"] = True
+        by_node[rec.name] = rec.parameters
+        if rec.sigint_timeout is not None:  # the host finishes the bag when it stops
+            timeouts.append(rec.sigint_timeout)
+    elif record:  # the recorder of ``nodes``, its own process: it gets every step
+        host_params["wait_subscribers"] = 1
     by_node[HOST_EXECUTABLE] = host_params
     path = write_params_file(Path(params_dir) / "control_host_params.yaml", by_node)
-    timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
     host = NodeSpec(
         name=HOST_EXECUTABLE,
         executable=HOST_EXECUTABLE,
@@ -219,7 +291,32 @@ def composed_commands(
     cmd = [str(base / HOST_EXECUTABLE), "--ros-args"]  # no __node remap: it would rename all
     for f in host.params_files:
         cmd += ["--params-file", str(f)]
-    specs = list(others)
-    if record and not any(s.executable == RECORDER_EXECUTABLE for s in specs):
-        specs.insert(0, config.recorder)
-    return [(spec, node_command(spec, bin_dir)) for spec in specs] + [(host, cmd)]
+    return [(spec, node_command(spec, bin_dir)) for spec in others] + [(host, cmd)]
+
+
+def hosted_node_names(params_file: str | os.PathLike[str]) -> list[str]:
+    """The nodes a ``control_host`` params file written by :func:`composed_commands` has a
+    section for (``control_host`` itself last), for ``exo-launch --dry-run``."""
+    doc = yaml.safe_load(Path(params_file).read_text()) or {}
+    return [n for n in doc if n != HOST_EXECUTABLE] + [HOST_EXECUTABLE]
+
+
+def _check_hostable(where: str, spec: NodeSpec) -> None:
+    """A node run inside the host has no process of its own: no remappings, no arguments."""
+    if spec.remappings:
+        raise ConfigError(f"{where}.remappings", "are not supported with --composed")
+    if spec.arguments:
+        raise ConfigError(f"{where}.arguments", "are not supported with --composed")
+
+
+def _check_recorder_file(path: Path) -> None:
+    """``recorder.params_file`` with ``--composed --record``: the host reads it for every
+    node it hosts, so a section other than ``recorder`` would reach the control nodes."""
+    doc = yaml.safe_load(path.read_text()) or {}
+    other = [str(k) for k in doc if str(k).lstrip("/") != RECORDER_NODE]
+    if other:
+        raise ConfigError(
+            "recorder.params_file",
+            f"= {str(path)!r} has sections {', '.join(other)}: with --composed --record the "
+            f"control host reads it for every node it hosts; allowed: only {RECORDER_NODE!r}",
+        )

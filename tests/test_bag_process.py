@@ -65,6 +65,7 @@ def test_process_writer_writes_the_thread_writers_bag(tmp_path):
     assert ours == theirs
     assert sum(1 for m in ours if m[0] == topics.TF) == 3000
     assert proc.summary["messages"] == 3001 and proc.summary["topics"] == 2
+    assert proc.derived() == thread.derived() == {topics.TF: 3000, topics.TF_STATIC: 1}
     with AnyReader([b], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
         conns = [c for c in reader.connections if c.topic == topics.JOINT_STATES]
         n = 0

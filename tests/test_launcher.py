@@ -12,6 +12,7 @@ Three layers:
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -194,6 +195,72 @@ def test_record_adds_recorder_first() -> None:
     assert "time_source:=sim" in cmd
 
 
+def _recorder_params_of(cmd: list[str], tmp_path: Path) -> dict:
+    """The parameters the ``recorder`` node of ``cmd`` gets, as rclpy reads them: every
+    ``--params-file`` and ``-p`` of the command line, merged in order into one file."""
+    from rclpy.parameter import parameter_dict_from_yaml_file, parameter_value_to_python
+
+    merged: dict = {}
+    args = cmd[cmd.index("--ros-args") + 1:]
+    for i, a in enumerate(args):
+        if a == "--params-file":
+            for k, v in parameter_dict_from_yaml_file(
+                args[i + 1], use_wildcard=True, target_nodes=["recorder"]
+            ).items():
+                merged[k] = parameter_value_to_python(v.value)
+        elif a == "-p":
+            name, _, text = args[i + 1].partition(":=")
+            f = tmp_path / "one_p.yaml"
+            f.write_text(f"recorder:\n  ros__parameters:\n    {name}: {text}\n")
+            (v,) = parameter_dict_from_yaml_file(str(f), target_nodes=["recorder"]).values()
+            merged[name] = parameter_value_to_python(v.value)
+    return merged
+
+
+def test_composed_record_hosts_the_recorder(tmp_path: Path) -> None:
+    """``--composed --record``: no recorder process; the host records
+    (``control_host.record``) with the very parameters the standalone recorder gets, and
+    waits for the recorder's stop allowance (it finishes the bag when it stops)."""
+    from exo_ros.graph_commands import composed_commands
+
+    cfg = load_config("lle_gait", ["recorder.parameters.bag_name=b1"])
+    cmds = composed_commands(cfg, tmp_path, "/bin", record=True)
+    assert [spec.name for spec, _ in cmds] == ["control_host"]
+    host, cmd = cmds[0]
+    assert "/bin/recorder" not in cmd
+    files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+    doc = yaml.safe_load(Path(files[-1]).read_text())
+    assert doc["control_host"]["ros__parameters"] == {"record": True}
+    (standalone_spec, standalone), *_ = graph_commands(cfg, "/bin", record=True)
+    assert standalone_spec.name == "recorder"
+    params = _recorder_params_of(cmd, tmp_path)
+    assert params == _recorder_params_of(standalone, tmp_path)
+    assert params["output_dir"] == "bags" and params["bag_name"] == "b1"
+    assert host.sigint_timeout >= cfg.recorder.sigint_timeout
+    # without --record: no recorder anywhere
+    plain = composed_commands(cfg, tmp_path, "/bin")
+    doc = yaml.safe_load(Path(plain[-1][1][-1]).read_text())
+    assert "recorder" not in doc and doc["control_host"]["ros__parameters"] == {}
+
+
+def test_composed_record_refuses_what_the_host_cannot_run(tmp_path: Path) -> None:
+    from exo_ros.graph_commands import composed_commands
+
+    cfg = load_config("lle_gait", ["recorder.remappings={/a: /b}"])
+    with pytest.raises(ConfigError, match="recorder.remappings"):
+        composed_commands(cfg, tmp_path, record=True)
+    other = tmp_path / "rec.yaml"
+    other.write_text("/**: {ros__parameters: {rate_hz: 500.0}}\n")
+    cfg = load_config("lle_gait", [f"recorder.params_file={other}"])
+    with pytest.raises(ConfigError, match="recorder.params_file .* /\\*\\*"):
+        composed_commands(cfg, tmp_path, record=True)
+    own = tmp_path / "rec_own.yaml"
+    own.write_text("recorder: {ros__parameters: {chunk_size_kb: 64}}\n")
+    cfg = load_config("lle_gait", [f"recorder.params_file={own}"])
+    (_, cmd), = composed_commands(cfg, tmp_path, record=True)
+    assert str(own) in cmd
+
+
 def test_overrides_set_nested_values() -> None:
     data = {"global": {"rate_hz": 1000.0}, "nodes": {"plant_sim": None}}
     apply_overrides(
@@ -241,6 +308,82 @@ def test_format_param_value_round_trips_through_yaml(value: object) -> None:
 )  # fmt: skip
 def test_format_param_value_examples(value: object, text: str) -> None:
     assert format_param_value(value) == text  # type: ignore[arg-type]
+
+
+#: A node that declares every parameter it is given and prints them as rcl typed them.
+PARAM_PROBE = textwrap.dedent(
+    """\
+    import json, sys
+    import rclpy
+    from rclpy.node import Node
+    rclpy.init(args=sys.argv)
+    node = Node("probe", automatically_declare_parameters_from_overrides=True)
+    out = {}
+    for name, p in node.get_parameters_by_prefix("").items():
+        if name != "use_sim_time":
+            v = p.value
+            if hasattr(v, "tolist") or isinstance(v, (list, tuple)):
+                v = list(v.tolist() if hasattr(v, "tolist") else v)
+            out[name] = [p.type_.name, v]
+    print(json.dumps(out))
+    node.destroy_node()
+    rclpy.shutdown()
+    """
+)
+
+#: Strings rcl would type otherwise if unquoted (its get_value: the YAML 1.1 bool words,
+#: strtol base 0, strtod) and ordinary ones; and a fixed sample of numeric-looking noise.
+TRICKY_STRINGS = [
+    "nan", "NaN", "inf", "-inf", "Infinity", "nan(1)", ".nan", "+.inf", "1e5", "1E-3", "0x10",
+    "0X1p3", "010", "-5", "+5", " 5", "5 ", "1_000", "yes", "Y", "n", "On", "OFF", "True",
+    "true", "no", "null", "~", "", "info", "nano", "lle", "a b", "/tmp/x.npz", "gait",
+    "x: y", "#c", "- a", "[1]", "{a: 1}", "'q'", '"q"', "0", "0.5", ".5", "5.", "e5",
+]
+_rng = __import__("random").Random(20261218)
+TRICKY_STRINGS += sorted({"".join(_rng.choice("0123456789eExXaAnNiIfF.+- _")
+                                  for _ in range(_rng.randint(1, 6))) for _ in range(300)}
+                         - set(TRICKY_STRINGS))
+
+
+def _probe(tmp_path: Path, args: list[str]) -> dict:
+    script = tmp_path / "probe.py"
+    script.write_text(PARAM_PROBE)
+    res = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _expected(value: object) -> list:
+    kind = {bool: "BOOL", int: "INTEGER", float: "DOUBLE", str: "STRING"}
+    if isinstance(value, list):
+        return [kind[type(value[0])] + "_ARRAY", value]
+    return [kind[type(value)], value]
+
+
+@pytest.mark.parametrize("how", ["-p", "params_file"])
+def test_parameters_reach_a_node_with_their_types(tmp_path: Path, how: str) -> None:
+    """What the launcher renders (``-p name:=value`` of :func:`node_command`, the params
+    file of ``--composed``) is what a real rclpy node reads back, type and value: a config
+    string stays a string even where rcl would read it unquoted as a number or a bool."""
+    from exo_ros.graph_commands import write_params_file
+
+    values: dict[str, object] = {f"s{i}": v for i, v in enumerate(TRICKY_STRINGS)}
+    values.update({
+        "b_true": True, "b_false": False, "i_zero": 0, "i_neg": -3, "i_big": 2**62,
+        "f_1e5": 1e5, "f_small": 1e-05, "f_1000": 1000.0, "f_neg": -0.25, "f_big": 1e16,
+        "l_str": ["nan", "1e5", "lle", "yes"], "l_float": [1.0, 2.5, 1e-7], "l_int": [1, -2],
+        "l_bool": [True, False],
+    })  # fmt: skip
+    if how == "-p":
+        spec = NodeSpec(name="probe", executable="probe", parameters=values)  # type: ignore[arg-type]
+        args = node_command(spec, tmp_path)[1:]
+    else:
+        path = write_params_file(tmp_path / "p.yaml", {"probe": values})
+        args = ["--ros-args", "--params-file", str(path)]
+    got = _probe(tmp_path, args)
+    wrong = {k: (v, got.get(k)) for k, v in values.items() if got.get(k) != _expected(v)}
+    assert not wrong, wrong
 
 
 # ---------------------------------------------------------------------------------------------
@@ -366,6 +509,26 @@ def test_dry_run_prints_every_command() -> None:
     assert len(lines) == 7  # recorder, plant, 4 PID, trajectory
     assert all("--ros-args -r __node:=" in ln and "rate_hz:=500" in ln for ln in lines)
     assert any(f"{BIN}/pid_controller" in ln and "joint:=right_knee" in ln for ln in lines)
+
+
+def test_dry_run_composed_record_shows_the_recorder_in_the_host() -> None:
+    res = _run_cli("lle_gait", "--dry-run", "--composed", "--record")
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stdout.splitlines() if not ln.startswith("#")]
+    assert len(lines) == 1 and lines[0].startswith(f"{BIN}/control_host --ros-args")
+    assert ("# control_host: plant_sim, pid_left_hip, pid_left_knee, pid_right_hip, "
+            "pid_right_knee, trajectory, recorder in one process") in res.stdout
+    shown = "\n".join(ln[4:] for ln in res.stdout.splitlines() if ln.startswith("#   "))
+    doc = yaml.safe_load(shown)
+    assert doc["control_host"]["ros__parameters"]["record"] is True
+    assert doc["recorder"]["ros__parameters"]["output_dir"] == "bags"
+
+
+def test_help_describes_composed_record() -> None:
+    res = _run_cli("--help")
+    text = " ".join(res.stdout.split())
+    assert "with --composed inside the control host" in text
+    assert "--composed --record" in text
 
 
 def test_malformed_config_exits_2_naming_the_field(tmp_path: Path) -> None:
@@ -889,3 +1052,32 @@ def test_real_lle_graph_runs_and_stops_on_ctrl_c(
     assert np.all(np.isfinite(data["q"]))
     pids = [int(p) for p in re.findall(r"started '\w+' \(pid (\d+)\)", err)]
     assert len(pids) == 6 and not any(_alive(p) for p in pids)
+
+
+@pytest.mark.timeout(360)
+def test_real_composed_record_bag_lands_where_the_standalone_recorder_puts_it(tmp_path) -> None:
+    """``exo-launch lle_gait --composed --record`` (the bundled recorder section: output_dir
+    ``bags``, default bag name): one process, recording in the host, and the bag in
+    ``<cwd>/bags/exo_<YYYYmmdd_HHMMSS>`` as the standalone recorder names it
+    (:func:`exo_ros.nodes.recorder.default_bag_name`), complete: every step of the run."""
+    from exo_ros.bag.reader import Bag
+
+    steps = 200
+    before = time.time()
+    res = subprocess.run(
+        [EXO_LAUNCH, "lle_gait", "--composed", "--record",
+         "--set", f"nodes.plant_sim.parameters.duration={steps / 1000.0}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    logs = res.stdout + res.stderr
+    assert res.returncode == 0, logs[-4000:]
+    assert re.findall(r"started '(\w+)'", res.stderr) == ["control_host"], logs[-4000:]
+    assert "recording in this process to bags/exo_" in logs, logs[-4000:]
+    (bag_dir,) = (tmp_path / "bags").iterdir()
+    m = re.fullmatch(r"exo_(\d{8}_\d{6})", bag_dir.name)
+    assert m, bag_dir.name
+    started = time.mktime(time.strptime(m.group(1), "%Y%m%d_%H%M%S"))
+    assert int(before) - 1 <= started <= time.time(), bag_dir.name
+    bag = Bag(bag_dir)
+    assert len(list(bag.messages([topics.JOINT_STATES]))) == steps
+    assert f"bag bags/{bag_dir.name}:" in logs

@@ -169,6 +169,11 @@ class ProcessBagWriter:
             return BagProcessError(f"the bag writer process exited (code {code}): {exc}")
         return exc
 
+    def derived(self) -> dict[str, int]:
+        """The derived messages the child wrote, by topic (``/tf``, ``/tf_static``), as
+        of :meth:`close` (empty before)."""
+        return dict(self.summary.get("derived", {}))
+
     def detach(self) -> None:
         """A forced exit: send what is queued (bounded by the pipe) and end the pipe
         without waiting; the child still finishes the bag."""
@@ -227,7 +232,7 @@ def serve(fd: int, tick_s: float = 0.05) -> dict[str, Any]:
     """Read frames from ``fd`` until it ends, write them to the bag, finish it.
 
     Returns the summary printed by :func:`main`: ``bag_dir``, ``messages`` (written from
-    the pipe), ``topics``.
+    the pipe), ``topics``, ``derived`` (``/tf``, ``/tf_static`` messages written).
     """
     buf = bytearray()
     writer: Any = None
@@ -274,9 +279,9 @@ def serve(fd: int, tick_s: float = 0.05) -> dict[str, Any]:
     if writer is None:
         raise SystemExit("[bag writer] no settings frame: nothing written")
     summary = {"bag_dir": str(path), "messages": messages, "topics": topics}
-    tf_written = getattr(writer, "tf_written", None)
-    if tf_written is not None:
-        summary["tf_written"] = tf_written
+    derived = getattr(writer, "derived", None)  # TfBagWriter: /tf, /tf_static written
+    if derived is not None:
+        summary["derived"] = dict(derived)
     return summary
 
 

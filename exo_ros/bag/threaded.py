@@ -90,6 +90,11 @@ class QueuedBagWriter:
         except BaseException as exc:  # noqa: BLE001 - reported by close()
             self.error = exc
 
+    def derived(self) -> dict[str, int]:
+        """The derived messages written, by topic (``/tf``, ``/tf_static``; none if the
+        writer derives none)."""
+        return dict(getattr(self.writer, "derived", {}))
+
     def close(self) -> Path:
         """Drain the queue, finish the file and ``metadata.yaml``.
 
