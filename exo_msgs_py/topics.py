@@ -32,6 +32,9 @@ TUNER_CANCEL = "/tuner/cancel"
 
 # --- node names ---------------------------------------------------------------------------
 PLANT_NODE = "plant_sim"
+#: The safety supervisor (``exo_ros.nodes.safety_supervisor``): its own node, in the process
+#: of the hardware node (``plant_sim``, or the control host), in both deployments.
+SUPERVISOR_NODE = "safety_supervisor"
 TRAJECTORY_NODE = "trajectory"
 TUNER_NODE = "tuner"
 RECORDER_NODE = "recorder"

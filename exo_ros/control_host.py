@@ -5,9 +5,11 @@ process, the very node classes of the distributed graph, as separate rclpy nodes
 their names, parameters, parameter services and validation:
 
 - ``plant_sim`` (:class:`~exo_ros.nodes.plant_sim.PlantSimNode`): the hardware
-  (:class:`~exo_ros.hardware.SimulatedHardware`) behind the safety supervisor
-  (:class:`exo_sim.safety.PlantSupervisor`, ``/exo/estop``, ``/exo/reset``,
-  ``/exo/safety_state``);
+  (:class:`~exo_ros.hardware.SimulatedHardware`);
+- ``safety_supervisor`` (:class:`~exo_ros.nodes.safety_supervisor.SafetySupervisorNode`,
+  built by ``plant_sim`` as in the distributed graph): the safety supervisor between the
+  controllers and the hardware (:class:`exo_sim.safety.PlantSupervisor`, the ``safety.*``
+  parameters, ``/exo/estop``, ``/exo/reset``, ``/exo/safety_state``);
 - one ``pid_<joint>`` (:class:`~exo_ros.nodes.pid_controller.PIDControllerNode`) per
   controlled joint (the plant's ``controlled_joints``);
 - ``trajectory`` (:class:`~exo_ros.nodes.trajectory.TrajectoryNode`);
@@ -21,7 +23,7 @@ Each cycle, in memory and in this order (ros2_control's read / update / write):
 3. clamp it and 4. run every PID update (``pid_<joint>.host_step``: the node's
    ``ControllerGuard`` limits the reference, then the PID law);
 5. apply the safety filter to the input and 6. write it to the hardware
-   (``plant_sim.advance``: ``PlantSupervisor.filter_input`` then ``hardware.write``).
+   (``plant_sim.advance``: ``safety_supervisor.filter`` then ``hardware.write``).
 
 Every topic of the distributed graph is still published by the same node with the same
 type and stamp; the hot-path publications (``/joint_states``, ``/clock``,
@@ -284,6 +286,8 @@ class ControlHostNode(ExoNode):
         """The graph's nodes, hosted; their hot-path publishers behind the queue."""
         self.plant = PlantSimNode(hosted=True)
         self.inner.append(self.plant)
+        self.supervisor = self.plant.supervisor  # its own node, built by the hardware node
+        self.inner.append(self.supervisor)
         self.pids: list[tuple[int, PIDControllerNode]] = []
         for j in self.plant.controlled:
             name = topics.pid_node_name(j)
@@ -400,12 +404,7 @@ class ControlHostNode(ExoNode):
     def controller_estop(self, why: str) -> None:
         """A hosted controller requests the e-stop: the supervisor's, at once (the
         distributed graph calls ``/exo/estop`` for this)."""
-        plant = self.plant
-        with plant._safety_lock:
-            plant.safety.estop(f"controller: {why}", plant.k * plant.dt)
-            new = plant.safety.latch.take_new()
-        plant.publish_faults(new)
-        plant.publish_safety_state()
+        self.supervisor.estop(f"controller: {why}")
 
     def cycle(self) -> bool:
         """One control cycle (read, reference, clamp, PID, safety filter, write).
@@ -451,7 +450,7 @@ class ControlHostNode(ExoNode):
     def spin(self, executor) -> None:
         """Add the hosted nodes to the executor, then run the lockstep or real-time loop."""
         for node in self.inner:
-            warn_unknown_parameters(node, sys.argv)
+            warn_unknown_parameters(node, sys.argv, [n for n in self.inner if n is not node])
             executor.add_node(node)
         if self.recorder is not None:
             executor.add_node(self.recorder)

@@ -320,6 +320,11 @@ class ExoNode(Node):
             ok = pub.wait_for_all_acked(Duration(seconds=left)) and ok
         return ok
 
+    def companions(self) -> list[ExoNode]:
+        """Other nodes this node built in its process, spun by the same executor
+        (:func:`run_node` adds, checks and destroys them; override)."""
+        return []
+
     def on_shutdown(self) -> None:
         """Called once by :func:`run_node` before the node is destroyed (override)."""
 
@@ -493,7 +498,9 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             print(f"[{prog}] configuration error: {exc}", file=sys.stderr, flush=True)
             rclpy.logging.get_logger(prog).error(f"configuration error: {exc}")
             return EXIT_CONFIG
-        warn_unknown_parameters(node, argv)
+        companions = node.companions()
+        for n in (node, *companions):
+            warn_unknown_parameters(n, argv, [m for m in (node, *companions) if m is not n])
         STOP["before_exit"].append(node.on_forced_exit)  # a forced exit leaves state safe
         freeze_heap()
         if localhost_default:
@@ -503,6 +510,8 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             )
         executor = make_executor(opts.executor)
         executor.add_node(node)
+        for c in companions:
+            executor.add_node(c)
         try:
             STOP["spinning"] = True  # from now on a signal only ends the spin
             if stop_signal_name() is not None:
@@ -530,6 +539,8 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
             try:
                 node.on_shutdown()
             finally:
+                for c in node.companions():
+                    c.destroy_node()
                 node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
@@ -600,8 +611,13 @@ def suggest_parameter(name: str, declared: Iterable[str]) -> list[str]:
     return by_leaf[leaves[0]][:2] if leaves else []
 
 
-def unknown_parameters(node: Node, argv: Sequence[str]) -> list[tuple[str, list[str]]]:
+def unknown_parameters(
+    node: Node, argv: Sequence[str], siblings: Iterable[Node] = ()
+) -> list[tuple[str, list[str]]]:
     """``[(name, suggestions)]`` of the overrides ``node`` got but does not declare.
+
+    ``siblings``: the other nodes of the process; a ``-p`` or ``/**`` name one of them
+    declares is theirs (``-p`` and ``/**`` reach every node of a process), not unknown.
 
     ``-p`` and node-section keys are all reported. A ``/**`` section serves every node (a
     gains file gives every joint's gains and the PID settings to the plant too), so its
@@ -615,9 +631,12 @@ def unknown_parameters(node: Node, argv: Sequence[str]) -> list[tuple[str, list[
     if not unknown:
         return []
     explicit, named, wildcard = override_sources(argv)
+    theirs = {n for sib in siblings for n in sib._parameters}
     joint = getattr(node, "joint", None)
     out = []
     for name in sorted(unknown):
+        if name in theirs and (name in explicit or name in wildcard):
+            continue  # given to the whole process: the sibling that declares it takes it
         hints = suggest_parameter(name, declared)
         if name not in explicit and name not in named and name in wildcard:
             parts = name.split(".")
@@ -630,13 +649,16 @@ def unknown_parameters(node: Node, argv: Sequence[str]) -> list[tuple[str, list[
     return out
 
 
-def warn_unknown_parameters(node: Node, argv: Sequence[str]) -> list[str]:
-    """Log a WARNING for each parameter ``node`` was given but does not declare.
+def warn_unknown_parameters(
+    node: Node, argv: Sequence[str], siblings: Iterable[Node] = ()
+) -> list[str]:
+    """Log a WARNING for each parameter ``node`` was given but does not declare (nor one of
+    the ``siblings``, the other nodes of its process, for ``-p`` and ``/**``).
 
     ROS ignores such an override silently; the node still starts (ROS convention).
     Returns the names warned about.
     """
-    found = unknown_parameters(node, argv)
+    found = unknown_parameters(node, argv, siblings)
     for name, hints in found:
         hint = f" (did you mean {' or '.join(repr(h) for h in hints)}?)" if hints else ""
         node.get_logger().warning(

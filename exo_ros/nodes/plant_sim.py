@@ -43,30 +43,18 @@ hardware.state_topic, hardware.command_topic : str
 hardware.state_timeout : float
     ``topic``: s without a valid driver state before a latched ``state_stale`` fault (zero
     input; default 0.02).
-safety.hard_margin : float
-    rad beyond the ROM before a ``hard_limit`` fault (default 0.05).
-safety.velocity_fault_factor : float
-    Measured ``|dq| > factor * v_max`` is a ``velocity_limit`` fault (default 2).
-safety.command_timeout : float
-    Real time: s after which a joint without a fresh command gets zero input
-    (0 = default: 5 control periods, at least 40 ms). A joint without a command for a
-    further 0.25 s puts the graph in ESTOP.
-safety.ramp_time : float
-    s of input ramp-in after ``/exo/reset`` (default 1).
-safety.estop_on_fault : bool
-    An ERROR fault puts the graph in ESTOP until ``/exo/reset`` (default true).
-safety.safe_stop : str
-    The input in ESTOP (``exo_sim.safe_stop``): ``damping`` (default: a damping law on the
-    measured velocities, full reverse supply at speed) or ``short`` (zero input: the motor
-    windings shorted, back-EMF braking; eq. 9 has no motor and coasts).
-
-Services ``/exo/estop`` and ``/exo/reset`` (``std_srvs/Trigger``); the safety state is
-published on ``/exo/safety_state`` (``std_msgs/String``, transient local). See
-``docs/safety.md``. The robot's URDF is published once on ``/robot_description``
+The safety supervisor is its own node, ``safety_supervisor``
+(:class:`exo_ros.nodes.safety_supervisor.SafetySupervisorNode`: the ``safety.*``
+parameters, ``/exo/estop``, ``/exo/reset``, ``/exo/safety_state``, the fault diagnostics),
+built by this node in its process and executor: every step's input goes through its
+``filter`` before ``HardwareInterface.write``, with no DDS hop. A ``safety.*`` parameter of
+the supervisor given to this node only (its params file section) is refused at start
+(``ConfigError`` naming the parameter and ``safety_supervisor``). See ``docs/safety.md``.
+The robot's URDF is published once on ``/robot_description``
 (:mod:`exo_ros.robot_description`).
 
 About 850 lines, over the project's 600: one node class used by both deployments, with the
-lockstep protocol, the real-time loop, the supervisor's wiring and the trace; the laws are
+lockstep protocol, the real-time loop and the trace; the laws are
 in :mod:`exo_sim` (plants, safety, safe stop) and :mod:`exo_ros.hardware`. The real-time
 loop and the trace are the candidates for their own modules.
 """
@@ -74,7 +62,6 @@ loop and the trace are the candidates for their own modules.
 from __future__ import annotations
 
 import os
-import threading
 import time
 from array import array
 from collections.abc import Sequence
@@ -85,26 +72,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, fastcdr, qos, topics
 from exo_msgs_py.inputs import INPUT_DEPTH
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, check_command, require
 from exo_ros.hardware import SensorModel, SimulatedHardware
-from exo_ros.hardware.topic import HARDWARE_JOINT
 from exo_ros.nodes.common import EXIT_OK, ExoNode, make_plant, plant_stepper, run_node
+from exo_ros.nodes.safety_supervisor import SafetySupervisorNode
 from exo_ros.robot_description import publish_robot_description
 from exo_sim.errors import ConfigError, check_range
-from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_values
-from exo_sim.safety import (
-    DEFAULT_HARD_MARGIN,
-    DEFAULT_RAMP_TIME,
-    DEFAULT_VELOCITY_FAULT_FACTOR,
-    JointSafetyLimits,
-    PlantSupervisor,
-    SafetyConfig,
-)
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
@@ -261,8 +237,10 @@ class PlantSimNode(ExoNode):
         self.sched_priority = int(self.param("sched_priority", 0, "SCHED_FIFO priority, 0 = off"))
         if not 0 <= self.sched_priority <= 99:
             raise ConfigError("sched_priority", f"= {self.sched_priority} is outside [0, 99]")
-        self.safety = self.make_supervisor()
-        self._safety_lock = threading.Lock()
+        self.supervisor = self.make_supervisor()
+        #: the supervisor's laws (``exo_sim.safety.PlantSupervisor``) and its lock
+        self.safety = self.supervisor.supervisor
+        self._safety_lock = self.supervisor.lock
 
         # state of the run
         self.k = 0
@@ -320,12 +298,7 @@ class PlantSimNode(ExoNode):
                 INPUT_QOS,
                 period_ns=self.dt_ns,
             )
-        self.pub_safety = self.create_publisher(String, topics.SAFETY_STATE, qos.SAFETY_STATE_QOS)
         self.pub_description = publish_robot_description(self, self.robot)
-        self._published_state = ""
-        self.publish_safety_state()
-        self.create_service(Trigger, topics.ESTOP, self.on_estop)
-        self.create_service(Trigger, topics.RESET, self.on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_progress = time.monotonic()
         self._last_wait_log = 0.0
@@ -364,68 +337,34 @@ class PlantSimNode(ExoNode):
         require(topics.command_topic(joint), check_command(msg, joint))
         return convert.command_to_value(msg, joint)
 
-    # -- safety (exo_sim.safety.PlantSupervisor; docs/safety.md) ---------------------------
-    def make_supervisor(self) -> PlantSupervisor:
-        """Safety supervisor from the ``safety.*`` parameters and the plant's limits."""
-        hard = self.param_float(
-            "safety.hard_margin", DEFAULT_HARD_MARGIN, 0.0, 10.0, "rad beyond the ROM: fault"
-        )
-        vff = self.param_float(
-            "safety.velocity_fault_factor",
-            DEFAULT_VELOCITY_FAULT_FACTOR,
-            1.0,
-            100.0,
-            "measured |dq| > factor * v_max: fault",
-        )
-        timeout = self.param_float(
-            "safety.command_timeout", 0.0, 0.0, 60.0, "s, real time (0 = 5 periods, >= 40 ms)"
-        )
-        ramp = self.param_float("safety.ramp_time", DEFAULT_RAMP_TIME, 0.0, 60.0, "s")
-        estop_on_fault = bool(self.param("safety.estop_on_fault", True, "fault -> ESTOP"))
-        mode = self.param_choice("safety.safe_stop", DEFAULT_SAFE_STOP, SAFE_STOP_MODES,
-                                 "input in ESTOP")
-        self.safe_stop = SafeStop.for_plant(self.plant, self.dt, mode)
-        limits = [
-            JointSafetyLimits.from_joint_limits(lim, hard_margin=hard, velocity_fault_factor=vff)
-            for lim in self.plant.limits
-        ]
-        kw = {"command_timeout": timeout} if timeout > 0.0 else {}
-        cfg = SafetyConfig.for_rate(
-            self.rate_hz, ramp_time=ramp, estop_on_fault=estop_on_fault, **kw
-        )
-        # the command watchdogs: real time, distributed (hosted, the commands come in memory in
-        # the same cycle: they cannot be stale; a stall of the host is a missed step)
-        watchdogs = self.mode == "realtime" and not self.hosted
-        return PlantSupervisor(limits, cfg, watchdogs=watchdogs)
+    # -- safety (the safety_supervisor node; docs/safety.md) -----------------------------
+    def make_supervisor(self) -> SafetySupervisorNode:
+        """The ``safety_supervisor`` node of this process, over the hardware's limits.
 
-    def publish_safety_state(self) -> None:
-        """Publish ``/exo/safety_state`` when it changed."""
-        self._published_enum = self.safety.state
-        state = str(self._published_enum)
-        if state != self._published_state:
-            self._published_state = state
-            self.pub_safety.publish(String(data=state))
-            self.get_logger().info(f"safety state: {state}")
+        The command watchdogs run in real time, distributed (hosted, the commands come in
+        memory in the same cycle: they cannot be stale; a stall of the host is a missed
+        step). Raises ``ConfigError`` if a supervisor parameter was given to this node only
+        (:func:`~exo_ros.nodes.safety_supervisor.check_moved_parameters`).
+        """
+        return SafetySupervisorNode(
+            self.plant,
+            self.rate_hz,
+            watchdogs=self.mode == "realtime" and not self.hosted,
+            positions=lambda: self.hw.positions(),
+            sim_time=self.sim_time,
+            joint_limits=self.hw.limits,
+            hardware=self,
+            hosted=self.hosted,
+            context=self.context,
+        )
 
-    def on_estop(self, request: Trigger.Request, response: Trigger.Response):
-        """``/exo/estop``: zero input on every joint until ``/exo/reset``."""
-        with self._safety_lock:
-            ok, message = self.safety.estop("service /exo/estop", self.k * self.dt)
-            new = self.safety.latch.take_new()
-        self.publish_faults(new)
-        self.publish_safety_state()
-        response.success, response.message = ok, message
-        return response
+    def sim_time(self) -> float:
+        """Time of the current step ``k``, s (from 0: the supervisor's stamps)."""
+        return self.k * self.dt
 
-    def on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        """``/exo/reset``: clear the faults, ramp in from the current position."""
-        q = self.hw.positions()
-        with self._safety_lock:
-            ok, message = self.safety.reset(self.k * self.dt, q)
-        self.get_logger().info(message) if ok else self.get_logger().warning(message)
-        self.publish_safety_state()
-        response.success, response.message = ok, message
-        return response
+    def companions(self) -> list[ExoNode]:
+        """The other nodes of this node's process: the supervisor (run_node spins them)."""
+        return [] if self.hosted else [self.supervisor]
 
     # -- stepping ------------------------------------------------------------------------
     def stamp_ns(self) -> int:
@@ -530,24 +469,8 @@ class PlantSimNode(ExoNode):
         q, dq = hw.supervised_state()
         hw_faults = hw.take_faults()
         u = u_k.tolist() if type(u_k) is np.ndarray else list(u_k)
-        safety = self.safety
-        with self._safety_lock:
-            if hw_faults:  # the hardware's own faults first: this input is already safe
-                safety.raise_faults(hw_faults)
-            u = supervised_values(  # the checks, then the active safe stop in ESTOP
-                safety, self.safe_stop, self.k * self.dt, q, dq, u, time.monotonic()
-            )
-            latch = safety.latch
-            if len(latch) and latch.is_latched(joint=HARDWARE_JOINT):
-                # a faulted hardware state (stale, NaN, unknown joint) cannot be trusted:
-                # zero input, not the damping law on its velocity
-                u = [0.0] * len(u)
-            new = latch.take_new() if latch.has_new else None
-        if new:
-            self.publish_faults(new)
-        state = safety.machine.state
-        if state is not self._published_enum:
-            self.publish_safety_state()
+        # the safety supervisor: hardware faults, checks, safe stop, faults, mode
+        u = self.supervisor.filter(self.k * self.dt, q, dq, u, time.monotonic(), hw_faults)
         if self.trace_file:
             self.trace_u.extend(u)
         hw.write(u, self.k * self.dt_ns + (0 if self.mode == "lockstep" else self._t0_ns))
@@ -789,19 +712,13 @@ class PlantSimNode(ExoNode):
             message = "finished"
         values["dropped_messages"] = sum(self.dropped.values())
         values["hardware"] = self.hardware
-        values["safe_stop"] = self.safe_stop.mode
         hw_drops = getattr(self.hw, "drops", None)
         if hw_drops is not None:
             values["hardware_states"] = self.hw.n_states
             values["hardware_dropped"] = sum(hw_drops.values())
             for reason, n in hw_drops.items():
                 values[f"hardware_dropped.{reason}"] = n
-        with self._safety_lock:
-            values.update(self.safety.diagnostic_values(time.monotonic()))
-            latched = self.safety.latch.active
-        if latched:  # the node's status stays ERROR while faults are latched
-            level = convert.LEVEL_ERROR
-            message = f"{self.safety.state}: " + "; ".join(f.message() for f in latched)
+        values["safety_state"] = str(self.safety.state)  # details: safety_supervisor's status
         return [self.status(level, message, values)]
 
     def write_trace(self) -> None:

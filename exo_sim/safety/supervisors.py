@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exo_sim.errors import ConfigError
 from exo_sim.safety.faults import Fault, FaultLatch, FaultLevel, FaultReason
 from exo_sim.safety.limits import JointSafetyLimits, SafetyConfig
 from exo_sim.safety.modes import EstopStateMachine, RampIn, SafetyState, machine_running
@@ -63,6 +64,38 @@ class PlantSupervisor:
     def state(self) -> SafetyState:
         """Current :class:`SafetyState`."""
         return self.machine.state
+
+    def reconfigure(
+        self,
+        limits: Sequence[JointSafetyLimits] | None = None,
+        config: SafetyConfig | None = None,
+    ) -> None:
+        """Change the limits and/or the settings of a running supervisor (a parameter update).
+
+        The latched faults, the mode and the watchdogs' feeding times are kept: new hard and
+        velocity limits apply from the next :meth:`filter_values` (a joint already outside a
+        tightened band faults there), a new ``command_timeout`` at the next step, a new
+        ``ramp_time`` at the next reset (a ramp in progress keeps its duration).
+
+        Raises
+        ------
+        ConfigError
+            If ``limits`` does not name the same joints in the same order.
+        """
+        if limits is not None:
+            limits = tuple(limits)
+            names = tuple(lim.name for lim in limits)
+            if names != self.names:
+                raise ConfigError("limits", f"name {list(names)}, expected {list(self.names)}")
+            self.limits = limits
+            self.limit_monitor = LimitMonitor(limits)
+        if config is not None:
+            self.config = config
+            if self.watchdogs is not None:
+                self.watchdogs.timeout = float(config.command_timeout)
+                for dog in self.watchdogs.dogs.values():
+                    dog.timeout = float(config.command_timeout)
+            self.machine.ramp_time = float(config.ramp_time)
 
     def on_command(self, joint: str, now: float) -> None:
         """A valid command for ``joint`` arrived at wall/monotonic time ``now``."""
