@@ -58,6 +58,16 @@ PARAM_JOINT = "joint"
 PARAM_U_MIN = "u_min"
 PARAM_U_MAX = "u_max"
 PARAM_ANTI_WINDUP = "anti_windup"
+#: The parameters of the ``safety_supervisor`` node (``exo_ros.nodes.safety_supervisor``);
+#: the hardware node refuses them for itself, the launcher routes them to its section.
+SUPERVISOR_PARAMETERS: tuple[str, ...] = (
+    "safety.hard_margin",
+    "safety.velocity_fault_factor",
+    "safety.command_timeout",
+    "safety.ramp_time",
+    "safety.estop_on_fault",
+    "safety.safe_stop",
+)
 MODES: tuple[str, ...] = ("lockstep", "realtime")
 #: The ``trajectory`` node's ``mode`` (its reference kind, not the stepping mode).
 TRAJECTORY_MODES: tuple[str, ...] = ("exercise", "gait", "gait_data")

@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from exo_msgs_py import topics
 from exo_ros.graph_config import (
     HOST_EXECUTABLE,
     HOSTED_EXECUTABLES,
@@ -205,6 +206,14 @@ def composed_commands(
         files += [f for f in spec.params_files if f not in files]
     host_params: dict[str, ParamValue] = {"wait_subscribers": 1} if record else {}
     by_node: dict[str, Mapping[str, Any]] = {spec.name: spec.parameters for spec in hosted}
+    # the plant's process holds the safety supervisor: its parameters (in the distributed
+    # graph -p reaches it) go to its own section (plant_sim refuses them in its own)
+    plant = next(s for s in hosted if s.executable == "plant_sim")
+    by_node[plant.name] = {k: v for k, v in plant.parameters.items()
+                           if k not in topics.SUPERVISOR_PARAMETERS}
+    safety = {k: v for k, v in plant.parameters.items() if k in topics.SUPERVISOR_PARAMETERS}
+    if safety:
+        by_node[topics.SUPERVISOR_NODE] = safety
     by_node[HOST_EXECUTABLE] = host_params
     path = write_params_file(Path(params_dir) / "control_host_params.yaml", by_node)
     timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]

@@ -38,13 +38,19 @@ def start_composed(
     trajectory: dict | None = None,
     pid_per_joint: dict | None = None,
 ) -> None:
-    """``test_faults.start_graph`` for the control host: the same parameters per node, one
-    process labelled ``plant_sim`` (its end is the plant's end)."""
+    """``test_faults.start_graph`` for the control host: the same parameters per node (the
+    supervisor's, given with ``plant``, in its own section), one process labelled
+    ``plant_sim`` (its end is the plant's end)."""
     assert trajectory is not None, "the host always hosts its trajectory node"
     common = {"robot": robot, "rate_hz": plant["rate_hz"], "mode": plant.get("mode", "lockstep")}
+    from exo_msgs_py import topics
+    from exo_ros.nodes.safety_supervisor import SUPERVISOR_PARAMETERS
+
+    safety = {k: v for k, v in plant.items() if k in SUPERVISOR_PARAMETERS}
     sections = {
+        "plant_sim": {**common, **{k: v for k, v in plant.items() if k not in safety}},
         # the zero-input ESTOP ('short'), as test_faults checks it; the braking law: test_safe_stop
-        "plant_sim": {**common, "safety.safe_stop": "short", **plant},
+        topics.SUPERVISOR_NODE: {"safety.safe_stop": "short", **safety},
         "trajectory": {"robot": robot, "rate_hz": plant["rate_hz"], **trajectory},
         "control_host": {},
     }

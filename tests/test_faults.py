@@ -201,7 +201,7 @@ def run_pid_kill(
     """
     from sensor_msgs.msg import JointState
 
-    from exo_msgs_py import qos
+    from exo_msgs_py import qos, topics
 
     rate = KILL_RATE
     seen: list[tuple[int, int, float, float]] = []  # (receipt ns, stamp ns, u_j1, u_j2)
@@ -261,12 +261,12 @@ def run_pid_kill(
         "a command_timeout fault for j2 on /diagnostics after the kill",
     )
 
-    def plant_status():  # the last 1 Hz status of plant_sim since the kill
+    def plant_status():  # the last 1 Hz status of the safety supervisor since the kill
         found = [
             kv(st)
             for arr in client.messages("/diagnostics")[n_diag:]
             for st in arr.status
-            if st.name == "plant_sim"
+            if st.name == topics.SUPERVISOR_NODE
         ]
         return found[-1] if found else None
 
@@ -275,7 +275,7 @@ def run_pid_kill(
         and st["safety_state"] == "ESTOP"
         and int(st["steps_zero_input"]) >= 0.5 * rate,
         60,
-        "a plant status counting 0.5 s of steps in ESTOP",
+        "a supervisor status counting 0.5 s of steps in ESTOP",
     )
     graph.check_alive(exclude=["pid_j2"])
     assert graph["plant_sim"].stop() == 0, graph.logs()
@@ -296,8 +296,9 @@ def watchdog_figures(run: dict, joint: int = 1) -> dict:
     input ``u[k]`` applied from state ``k`` on is decided just before state ``k + 1`` is
     published, so ``wall_ns[k + 1]`` is the plant's clock when it applied ``u[k]``.
     Returns the step indices of the kill (first state published after it), of the first
-    zero input of ``joint`` and of the ESTOP (from the plant's status: ``step`` minus
-    ``steps_zero_input``, counted in one snapshot), and the plant-clock latencies.
+    zero input of ``joint`` and of the ESTOP (from the supervisor's status: the step of its
+    ``sim_time`` minus ``steps_zero_input``, counted in one snapshot), and the plant-clock
+    latencies.
     """
     tr = run["trace"]
     wall, u = tr["wall_ns"].astype(np.int64), tr["u"]
@@ -307,7 +308,7 @@ def watchdog_figures(run: dict, joint: int = 1) -> dict:
     zero = after[u[after, joint] == 0.0]
     k_zero = int(zero[0]) if zero.size else -1
     st = run["status"]
-    k_estop = int(st["step"]) - int(st["steps_zero_input"])
+    k_estop = round(float(st["sim_time"]) * KILL_RATE) - int(st["steps_zero_input"])
 
     def at(k: int) -> float:  # plant clock (s) at which the input u[k] was applied
         return float(wall[k + 1]) * 1e-9
@@ -368,7 +369,7 @@ def test_killed_pid_trips_the_command_watchdog_input_zeroed_held_and_reported(
 
     # /diagnostics names the joint and the reason, once, with the configured limit
     faults = [s for s in run["faults"] if kv(s)["reason"] == "command_timeout"]
-    assert len(faults) == 1 and faults[0].name == "plant_sim: j2", [kv(s) for s in faults]
+    assert len(faults) == 1 and faults[0].name == "safety_supervisor: j2", [kv(s) for s in faults]
     d = kv(faults[0])
     assert d["joint"] == "j2" and float(d["limit"]) == pytest.approx(timeout)
     assert "j2: command_timeout" in faults[0].message
@@ -384,7 +385,7 @@ def test_killed_pid_trips_the_command_watchdog_input_zeroed_held_and_reported(
     # the dead controller stops the graph: ESTOP after a further command_estop_after,
     # latched (no reset): exactly zero input on every joint from then to the end
     assert any(m.data == "ESTOP" for m in client.messages(topics.SAFETY_STATE))
-    st = run["status"]  # the plant's own count: one ESTOP, latched, no reset
+    st = run["status"]  # the supervisor's own count: one ESTOP, latched, no reset
     assert (st["safety_state"], st["estops"], st["resets"]) == ("ESTOP", "1", "0"), st
     assert k_estop >= k_zero, f
     assert np.all(u[k_estop:] == 0.0)

@@ -48,13 +48,19 @@ def host_params(tmp_path: Path, trace: Path) -> Path:
     return write_params_file(tmp_path / "host.yaml", sections)
 
 
-def plant_statuses(client: GraphClient) -> list:
+def plant_statuses(client: GraphClient, node: str = topics.PLANT_NODE) -> list:
+    """The 1 Hz statuses of ``node`` (default the hardware node, ``plant_sim``)."""
     return [
         s
         for m in client.messages(topics.DIAGNOSTICS)
         for s in m.status
-        if s.name == "plant_sim"
+        if s.name == node
     ]
+
+
+def supervisor_statuses(client: GraphClient) -> list:
+    """The 1 Hz statuses of the safety supervisor (faults, safety state)."""
+    return plant_statuses(client, topics.SUPERVISOR_NODE)
 
 
 def level(status) -> int:
@@ -100,12 +106,12 @@ def test_driver_killed_zero_input_within_two_periods_and_latched_fault(tmp_path)
             os.kill(g["fake_driver"].pid, signal.SIGKILL)
 
             def stale_latched() -> bool:
-                return any("state_stale" in s.message for s in plant_statuses(client))
+                return any("state_stale" in s.message for s in supervisor_statuses(client))
 
             client.wait_for(stale_latched, TIMEOUT, "a state_stale fault on /diagnostics")
-            n = len(plant_statuses(client))
-            client.wait_for(lambda: len(plant_statuses(client)) > n + 1, TIMEOUT, "2 more")
-            later = plant_statuses(client)[-1]
+            n = len(supervisor_statuses(client))
+            client.wait_for(lambda: len(supervisor_statuses(client)) > n + 1, TIMEOUT, "2 more")
+            later = supervisor_statuses(client)[-1]
         assert g["control_host"].stop() == 0, g.logs()
     assert level(later) == 2 and "state_stale" in later.message  # still latched
     assert values(later)["safety_state"] == "ESTOP"
@@ -136,17 +142,22 @@ def test_bad_driver_state_dropped_counted_fault_not_propagated(tmp_path, kind, r
                 return bool(sts) and int(values(sts[-1]).get("hardware_dropped", "0")) >= 1
 
             client.wait_for(dropped, TIMEOUT, "a dropped driver state counted")
-            n = len(plant_statuses(client))
-            client.wait_for(lambda: len(plant_statuses(client)) > n, TIMEOUT, "one more")
+            n, m = len(plant_statuses(client)), len(supervisor_statuses(client))
+            client.wait_for(
+                lambda: len(plant_statuses(client)) > n and len(supervisor_statuses(client)) > m,
+                TIMEOUT, "one more of each",
+            )
             last = plant_statuses(client)[-1]
+            safety = supervisor_statuses(client)[-1]
             states = client.messages(topics.JOINT_STATES)
         assert g["control_host"].stop() == 0, g.logs()
         assert g["fake_driver"].stop() == 0
     v = values(last)
     assert int(v["hardware_dropped"]) == 1
     assert int(v[f"hardware_dropped.{reason}"]) == 1
-    want = "non_finite" if kind == "nan" else "invalid_state"
-    assert level(last) == 2 and want in last.message and v["safety_state"] == "ESTOP"
+    want = "non_finite" if kind == "nan" else "invalid_state"  # the supervisor's fault
+    assert level(safety) == 2 and want in safety.message
+    assert values(safety)["safety_state"] == "ESTOP" and v["safety_state"] == "ESTOP"
     # nothing bad reached the controllers: every published state is finite, known joints
     joints = topics.joint_names("lle")
     assert states and all(list(m.name) == list(joints) for m in states)

@@ -99,7 +99,7 @@ def test_twenty_real_time_starts_without_a_command_timeout(tmp_path):
                     round(float(kv["t"]) - wall0, 4)
                     for arr in client.messages(topics.DIAGNOSTICS)[n0:]
                     for st in arr.status
-                    if st.name.startswith("plant_sim")
+                    if st.name.startswith(topics.SUPERVISOR_NODE)  # its faults
                     for kv in [{v.key: v.value for v in st.values}]
                     if kv.get("reason") == "command_timeout"
                 ]

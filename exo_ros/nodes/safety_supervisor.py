@@ -81,8 +81,9 @@ TUNABLE: dict[str, tuple[float, float, float, str]] = {
 }
 #: Fixed at start (``ros2 param set`` refuses them).
 READ_ONLY = ("safety.estop_on_fault", "safety.safe_stop")
-#: Every parameter of the supervisor node (the hardware node refuses them for itself).
-SUPERVISOR_PARAMETERS: tuple[str, ...] = (*TUNABLE, *READ_ONLY)
+#: Every parameter of the supervisor node (the contract's list: the hardware node refuses
+#: them for itself).
+SUPERVISOR_PARAMETERS = topics.SUPERVISOR_PARAMETERS
 
 
 def supervisor_limits(
