@@ -1,6 +1,6 @@
 """Active safe stop: the plant input while the graph is in ESTOP (docs/safety.md).
 
-Two laws, chosen by the ``plant_sim`` parameter ``safety.safe_stop``:
+Two laws, chosen by the ``safety_supervisor`` parameter ``safety.safe_stop``:
 
 ``short``
     Zero input. The simulated motors are voltage driven, so zero volts across the armature
