@@ -53,7 +53,7 @@ the supervisor given to this node only (its params file section) is refused at s
 The robot's URDF is published once on ``/robot_description``
 (:mod:`exo_ros.robot_description`).
 
-About 850 lines, over the project's 600: one node class used by both deployments, with the
+About 770 lines, over the project's 600: one node class used by both deployments, with the
 lockstep protocol, the real-time loop and the trace; the laws are
 in :mod:`exo_sim` (plants, safety, safe stop) and :mod:`exo_ros.hardware`. The real-time
 loop and the trace are the candidates for their own modules.
