@@ -131,7 +131,10 @@ def graph(tmp_path):
 
 @pytest.fixture()
 def client():
+    from diagnostic_msgs.msg import DiagnosticArray
+
     c = tf.GraphClient("supervisor_client")
+    c.collect(topics.DIAGNOSTICS, DiagnosticArray)
     yield c
     c.close()
 
@@ -193,6 +196,13 @@ def check_supervisor_node(client, hardware: str, expect: dict) -> None:
     assert "robot" in mine and not set(mine) & set(SUPERVISOR_PARAMETERS), mine
     res = tf.call_trigger(client, topics.ESTOP)
     assert res.success, res.message
+    # the e-stop's fault, at once, and the 1 Hz status: the supervisor's, by its name
+    client.wait_for(lambda: any(s.name == f"{SUP}: all" and tf.kv(s)["reason"] == "estop"
+                                for s in tf.fault_statuses(client)), 60, "the estop fault")
+    client.wait_for(lambda: (st := tf.last_status(client, SUP)) is not None
+                    and tf.kv(st)["safety_state"] == "ESTOP" and tf.level(st) == 2, 60,
+                    "the supervisor's status in ESTOP")
+    assert tf.kv(tf.last_status(client, SUP))["safety.ramp_time"] == "2.5"
     res = tf.call_trigger(client, topics.RESET)
     assert res.success and "ramping in over 2.5 s" in res.message, res.message
 
