@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from exo_msgs_py import topics
 from exo_ros.graph_config import (
     HOST_EXECUTABLE,
     HOSTED_EXECUTABLES,
@@ -263,6 +264,14 @@ def composed_commands(
     separate_recorder = any(s.executable == RECORDER_EXECUTABLE for s in others)
     in_host = record and not separate_recorder
     by_node: dict[str, Mapping[str, Any]] = {spec.name: spec.parameters for spec in hosted}
+    # the plant's process holds the safety supervisor: its parameters (in the distributed
+    # graph -p reaches it) go to its own section (plant_sim refuses them in its own)
+    plant = next(s for s in hosted if s.executable == "plant_sim")
+    by_node[plant.name] = {k: v for k, v in plant.parameters.items()
+                           if k not in topics.SUPERVISOR_PARAMETERS}
+    safety = {k: v for k, v in plant.parameters.items() if k in topics.SUPERVISOR_PARAMETERS}
+    if safety:
+        by_node[topics.SUPERVISOR_NODE] = safety
     timeouts = [s.sigint_timeout for s in hosted if s.sigint_timeout is not None]
     host_params: dict[str, ParamValue] = {}
     if in_host:
