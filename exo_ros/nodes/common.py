@@ -37,7 +37,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 
-from exo_msgs_py import convert, qos, topics
+from exo_msgs_py import convert, fastdds, qos, topics
 from exo_msgs_py.network import DISCOVERY_RANGE_VAR, apply_discovery_default
 from exo_msgs_py.validation import DropCounters, counters_status, fault_status, verdict_of
 from exo_ros.nodes import (
@@ -483,6 +483,7 @@ def _run_node(factory: Callable[[], ExoNode], argv: list[str], prog: str, opts) 
     """:func:`run_node` once the stop handlers are in place."""
     # localhost-only discovery unless the user chose a range (docs/safety.md)
     localhost_default = apply_discovery_default(os.environ)
+    fastdds.apply_profile_default(os.environ)  # the writers' heartbeat (issue #17)
     rclpy.init(args=argv)
     node = None
     code = EXIT_OK

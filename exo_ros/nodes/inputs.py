@@ -85,6 +85,14 @@ class PublicationLedger:
         """Samples written but never taken (sent - received)."""
         return self.sent - self.received
 
+    def lost_by_publisher(self, most: int = 4) -> str:
+        """``"<guid>: lost of sent, ..."`` for the ``most`` writers that lost the most
+        samples (the GUID in hex, as ``ros2 topic info -v`` prints it); "" if none lost."""
+        rows = sorted(((self.high[g] - self.seen.get(g, 0), self.high[g], g)
+                       for g in self.high), reverse=True)
+        return ", ".join(f"{g.hex('.', 4)}: {n} of {sent}"
+                         for n, sent, g in rows[:most] if n > 0)
+
 
 def with_message_info(sub: Subscription) -> bool:
     """Make ``sub`` hand its callback the message info too; False if rclpy cannot.
@@ -281,6 +289,9 @@ class InputPort:
             (p + "lost", self.ledger.lost),
             (p + "publishers", len(self.ledger.high)),
         ]
+        lost_by = self.ledger.lost_by_publisher()
+        if lost_by:
+            kv.append((p + "lost_by_publisher", lost_by))
         if self.ignore is not None:
             kv.append((p + "own", self.own))
         if not self.sequenced or self.ledger.unsequenced:

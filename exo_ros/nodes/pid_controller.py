@@ -69,7 +69,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -116,7 +116,7 @@ _STAMP_OK = Verdict(True)
 def input_qos(depth: int) -> QoSProfile:
     """The PID's input subscriptions: the data topics' QoS with a keep-last ``depth``."""
     d = qos.DATA_QOS
-    return QoSProfile(history=d.history, depth=depth, reliability=d.reliability,
+    return QoSProfile(history=d.history, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=d.durability)
 #: Default of ``safety.max_growth_rate`` (1/s): faster-growing gain updates are rejected.
 DEFAULT_MAX_GROWTH_RATE = 10.0

@@ -82,7 +82,7 @@ from collections.abc import Sequence
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -108,13 +108,19 @@ from exo_sim.safety import (
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
+#: Lockstep: s without a step after which the current state is re-published (and the
+#: readers polled). A flood overwrites the graph's own samples in the keep-last reader
+#: histories (a state, a reference or a command, counted as lost): the re-published state
+#: makes the controllers and the trajectory answer again (issue #17, docs/safety.md). It was
+#: 0.2 s, which a flood that overwrote a sample every few steps turned into a crawl.
+LOCKSTEP_RETRY_S = 0.02
 #: The command subscriptions: reliable, keep-last ``exo_msgs_py.inputs.INPUT_DEPTH`` (a
 #: flood overwrites at most that backlog, counted as lost; lockstep has one command per
 #: joint in flight).
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,
-    reliability=qos.DATA_QOS.reliability,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=qos.DATA_QOS.durability,
 )
 
@@ -341,7 +347,8 @@ class PlantSimNode(ExoNode):
         elif self.mode == "lockstep":
             self.gate.open(0)
             self.publish_state()
-            self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
+            self._wait_timer = self.create_timer(
+                LOCKSTEP_RETRY_S, self.lockstep_watchdog, clock=self._steady)
         else:
             if self.sched_priority > 0:
                 self.set_fifo_priority(self.sched_priority)
@@ -571,10 +578,10 @@ class PlantSimNode(ExoNode):
         if self.done.done():
             return
         now = time.monotonic()
-        if now - self._last_progress < 0.2:
+        if now - self._last_progress < LOCKSTEP_RETRY_S:
             return
         self.poll_inputs(INPUT_DEPTH)  # a command the executor was not told about
-        if self.done.done() or now - self._last_progress < 0.2:
+        if self.done.done() or now - self._last_progress < LOCKSTEP_RETRY_S:
             return  # (it completed the step)
         if self.gate.stamp is not None and self.state_bytes:
             self.pub_state.publish(self.state_bytes)

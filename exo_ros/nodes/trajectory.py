@@ -51,7 +51,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -83,7 +83,7 @@ BLOCK_STEPS = 1000
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,
-    reliability=qos.DATA_QOS.reliability,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=qos.DATA_QOS.durability,
 )
 
