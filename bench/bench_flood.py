@@ -24,6 +24,7 @@ here, never in the tests. Re-run on a quiet machine::
     .venv/bin/python bench/bench_flood.py                 # distributed graph
     .venv/bin/python bench/bench_flood.py --host          # and the control host
     .venv/bin/python bench/bench_flood.py --duration 60 --lockstep-duration 10 --host
+    .venv/bin/python bench/bench_flood.py --host-only --sched-priority 50   # loop at FIFO
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ def run(deployment: str, mode: str, rate_hz: float, duration: float, args, tmp: 
     trace = tmp / f"trace_{tag}.npz"
     common = {"robot": "lle", "rate_hz": float(rate_hz)}
     plant = {**common, "mode": mode, "duration": float(duration), "trace_file": str(trace)}
+    if mode == "realtime" and args.sched_priority:
+        plant["sched_priority"] = args.sched_priority  # the loop above the fuzzers
     record = mode == "realtime"
     env = isolated_env()
     log_dir = tmp / f"logs_{tag}"
@@ -226,10 +229,15 @@ def main(argv=None) -> int:
     p.add_argument("--fuzzers", type=int, default=2, help="fuzzer processes")
     p.add_argument("--host", action="store_true", help="also the control host")
     p.add_argument("--host-only", action="store_true", help="only the control host")
+    p.add_argument("--sched-priority", type=int, default=0,
+                   help="real time: the plant's (the host's) threads at SCHED_FIFO this "
+                   "priority, above the fuzzers (needs CAP_SYS_NICE; 0 = off)")
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = p.parse_args(argv)
     t0 = time.monotonic()
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}; real time "
+          f"SCHED_FIFO {args.sched_priority or 'off'}; {args.fuzzers} fuzzer processes at "
+          f"{args.flood_rate:g} msg/s per topic")
     ok = True
     with tempfile.TemporaryDirectory(prefix="bench_flood_") as d:
         tmp = Path(d)

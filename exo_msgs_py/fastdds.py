@@ -28,8 +28,20 @@ LEGACY_PROFILES_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
 CWD_PROFILES_FILE = "DEFAULT_FASTDDS_PROFILES.xml"
 #: The graph's profile.
 PROFILES_FILE = Path(__file__).with_name("fastdds_profiles.xml")
-#: The writers' heartbeat period in :data:`PROFILES_FILE`, s (checked by tests/test_flood.py).
-HEARTBEAT_PERIOD_S = 0.01
+
+
+def heartbeat_period_s(path: Path = PROFILES_FILE) -> float:
+    """The default writer profile's ``heartbeat_period`` in the XML file ``path``, s."""
+    import xml.etree.ElementTree as ET
+
+    ns = {"d": "http://www.eprosima.com"}
+    for w in ET.parse(path).getroot().iterfind("d:profiles/d:data_writer", ns):
+        if w.get("is_default_profile") == "true":
+            hb = w.find("d:times/d:heartbeat_period", ns)
+            if hb is not None:
+                sec = int(hb.findtext("d:sec", "0", ns))
+                return sec + int(hb.findtext("d:nanosec", "0", ns)) * 1e-9
+    raise ValueError(f"{path}: no heartbeat_period in a default data_writer profile")
 
 
 def apply_profile_default(env: MutableMapping[str, str], cwd: str | None = None) -> bool:
@@ -58,7 +70,7 @@ def apply_profile_default(env: MutableMapping[str, str], cwd: str | None = None)
 __all__ = [
     "apply_profile_default",
     "CWD_PROFILES_FILE",
-    "HEARTBEAT_PERIOD_S",
+    "heartbeat_period_s",
     "LEGACY_PROFILES_VAR",
     "PROFILES_FILE",
     "PROFILES_VAR",

@@ -104,6 +104,12 @@ REALTIME_DISCOVERY_S = 1.0
 #: The foreign-command watch: best effort (it matches every writer), keep-last INPUT_DEPTH
 #: (what a flood pushes out is counted as lost, from the sequence numbers).
 FOREIGN_QOS = QoSProfile(depth=INPUT_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Foreign-command messages taken per command topic per housekeeping pass (real time: at
+#: most every ``LATE_SPIN_NS``; lockstep: every ``spin_period_us``) and per diagnostics
+#: message. The count stays exact whatever is taken (``sent`` is each writer's highest
+#: sequence number, ``lost`` what was not taken): the cost of a flood is this many takes
+#: per pass, not one callback per message (issue #17).
+FOREIGN_POLL = 4
 FOREIGN_VERDICT = Verdict(False, DropReason.FOREIGN,
                           "a command from another process: the host's come in memory")
 
@@ -259,6 +265,8 @@ class ControlHostNode(ExoNode):
         self.recorder = None
 
         self.inner: list[ExoNode] = []
+        self.foreign_ports: list = []  # exo_ros.nodes.inputs.InputPort per command topic
+        self.foreign_node = None  # their node, served by no executor (watch_foreign_commands)
         try:
             self.build_nodes()
         except Exception:
@@ -475,9 +483,18 @@ class ControlHostNode(ExoNode):
         return super().running() and not self.plant.done.done()
 
     def refresh_counts(self) -> None:
-        """Re-read the matched subscriptions of every hot-path publisher."""
+        """Re-read the matched subscriptions of every hot-path publisher; take a bounded
+        batch (``FOREIGN_POLL`` per topic) of the foreign-command watch."""
         for p in self.hot_publishers:
             p.refresh()
+        for port in self.foreign_ports:
+            port.poll(FOREIGN_POLL)
+
+    def poll_inputs(self, limit: int = 0) -> int:
+        """The foreign-command watch is the host's only input: at most ``FOREIGN_POLL``
+        per topic at a time (before each diagnostics message too), never a whole history
+        in one pass of the real-time loop's slack."""
+        return super().poll_inputs(min(limit or FOREIGN_POLL, FOREIGN_POLL))
 
     def wait_for_subscribers(self, executor) -> bool:
         """``wait_subscribers``: wait until every hot-path publisher is matched that often."""
@@ -661,14 +678,23 @@ class ControlHostNode(ExoNode):
         process is *foreign*: counted per message (``input.<topic>.dropped``, reason
         ``foreign``) and ignored; the host's commands come in memory and are never read
         back. The host's own publications are told apart by the writer's GUID prefix (one
-        DDS participant per process): they are counted as ``own`` only."""
-        self.foreign_ports = []
+        DDS participant per process): they are counted as ``own`` only.
+
+        The subscriptions belong to a node of their own (``<host>_foreign_watch``, same
+        process and participant) that no executor serves: a flood costs no callback per
+        message; the loops take ``FOREIGN_POLL`` per topic per housekeeping pass
+        (:meth:`refresh_counts`), and the count stays exact from the sequence numbers."""
+        from rclpy.node import Node
+
+        self.foreign_node = Node(f"{self.get_name()}_foreign_watch", context=self.context,
+                                 start_parameter_services=False)
         for _, pid in self.pids:
             topic = topics.command_topic(pid.joint)
             port = self.raw_subscription(
                 JointState, topic, bytes, bytes, lambda m: m,
                 lambda _m, _t=topic: self.refuse_foreign(_t),
                 FOREIGN_QOS, max_bytes=sys.maxsize, ignore=self.is_own_writer,
+                sub_node=self.foreign_node,
             )
             self.foreign_ports.append(port)
         self.own_prefix = self.participant_prefix()
@@ -679,8 +705,9 @@ class ControlHostNode(ExoNode):
         if not self.pids:
             return None
         topic = topics.command_topic(self.pids[0][1].joint)
+        watch = self.foreign_node.get_name()
         mine = {bytes(e.endpoint_gid)[:12] for e in self.get_subscriptions_info_by_topic(topic)
-                if e.node_name == self.get_name()}
+                if e.node_name == watch}
         pid_name = self.pids[0][1].get_name()
         theirs = {bytes(e.endpoint_gid)[:12] for e in self.get_publishers_info_by_topic(topic)
                   if e.node_name == pid_name}
@@ -736,7 +763,7 @@ class ControlHostNode(ExoNode):
             values["messages_recorded_in_memory"] = sum(self.queue.recorded.values())
         level, msg = convert.LEVEL_OK, "running" if self.cycles else "starting"
         foreign = self.foreign_command_publishers()
-        foreign_msgs = sum(p.dropped + p.lost for p in getattr(self, "foreign_ports", ()))
+        foreign_msgs = sum(p.dropped + p.lost for p in self.foreign_ports)
         values["foreign_commands"] = foreign_msgs  # per message: input.<topic>.* has them
         if foreign_msgs:
             level = convert.LEVEL_WARN
@@ -775,6 +802,12 @@ class ControlHostNode(ExoNode):
             except Exception as exc:  # noqa: BLE001 - the others still shut down
                 print(f"[control_host] {node.get_name()}: {exc}", file=sys.stderr, flush=True)
         self.destroy_inner()
+        node, self.foreign_node = self.foreign_node, None
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - best effort at exit
+                pass
 
 
 __all__ = ["ControlHostNode", "PublicationQueue", "QueuedPublisher"]

@@ -141,6 +141,10 @@ class InputPort:
     ignore : callable ``gid -> bool``, optional
         Messages of writers for which it is True are not this port's input (the control
         host's own command publishers): counted in ``own`` only.
+    sub_node : rclpy Node, optional
+        The node that owns the subscription (default ``node``). The control host's
+        foreign-command watch uses one that no executor serves: its messages are taken
+        only by :meth:`poll`, a bounded batch per cycle, not one callback per message.
     """
 
     def __init__(
@@ -158,6 +162,7 @@ class InputPort:
         budget: int = SLOW_PATH_BUDGET,
         max_bytes: int = MAX_INPUT_BYTES,
         ignore: Callable[[bytes | None], bool] | None = None,
+        sub_node: Any | None = None,
     ) -> None:
         self.node = node
         self.topic = topic
@@ -178,7 +183,7 @@ class InputPort:
         # in the reader history (the ledger counts those), and with one on a flooded
         # subscription rclpy 9.1's EventsExecutor stopped delivering the subscription's
         # messages in some runs (seen in tests/test_flood.py)
-        self.sub = node.create_subscription(
+        self.sub = (node if sub_node is None else sub_node).create_subscription(
             msg_type, topic, self.on_message, qos_profile, raw=True
         )
         self.sequenced = with_message_info(self.sub)
@@ -205,16 +210,23 @@ class InputPort:
         executor); return how many. The nodes call it from their own loops and timers: the
         executor's new-message notifications can fall behind a reader history that a flood
         overflowed (seen with rclpy 9.1's EventsExecutor), and a message left in the history
-        is neither used nor counted."""
-        n = 0
+        is neither used nor counted. Messages of ``ignore``'d writers (the control host's
+        own) are not counted in ``limit``, up to ``limit`` more of them."""
+        n = skipped = 0
         handle = self.sub.handle
         with handle:
             while n < limit:
                 r = handle.take_message(self.msg_type, True)
                 if r is None:
                     break
-                n += 1
+                own = self.own
                 self.on_message(r[0], r[1])
+                if self.own == own:
+                    n += 1
+                else:
+                    skipped += 1
+                    if skipped >= limit:
+                        break
         return n
 
     def on_message(self, msg: Any, info: Any = None) -> None:
