@@ -24,7 +24,9 @@ order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
    (sim-time) schedules only: real-time stamps are bounded by the wall clock already, and a
    restarted real-time plant's first stamps are later than the last one used by the gap.
 
-The reader history of an input subscription is :data:`INPUT_DEPTH` samples (lockstep) or
+The reader of an input subscription is best effort (a lost sample never holds the next
+one, as a reliable reader's in-order delivery does: under a flood that made the lockstep
+graph crawl), with a history of :data:`INPUT_DEPTH` samples (lockstep) or
 :data:`REALTIME_INPUT_DEPTH` (real-time PID readers): what a flood pushes out of it before
 the node takes it is *lost*, and counted exactly from the publication sequence numbers
 (``sent = taken + dropped + lost`` per topic in ``/diagnostics``).

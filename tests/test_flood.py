@@ -151,10 +151,9 @@ def plant_states_in_bag(bag: Path) -> set[int]:
 INPUTS = ["/exo/j1/command", "/exo/j2/command", "/joint_states", "/exo/reference"]
 
 
-# Not in `make test` (marker `stress`, `make stress`): on the 2-core machine the fuzzer, the
-# recorder and the graph share the cores, and the flooded lockstep graph crawled (a step per
-# second) in some runs; the flooded figures are bench/bench_flood.py's. Open in issue #17.
-@pytest.mark.stress
+# In `make test` again: the flooded lockstep graph crawled (0.15 steps/s) while its control
+# path's readers were reliable (a lost graph sample held the writer's next ones until a
+# repair; docs/safety.md, "Why best effort"); tests/test_flood_qos.py checks the fix.
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_flooded_graph_runs_to_the_end_without_fault(ros_env, tmp_path, mode):

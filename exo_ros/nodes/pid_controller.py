@@ -114,7 +114,8 @@ _STAMP_OK = Verdict(True)
 
 
 def input_qos(depth: int) -> QoSProfile:
-    """The PID's input subscriptions: the data topics' QoS with a keep-last ``depth``."""
+    """The PID's input subscriptions: best effort, keep-last ``depth`` (exo_msgs_py.inputs:
+    a lost state or reference never holds the next one)."""
     d = qos.DATA_QOS
     return QoSProfile(history=d.history, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=d.durability)

@@ -114,9 +114,10 @@ DIAGNOSTICS_WINDOW = 2000
 #: makes the controllers and the trajectory answer again (issue #17, docs/safety.md). It was
 #: 0.2 s, which a flood that overwrote a sample every few steps turned into a crawl.
 LOCKSTEP_RETRY_S = 0.02
-#: The command subscriptions: reliable, keep-last ``exo_msgs_py.inputs.INPUT_DEPTH`` (a
-#: flood overwrites at most that backlog, counted as lost; lockstep has one command per
-#: joint in flight).
+#: The command subscriptions: best effort (a lost command never holds the next one; the
+#: lockstep retry re-publishes the state, docs/safety.md), keep-last
+#: ``exo_msgs_py.inputs.INPUT_DEPTH`` (a flood overwrites at most that backlog, counted as
+#: lost; lockstep has one command per joint in flight).
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,

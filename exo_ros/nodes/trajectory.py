@@ -79,7 +79,8 @@ TRAJECTORY_MODES = topics.TRAJECTORY_MODES
 EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
 BLOCK_STEPS = 1000
-#: The ``/joint_states`` subscription: the data QoS with the input depth (exo_msgs_py.inputs).
+#: The ``/joint_states`` subscription: best effort, keep-last the input depth
+#: (exo_msgs_py.inputs: a lost state never holds the next one).
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,
