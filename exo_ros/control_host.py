@@ -552,8 +552,9 @@ class ControlHostNode(ExoNode):
     def realtime_loop(self, executor) -> None:
         """Cycle on a monotonic clock; publish and serve callbacks in the slack."""
         plant = self.plant
-        if plant.sched_priority > 0:
-            plant.set_fifo_priority(plant.sched_priority)
+        if plant.sched_priority > 0:  # the DDS threads below the loop: here they only
+            # receive foreign commands (issue #17: a flood held the loop's core)
+            plant.set_fifo_priority(plant.sched_priority, max(plant.sched_priority - 10, 1))
         if self.recorder is not None:
             # the in-host recorder's writer thread runs Python too: a thread waiting for
             # the GIL gets it after the switch interval (default 5 ms, five periods at

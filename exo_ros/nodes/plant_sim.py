@@ -354,15 +354,22 @@ class PlantSimNode(ExoNode):
             if self.sched_priority > 0:
                 self.set_fifo_priority(self.sched_priority)
 
-    def set_fifo_priority(self, priority: int) -> None:
+    def set_fifo_priority(self, priority: int, others: int | None = None) -> None:
         """Run every thread of the process (the stepping loop, the DDS receive threads) and
-        those started later at ``SCHED_FIFO`` ``priority``; warn if refused."""
+        those started later at ``SCHED_FIFO`` ``priority``; warn if refused.
+
+        ``others``: the other threads (DDS) at ``SCHED_FIFO`` ``others`` instead, below the
+        calling thread (the control host's loop, whose inputs come in memory: its DDS
+        threads, which a flood keeps busy with foreign samples, must not hold the loop's
+        core at its priority; issue #17)."""
         try:
-            param = os.sched_param(priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            me = threading.get_native_id()
             for tid in os.listdir("/proc/self/task"):
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
-            self.get_logger().info(f"real time: SCHED_FIFO {priority}")
+                p = priority if others is None or int(tid) == me else others
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(p))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
+            self.get_logger().info(f"real time: SCHED_FIFO {priority}"
+                                   + ("" if others is None else f" (other threads {others})"))
         except (OSError, AttributeError) as exc:
             self.get_logger().warning(f"real time: SCHED_FIFO {priority} refused ({exc})")
 
