@@ -109,10 +109,10 @@ from exo_sim.safety import (
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
 #: Lockstep: s without a step after which the current state is re-published (and the
-#: readers polled). A flood overwrites the graph's own samples in the keep-last reader
-#: histories (a state, a reference or a command, counted as lost): the re-published state
-#: makes the controllers and the trajectory answer again (issue #17, docs/safety.md). It was
-#: 0.2 s, which a flood that overwrote a sample every few steps turned into a crawl.
+#: readers polled). A flood makes the graph's own samples lost at the best-effort readers
+#: (a state, a reference or a command, counted as lost): the re-published state makes the
+#: controllers and the trajectory answer again (issue #17, docs/safety.md), so each lost
+#: sample costs this long (it was 0.2 s; 5 ms instead of 20 measured no faster under a flood).
 LOCKSTEP_RETRY_S = 0.02
 #: The command subscriptions: best effort (a lost command never holds the next one; the
 #: lockstep retry re-publishes the state, docs/safety.md), keep-last
