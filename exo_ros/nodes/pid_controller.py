@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
@@ -115,9 +115,10 @@ _STAMP_OK = Verdict(True)
 
 
 def input_qos(depth: int) -> QoSProfile:
-    """The PID's input subscriptions: the data topics' QoS with a keep-last ``depth``."""
+    """The PID's input subscriptions: best effort, keep-last ``depth`` (exo_msgs_py.inputs:
+    a lost state or reference never holds the next one)."""
     d = qos.DATA_QOS
-    return QoSProfile(history=d.history, depth=depth, reliability=d.reliability,
+    return QoSProfile(history=d.history, depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=d.durability)
 #: Default of ``safety.max_growth_rate`` (1/s): faster-growing gain updates are rejected.
 DEFAULT_MAX_GROWTH_RATE = 10.0

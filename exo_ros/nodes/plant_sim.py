@@ -62,6 +62,7 @@ loop and the trace are the candidates for their own modules.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from array import array
 from collections.abc import Sequence
@@ -69,7 +70,7 @@ from collections.abc import Sequence
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
@@ -85,13 +86,20 @@ from exo_sim.metrics import percentiles
 
 #: Real time: steps over which ``/diagnostics`` computes the period error percentiles.
 DIAGNOSTICS_WINDOW = 2000
-#: The command subscriptions: reliable, keep-last ``exo_msgs_py.inputs.INPUT_DEPTH`` (a
-#: flood overwrites at most that backlog, counted as lost; lockstep has one command per
-#: joint in flight).
+#: Lockstep: s without a step after which the current state is re-published (and the
+#: readers polled). A flood makes the graph's own samples lost at the best-effort readers
+#: (a state, a reference or a command, counted as lost): the re-published state makes the
+#: controllers and the trajectory answer again (issue #17, docs/safety.md), so each lost
+#: sample costs this long (it was 0.2 s; 5 ms instead of 20 measured no faster under a flood).
+LOCKSTEP_RETRY_S = 0.02
+#: The command subscriptions: best effort (a lost command never holds the next one; the
+#: lockstep retry re-publishes the state, docs/safety.md), keep-last
+#: ``exo_msgs_py.inputs.INPUT_DEPTH`` (a flood overwrites at most that backlog, counted as
+#: lost; lockstep has one command per joint in flight).
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,
-    reliability=qos.DATA_QOS.reliability,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=qos.DATA_QOS.durability,
 )
 
@@ -315,20 +323,28 @@ class PlantSimNode(ExoNode):
         elif self.mode == "lockstep":
             self.gate.open(0)
             self.publish_state()
-            self._wait_timer = self.create_timer(0.2, self.lockstep_watchdog, clock=self._steady)
+            self._wait_timer = self.create_timer(
+                LOCKSTEP_RETRY_S, self.lockstep_watchdog, clock=self._steady)
         else:
             if self.sched_priority > 0:
                 self.set_fifo_priority(self.sched_priority)
 
-    def set_fifo_priority(self, priority: int) -> None:
+    def set_fifo_priority(self, priority: int, others: int | None = None) -> None:
         """Run every thread of the process (the stepping loop, the DDS receive threads) and
-        those started later at ``SCHED_FIFO`` ``priority``; warn if refused."""
+        those started later at ``SCHED_FIFO`` ``priority``; warn if refused.
+
+        ``others``: the other threads (DDS) at ``SCHED_FIFO`` ``others`` instead, below the
+        calling thread (the control host's loop, whose inputs come in memory: its DDS
+        threads, which a flood keeps busy with foreign samples, must not hold the loop's
+        core at its priority; issue #17)."""
         try:
-            param = os.sched_param(priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            me = threading.get_native_id()
             for tid in os.listdir("/proc/self/task"):
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
-            self.get_logger().info(f"real time: SCHED_FIFO {priority}")
+                p = priority if others is None or int(tid) == me else others
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(p))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
+            self.get_logger().info(f"real time: SCHED_FIFO {priority}"
+                                   + ("" if others is None else f" (other threads {others})"))
         except (OSError, AttributeError) as exc:
             self.get_logger().warning(f"real time: SCHED_FIFO {priority} refused ({exc})")
 
@@ -495,10 +511,10 @@ class PlantSimNode(ExoNode):
         if self.done.done():
             return
         now = time.monotonic()
-        if now - self._last_progress < 0.2:
+        if now - self._last_progress < LOCKSTEP_RETRY_S:
             return
         self.poll_inputs(INPUT_DEPTH)  # a command the executor was not told about
-        if self.done.done() or now - self._last_progress < 0.2:
+        if self.done.done() or now - self._last_progress < LOCKSTEP_RETRY_S:
             return  # (it completed the step)
         if self.gate.stamp is not None and self.state_bytes:
             self.pub_state.publish(self.state_bytes)

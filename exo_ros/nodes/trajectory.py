@@ -51,7 +51,7 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -79,11 +79,12 @@ TRAJECTORY_MODES = topics.TRAJECTORY_MODES
 EXERCISE_JOINTS = topics.joint_names("rax1")
 #: Steps sampled at once by :class:`ReferenceBlock`.
 BLOCK_STEPS = 1000
-#: The ``/joint_states`` subscription: the data QoS with the input depth (exo_msgs_py.inputs).
+#: The ``/joint_states`` subscription: best effort, keep-last the input depth
+#: (exo_msgs_py.inputs: a lost state never holds the next one).
 INPUT_QOS = QoSProfile(
     history=qos.DATA_QOS.history,
     depth=INPUT_DEPTH,
-    reliability=qos.DATA_QOS.reliability,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=qos.DATA_QOS.durability,
 )
 
