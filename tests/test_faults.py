@@ -487,15 +487,20 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
     }
 
     def counted() -> bool:
+        """Every bad message dropped and counted, per node and topic: by its reason, or
+        as ``over_budget`` (dropped unparsed: more than the per-cycle budget waited, as
+        when a loaded node works through a backlog), never more than were sent."""
         for node, topics in expect.items():
             st = last_status(client, f"{node}: input")
             if st is None:
                 return False
             values = kv(st)
             for topic in topics:
-                for t, _m, reason in flood:
-                    if t == topic and values.get(f"dropped.{topic}.{reason}") != str(n_each):
-                        return False
+                reasons = [reason for t, _m, reason in flood if t == topic]
+                got = [int(values.get(f"dropped.{topic}.{r}", "0")) for r in reasons]
+                over = int(values.get(f"dropped.{topic}.over_budget", "0"))
+                if any(g > n_each for g in got) or sum(got) + over != n_each * len(reasons):
+                    return False
         return True
 
     client.wait_for(counted, 180, "drop counters equal to the messages sent")
