@@ -18,7 +18,7 @@ INSTALL_DEPS := pyproject.toml setup.py ros/package.xml ros/resource/exo_ros \
 	$(wildcard ros/lib/exo_ros/*) $(wildcard exo_ros/config/*.yaml) \
 	$(wildcard exo_ros/launch/*.launch.py) $(wildcard exo_ros/urdf/*.urdf)
 
-.PHONY: demo test unit lint bench clean venv
+.PHONY: demo test unit stress lint bench clean venv
 
 $(STAMP): $(INSTALL_DEPS)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -47,6 +47,10 @@ test: $(STAMP)
 # what it uses; `make unit` runs the unit ones, `make test ARGS="-m graph"` the others.
 unit: $(STAMP)
 	$(BIN)/python -m pytest -q -m unit $(ARGS)
+
+# the load-sensitive real-time whole-graph flood test (marker `stress`), not in `make test`
+stress: $(STAMP)
+	$(BIN)/python -m pytest -q -m stress $(ARGS)
 
 # mypy: [tool.mypy] in pyproject.toml. `ruff format --check` covers the packages without ROS;
 # the rest of the code is not formatted by ruff (yet).

@@ -20,7 +20,6 @@ from exo_msgs_py.fastcdr import JointStateEncoder
 from exo_ros.bag.process import BagProcessError, ProcessBagWriter
 from exo_ros.bag.reader import Bag
 from exo_ros.bag.tf import TfBagWriter
-from exo_ros.bag.threaded import QueuedBagWriter
 from exo_ros.bag.writer import BagWriter, qos_profiles_yaml
 
 pytestmark = pytest.mark.graph  # starts the writer process
@@ -51,21 +50,44 @@ def stored(bag_dir: Path) -> list[tuple[str, int, int, bytes]]:
     return [(m.topic, m.log_time, m.publish_time, m.data) for m in Bag(bag_dir).messages()]
 
 
-def test_process_writer_writes_the_thread_writers_bag(tmp_path):
-    """Every message, its times and bytes, and the derived /tf equal the writer thread's;
-    rosbags reads the bag."""
-    a, b = tmp_path / "thread", tmp_path / "process"
-    thread = QueuedBagWriter(TfBagWriter(BagWriter(a, **SETTINGS)))
-    feed(thread, 3000)
-    thread.close()
+class Direct:
+    """The writer stack called in order, in this thread: what the child must write."""
+
+    def __init__(self, writer) -> None:
+        self.writer = writer
+        self.queue = self
+
+    def add_topic(self, name: str, type_name: str, qos: str = "", type_hash: str = "") -> int:
+        return self.writer.add_topic(name, type_name, qos, type_hash)
+
+    def append(self, item: tuple[int, int, bytes, int]) -> None:
+        self.writer.write(*item)
+
+
+def by_topic(msgs) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for m in msgs:
+        out.setdefault(m[0], []).append(m)
+    return out
+
+
+def test_process_writer_writes_what_the_writer_stack_writes(tmp_path):
+    """Every message, its times and bytes, in order per topic, and the derived /tf equal
+    those of the same writer stack called directly (the file order of /tf among the other
+    topics depends on when the writers tick); rosbags reads the bag."""
+    a, b = tmp_path / "direct", tmp_path / "process"
+    direct = TfBagWriter(BagWriter(a, **SETTINGS))
+    feed(Direct(direct), 3000)
+    direct.close()
     proc = ProcessBagWriter({"bag_dir": str(b), "derive_tf": True, **SETTINGS})
     feed(proc, 3000)
     assert proc.close() == b
     ours, theirs = stored(b), stored(a)
-    assert ours == theirs
+    assert by_topic(ours) == by_topic(theirs)
+    assert sorted(ours) == sorted(theirs)
     assert sum(1 for m in ours if m[0] == topics.TF) == 3000
     assert proc.summary["messages"] == 3001 and proc.summary["topics"] == 2
-    assert proc.derived() == thread.derived() == {topics.TF: 3000, topics.TF_STATIC: 1}
+    assert proc.derived() == direct.derived == {topics.TF: 3000, topics.TF_STATIC: 1}
     with AnyReader([b], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
         conns = [c for c in reader.connections if c.topic == topics.JOINT_STATES]
         n = 0
