@@ -148,3 +148,30 @@ def test_a_failing_writer_process_is_reported(tmp_path):
     feed(out, 10)
     with pytest.raises(BagProcessError, match="exited with code 1"):
         out.close()
+
+
+def test_writer_thread_keeps_a_message_of_a_topic_registered_during_its_drain(tmp_path):
+    """A topic registered while the writer thread drains, and its first message queued at
+    once (the recorder discovering a topic): the message is written, not lost. (The thread
+    took it before registering the topic; the IndexError of the unknown id ended its drain
+    loop as if the queue were empty, and the message was gone.)"""
+    from exo_ros.bag.threaded import QueuedBagWriter
+
+    class Hook(TfBagWriter):
+        out = None
+
+        def write(self, topic_id, *args, **kw):
+            super().write(topic_id, *args, **kw)
+            if topic_id == 0 and self.out is not None:  # during the thread's drain
+                out, self.out = self.out, None
+                late = out.add_topic("/late", "std_msgs/msg/String", QOS, "")
+                out.queue.append((late, 1, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00\x00", 1))
+
+    writer = Hook(BagWriter(tmp_path / "b", **SETTINGS))
+    out = QueuedBagWriter(writer)
+    js = out.add_topic(topics.JOINT_STATES, "sensor_msgs/msg/JointState", QOS, "")
+    writer.out = out
+    enc = JointStateEncoder(LLE)
+    out.queue.append((js, 0, enc.encode(0, [0.0] * 4, [0.0] * 4, [0.0] * 4), 0))
+    out.close()
+    assert [m[0] for m in stored(tmp_path / "b") if m[0] != topics.TF_STATIC].count("/late") == 1

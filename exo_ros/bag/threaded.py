@@ -31,6 +31,7 @@ class QueuedBagWriter:
         self._idle_wait = idle_wait
         self._pending_topics: deque[tuple[str, str, str, str]] = deque()
         self._topic_ids: dict[str, int] = {}
+        self._registered = 0  # topics the writer has (ids below this one)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._wake = threading.Event()
@@ -62,6 +63,7 @@ class QueuedBagWriter:
         while self._pending_topics:
             name, type_name, qos_yaml, type_hash = self._pending_topics.popleft()
             self.writer.add_topic(name, type_name, qos_yaml, type_hash)
+            self._registered += 1
 
     def _drain(self) -> int:
         q = self.queue
@@ -70,13 +72,12 @@ class QueuedBagWriter:
         if len(q) > self.max_queue:
             self.max_queue = len(q)
         self._register_pending()
-        try:
-            while True:
-                topic_id, log_time, data, publish_time = q.popleft()
-                write(topic_id, log_time, data, publish_time)
-                n += 1
-        except IndexError:
-            pass
+        while q:  # this thread is the only consumer
+            topic_id, log_time, data, publish_time = q.popleft()
+            if topic_id >= self._registered:  # registered after the look above
+                self._register_pending()
+            write(topic_id, log_time, data, publish_time)
+            n += 1
         return n
 
     def _run(self) -> None:
