@@ -284,6 +284,8 @@ class ControlHostNode(ExoNode):
 
         self.inner: list[ExoNode] = []
         self.foreign_ports: list = []  # exo_ros.nodes.inputs.InputPort per command topic
+        self._foreign: dict[str, int] = {}  # cached_foreign_publishers
+        self._foreign_next = 0.0
         self.foreign_node = None  # their node, served by no executor (watch_foreign_commands)
         try:
             self.build_nodes()
@@ -306,7 +308,10 @@ class ControlHostNode(ExoNode):
         # every hosted node's diagnostics (and the host's own) are published by the host,
         # in the slack of its cycles (exo_ros.host_diagnostics), not by executor timers
         self.start_diagnostics(self.make_status, timer=False)
-        self.diagnostics = DiagnosticsSchedule([], time.monotonic_ns())
+        self.diagnostics = DiagnosticsSchedule(
+            [self, *(n for n in self.inner if getattr(n, "_make_status", None))],
+            time.monotonic_ns(),
+        )
         self.get_logger().info(
             f"control host: {', '.join(n.get_name() for n in self.inner)} in one process, "
             f"{self.plant.mode} at {self.plant.rate_hz:g} Hz, publications "
@@ -491,10 +496,6 @@ class ControlHostNode(ExoNode):
             executor.add_node(node)
         if self.recorder is not None:
             executor.add_node(self.recorder)
-        self.diagnostics = DiagnosticsSchedule(
-            [self, *(n for n in self.inner if getattr(n, "_make_status", None))],
-            time.monotonic_ns(),
-        )
         try:
             if not self.wait_for_subscribers(executor):
                 return
@@ -600,7 +601,7 @@ class ControlHostNode(ExoNode):
             # receive foreign commands (issue #17: a flood held the loop's core)
             plant.set_fifo_priority(plant.sched_priority, max(plant.sched_priority - 10, 1))
         if self.recorder is not None:
-            # the in-host recorder's writer thread runs Python too: a thread waiting for
+            # the in-host recorder's bag-sender thread runs Python too: a thread waiting for
             # the GIL gets it after the switch interval (default 5 ms, five periods at
             # 1 kHz); 0.1 ms bounds what the writer can delay a cycle by
             sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
@@ -783,7 +784,7 @@ class ControlHostNode(ExoNode):
         ms, too much for the slack of every status (the foreign *commands* are counted per
         message, in ``input.<topic>.*``, whatever this count says)."""
         now = time.monotonic()
-        if now >= getattr(self, "_foreign_next", 0.0):
+        if now >= self._foreign_next:
             self._foreign = self.foreign_command_publishers()
             self._foreign_next = now + FOREIGN_RECOUNT_S
         return self._foreign

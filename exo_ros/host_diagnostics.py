@@ -62,6 +62,12 @@ class DiagnosticsSchedule:
         for i, node in enumerate(nodes):
             period = int(getattr(node, "diagnostics_period_s", 1.0) * 1e9)
             self.entries.append(_Entry(node, period, now_ns + period * (i + 1) // n))
+        self._first_due = self._earliest()
+
+    def _earliest(self) -> float:
+        """The earliest due time (ns; inf without nodes): the loops' one comparison per
+        cycle while nothing is due."""
+        return min((e.due_ns for e in self.entries), default=float("inf"))
 
     def prime(self) -> None:
         """Publish every node's diagnostics now, twice, before the loop starts: the first
@@ -74,16 +80,14 @@ class DiagnosticsSchedule:
             e.cost_ns = float(self.clock() - t0)
             e.published += 2
 
-    def next_due(self) -> _Entry | None:
-        """The entry due first (None if there are no nodes)."""
-        return min(self.entries, key=lambda e: e.due_ns, default=None)
-
     def run(self, now_ns: int, slack_ns: float | None = None) -> bool:
         """Publish one due node's diagnostics: the first due whose cost ``slack_ns`` (None:
         unbounded) holds, else the first one :data:`OVERDUE_S` late; True if one was.
 
         A node whose status never fits does not hold up the others (each is due on its own
         period)."""
+        if now_ns < self._first_due:
+            return False
         chosen, late = None, False
         overdue_ns = OVERDUE_S * 1e9
         for e in sorted(self.entries, key=lambda e: e.due_ns):
@@ -107,6 +111,7 @@ class DiagnosticsSchedule:
         e.due_ns += e.period_ns
         if e.due_ns <= now_ns:  # far behind (a stall): next period from now
             e.due_ns = now_ns + e.period_ns
+        self._first_due = self._earliest()
         return True
 
     def run_due(self, now_ns: int) -> int:

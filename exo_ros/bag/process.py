@@ -139,16 +139,13 @@ class ProcessBagWriter:
         self._send_pending_topics(out)
         pack = HEADER.pack
         n = 0
-        try:
-            while len(out) < PIPE_SIZE:
-                topic_id, log_time, data, publish_time = q.popleft()
-                if topic_id >= self._sent_topics:  # registered after the look above
-                    self._send_pending_topics(out)
-                out += pack(len(data), topic_id, log_time, publish_time)
-                out += data
-                n += 1
-        except IndexError:
-            pass
+        while q and len(out) < PIPE_SIZE:  # this thread is the only consumer
+            topic_id, log_time, data, publish_time = q.popleft()
+            if topic_id >= self._sent_topics:  # registered after the look above
+                self._send_pending_topics(out)
+            out += pack(len(data), topic_id, log_time, publish_time)
+            out += data
+            n += 1
         if out:
             self._write_all(out)
         return n
@@ -164,7 +161,7 @@ class ProcessBagWriter:
             self.error = self._child_error(exc)
 
     def _child_error(self, exc: BaseException) -> BaseException:
-        if isinstance(exc, BrokenPipeError | OSError):
+        if isinstance(exc, OSError):  # BrokenPipeError: the child is gone
             code = self._proc.poll()
             return BagProcessError(f"the bag writer process exited (code {code}): {exc}")
         return exc

@@ -238,7 +238,9 @@ class ExoNode(Node):
         self._ensure_diag_pub()
         self._make_status = make_status
         self.diagnostics_period_s = period_s
-        if self.hosted if timer is None else not timer:
+        if timer is None:
+            timer = not self.hosted
+        if not timer:
             return
         self._diag_timer = self.create_timer(
             period_s, self.publish_diagnostics, clock=self._steady
