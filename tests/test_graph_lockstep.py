@@ -60,6 +60,25 @@ def run_lockstep(
         client.collect(topics.JOINT_STATES, JointState)
     try:
         with NodeGroup(env=isolated_env(), log_dir=tmp_path / f"logs_{tag}") as g:
+
+            def start_plant() -> None:
+                g.start(
+                    "plant_sim",
+                    {
+                        **base,
+                        "mode": "lockstep",
+                        "duration": duration,
+                        "trace_file": str(trace),
+                        **(plant_params or {}),
+                    },
+                )
+
+            if client:
+                # the plant first: it holds step 0 (re-publishing its state) until every
+                # PID answers, so the client, once it has a state, has them all (started
+                # last, the graph could run 40 steps before the client matched)
+                start_plant()
+                client.wait_for_messages(topics.JOINT_STATES, 1, TIMEOUT)
             for j in joints:
                 g.start(
                     "pid_controller",
@@ -68,16 +87,8 @@ def run_lockstep(
                     params_files=[gains_file],
                 )
             g.start("trajectory", {**base, **traj_params})
-            g.start(
-                "plant_sim",
-                {
-                    **base,
-                    "mode": "lockstep",
-                    "duration": duration,
-                    "trace_file": str(trace),
-                    **(plant_params or {}),
-                },
-            )
+            if not client:
+                start_plant()
             rc = g.wait_exit("plant_sim", TIMEOUT)
             assert rc == 0, g.logs()
             g.check_alive(exclude=["plant_sim"])  # the other nodes are still fine
