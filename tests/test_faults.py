@@ -474,9 +474,11 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
     )
     client.wait_for(lambda: len(client.messages("/joint_states")) > 50, 180, "the loop running")
     flood = _flood_messages()
+    published = {(t, r): 0 for t, _m, r in flood}  # what the client wrote, per topic/reason
     for _ in range(n_each):  # paced: a deep-but-finite queue must not overflow
-        for topic, msg, _reason in flood:
+        for topic, msg, reason in flood:
             pubs[topic].publish(msg)
+            published[topic, reason] += 1
         time.sleep(0.01)
         graph.check_alive()
     expect = {
@@ -485,25 +487,68 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
         "pid_j2": ["/joint_states", "/exo/reference"],
         "trajectory": ["/joint_states"],
     }
+    # the client's own writers, as the receivers' ledgers name them (input.<topic>.
+    # lost_by_publisher: "<guid>: lost of sent"): the readers are best effort, so a sample the
+    # transport or a full keep-last history lost is counted as lost, per writer
+    me = client.node.get_name()
+    mine = {
+        t: {bytes(e.endpoint_gid).hex(".", 4) for e in client.node.get_publishers_info_by_topic(t)
+            if e.node_name == me}
+        for t in pubs
+    }
+    assert all(len(g) == 1 for g in mine.values()), mine
+
+    def lost_of_mine(values: dict[str, str], topic: str) -> int:
+        row = values.get(f"input.{topic}.lost_by_publisher", "")
+        for item in filter(None, row.split(", ")):
+            gid, counts = item.split(": ")
+            if gid in mine[topic]:
+                return int(counts.split(" of ")[0])
+        return 0
+
+    short: dict[str, str] = {}  # the last mismatch seen, for the timeout message
 
     def counted() -> bool:
-        """Every bad message dropped and counted, per node and topic: by its reason, or
-        as ``over_budget`` (dropped unparsed: more than the per-cycle budget waited, as
-        when a loaded node works through a backlog), never more than were sent."""
+        """Every bad message the client wrote is accounted for, per node and topic: dropped
+        by its reason, or as ``over_budget`` (dropped unparsed: more than the per-cycle
+        budget waited, as when a loaded node works through a backlog), or lost before it
+        was taken (sequence gap of the client's writer); never more than were sent, and
+        none taken."""
         for node, topics in expect.items():
             st = last_status(client, f"{node}: input")
             if st is None:
+                short.update(node=node, status="none yet")
                 return False
             values = kv(st)
             for topic in topics:
                 reasons = [reason for t, _m, reason in flood if t == topic]
                 got = [int(values.get(f"dropped.{topic}.{r}", "0")) for r in reasons]
                 over = int(values.get(f"dropped.{topic}.over_budget", "0"))
-                if any(g > n_each for g in got) or sum(got) + over != n_each * len(reasons):
+                sent = sum(published[topic, r] for r in reasons)
+                by_reason = dict(zip(reasons, got, strict=True))
+                assert all(g <= published[topic, r] for r, g in by_reason.items()), values
+                lost = lost_of_mine(values, topic)
+                if sum(got) + over + lost != sent:
+                    short.clear()
+                    short.update(node=node, topic=topic, sent=str(sent), lost=str(lost),
+                                 over_budget=str(over), **{r: str(g) for r, g in by_reason.items()})
                     return False
         return True
 
-    client.wait_for(counted, 180, "drop counters equal to the messages sent")
+    # a best-effort reader cannot know of the client's last samples if they were lost (no
+    # later sequence number shows the gap): while the counts are short, the client writes
+    # one more bad message per topic every 0.5 s (its first kind), so the gap shows
+    end = time.monotonic() + 180
+    last_extra = time.monotonic()
+    while not counted():
+        assert time.monotonic() < end, f"drop counters short of the messages sent: {short}"
+        if time.monotonic() - last_extra > 0.5:
+            for topic in pubs:
+                first = next((m, r) for t, m, r in flood if t == topic)
+                pubs[topic].publish(first[0])
+                published[topic, first[1]] += 1
+            last_extra = time.monotonic()
+        time.sleep(0.02)
     client.wait_for(lambda: any(len(m.position) == 2 and m.position[1] > 1.2
                                 for m in client.messages("/joint_states")),
                     300, "j2 through its 0..90 deg exercise")
@@ -526,7 +571,9 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
     # ... and every bad message was dropped and counted, per node, topic and reason
     assert counted()
     st = last_status(client, "pid_j2: input")
-    assert level(st) == 1 and kv(st)["dropped_total"] == str(6 * n_each)
+    mine_lost = sum(lost_of_mine(kv(st), t) for t in expect["pid_j2"])
+    sent_j2 = sum(n for (t, _r), n in published.items() if t in expect["pid_j2"])
+    assert level(st) == 1 and int(kv(st)["dropped_total"]) == sent_j2 - mine_lost
     assert "not finite" in kv(st)["last_drop./joint_states.non_finite"]
 
 
