@@ -69,6 +69,63 @@ PROGRESS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 
 #: How long the warm-up waits for ``plant_sim``'s parameters (which robot to warm), s.
 WARM_WAIT_S = 10.0
+#: s before an unanswered parameter request is sent again (then each wait doubles,
+#: :meth:`TunerNode.call`).
+RESEND_FIRST_S = 1.0
+
+
+def call_with_resend(cli: Any, request: Any, timeout: float,
+                     first_wait: float = RESEND_FIRST_S) -> Any:
+    """Call an idempotent service (the parameter services) and wait for its answer.
+
+    A request not answered within ``first_wait`` s is sent again, each wait doubling, until
+    ``timeout`` s: rmw_fastrtps drops a response when the client's response reader has not
+    matched the server's response writer within 100 ms of the request (ros2/rmw_fastrtps#467),
+    which a new client on a loaded machine hits; that one request then never answers. The
+    first answer is returned; the other pending requests are forgotten.
+
+    Parameters
+    ----------
+    cli : rclpy.client.Client
+        Client of a node that an executor spins.
+    request
+        The service request (sent unchanged each time).
+    timeout : float
+        s for the service to appear and, from then, for an answer.
+    first_wait : float
+        s before the first resend.
+
+    Raises
+    ------
+    TimeoutError
+        The service is not available, or no request was answered, within ``timeout``.
+    """
+    name = cli.srv_name
+    if not cli.wait_for_service(timeout_sec=timeout):
+        raise TimeoutError(f"{name} is not available after {timeout:g} s")
+    end = time.monotonic() + timeout
+    wait = first_wait
+    answered = threading.Event()
+    futures = []
+    try:
+        while True:
+            future = cli.call_async(request)
+            futures.append(future)
+            future.add_done_callback(lambda _f: answered.set())
+            if answered.wait(max(0.0, min(wait, end - time.monotonic()))):
+                break
+            if time.monotonic() >= end:
+                raise TimeoutError(f"{name} did not answer within {timeout:g} s")
+            wait *= 2.0
+        done = next(f for f in futures if f.done())
+        if done.result() is None:
+            raise TimeoutError(f"{name} did not answer within {timeout:g} s")
+        return done.result()
+    finally:
+        for f in futures:
+            if not f.done():
+                cli.remove_pending_request(f)
+
 
 class TunerNode(ExoNode):
     """The tuning service node (see the module docstring)."""
@@ -156,17 +213,9 @@ class TunerNode(ExoNode):
         return cli
 
     def call(self, node: str, srv: str, srv_type: type, request: Any, timeout: float) -> Any:
-        """Call ``/<node>/<srv>``; raise ``TimeoutError`` if unavailable or no answer."""
-        cli = self._client(node, srv, srv_type)
-        if not cli.wait_for_service(timeout_sec=timeout):
-            raise TimeoutError(f"/{node}/{srv} is not available after {timeout:g} s")
-        future = cli.call_async(request)
-        event = threading.Event()
-        future.add_done_callback(lambda _f: event.set())
-        if not event.wait(timeout) or future.result() is None:
-            cli.remove_pending_request(future)
-            raise TimeoutError(f"/{node}/{srv} did not answer within {timeout:g} s")
-        return future.result()
+        """Call ``/<node>/<srv>`` (idempotent: :func:`call_with_resend`); raise
+        ``TimeoutError`` if unavailable or no answer."""
+        return call_with_resend(self._client(node, srv, srv_type), request, timeout)
 
     def get_remote_params(self, node: str, names: Sequence[str], timeout: float
                           ) -> dict[str, Any]:
