@@ -216,6 +216,15 @@ class JointStateEncoder:
             args += [c[-1], *_floats("joint_states.effort", effort, n)]
         return self._head + self._pack(*args) + self._tail
 
+    def content_filter(self, used: Sequence[str] | None = None,
+                       fields: Sequence[str] = ("position",)) -> str:
+        """DDS filter expression of this layout (``exo_msgs_py.content_filter``): these
+        names in this order, ``fields`` finite for the ``used`` joints (default all)."""
+        from exo_msgs_py import content_filter
+
+        return content_filter.joint_state(self.names, self.names if used is None else used,
+                                          fields)
+
 
 def _floats(field: str, values, n: int) -> list[float]:
     vals = values.tolist() if hasattr(values, "tolist") else list(values)
@@ -255,6 +264,12 @@ class CommandEncoder:
     def encode(self, t_ns: int, u: float) -> bytes:
         t_ns = _check_stamp(t_ns)
         return self._head + self._pack(t_ns // _NS, t_ns % _NS, self._mid, float(u)) + self._tail
+
+    def content_filter(self) -> str:
+        """DDS filter expression of this layout (``exo_msgs_py.content_filter.command``)."""
+        from exo_msgs_py import content_filter
+
+        return content_filter.command(self.joint)
 
 
 class ControllerStateEncoder:
@@ -352,6 +367,12 @@ class ReferenceEncoder:
         if self.has_velocity:
             args += [self._consts[1], *_floats("reference.velocities", velocity, n)]
         return self._head + self._pack(*args) + self._tail
+
+    def content_filter(self, used: Sequence[str] | None = None) -> str:
+        """DDS filter expression of this layout (``exo_msgs_py.content_filter.reference``)."""
+        from exo_msgs_py import content_filter
+
+        return content_filter.reference(self.names, self.names if used is None else used)
 
 
 # --- decoding --------------------------------------------------------------------------------

@@ -24,6 +24,13 @@ order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
    (sim-time) schedules only: real-time stamps are bounded by the wall clock already, and a
    restarted real-time plant's first stamps are later than the last one used by the gap.
 
+5. *Content filter under a flood*: more than :data:`FILTER_TRIGGER_DROPS` drops of one topic
+   within :data:`FILTER_TRIGGER_WINDOW_S` switch the topic's DDS content filter on for
+   :data:`FILTER_HOLD_S` (``exo_msgs_py.content_filter``): Fast DDS then refuses, before
+   Python, what is not in the graph's layout with finite values (NaN, inf, wrong names,
+   empty messages), counted as lost. Oversize arrays and wrong stamps still pass to rules
+   1-4.
+
 The reader of an input subscription is best effort (a lost sample never holds the next
 one, as a reliable reader's in-order delivery does: under a flood that made the lockstep
 graph crawl), with a history of :data:`INPUT_DEPTH` samples (lockstep) or
@@ -44,6 +51,15 @@ INPUT_DEPTH = 100
 REALTIME_INPUT_DEPTH = 8
 #: A stamp more than this ahead of the newest one used is dropped as ``wrong_stamp``, s.
 MAX_STAMP_LEAD_S = 1.0
+#: A flood: more than this many messages of one input topic dropped within
+#: :data:`FILTER_TRIGGER_WINDOW_S` switch its DDS content filter on
+#: (``exo_msgs_py.content_filter``; the graph's own publishers cause no drops).
+FILTER_TRIGGER_DROPS = 20
+#: The window of :data:`FILTER_TRIGGER_DROPS`, s (more than 200 drops/s, or a burst).
+FILTER_TRIGGER_WINDOW_S = 0.1
+#: s an input's content filter stays on once a flood switched it on; then it is off until
+#: the drops exceed the trigger again.
+FILTER_HOLD_S = 5.0
 
 
 def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
@@ -57,6 +73,9 @@ def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
 
 
 __all__ = [
+    "FILTER_HOLD_S",
+    "FILTER_TRIGGER_DROPS",
+    "FILTER_TRIGGER_WINDOW_S",
     "from_the_future",
     "INPUT_DEPTH",
     "MAX_INPUT_BYTES",

@@ -14,6 +14,8 @@ reliable, keep-last 1000 (the data topics' QoS). With ``--wait-match`` the fuzze
 every publisher has a subscription before it starts. At the end it prints one JSON line:
 ``{"published": {topic: n}, "refused": {topic: n}, "rate_hz": ..., "kinds": [...]}`` (refused:
 the middleware refused the publication, "cannot publish data", on a loaded machine).
+``--close-count K`` ends the flood with K ``wrong_stamp`` messages (what a node's content
+filter lets through: its count then reaches the writer's last sequence number).
 ``--foreign-valid U`` sends instead well-formed commands ``u = U`` stamped on the grid (the
 control host's "foreign commands").
 """
@@ -138,6 +140,11 @@ def main(argv=None) -> int:
     p.add_argument("--start-delay", type=float, default=0.0, help="s to wait before flooding")
     p.add_argument("--linger", type=float, default=1.0,
                    help="s to stay after the flood (reliable delivery of the last samples)")
+    p.add_argument("--close-count", type=int, default=0,
+                   help="after the flood, this many wrong_stamp messages (the graph's layout, "
+                        "which a node's content filter passes), 10 ms apart: the node then "
+                        "sees the writer's last sequence number and counts every earlier "
+                        "sample (counted in published)")
     p.add_argument("--foreign-valid", type=float, default=None,
                    help="send well-formed commands u = this value instead of bad ones")
     a = p.parse_args(argv)
@@ -196,6 +203,18 @@ def main(argv=None) -> int:
                     if left > 0.002:
                         time.sleep(left - 0.001)
         wall = max(time.monotonic() - t0, 1e-9)
+        closing = KINDS.index("wrong_stamp")
+        for _ in range(a.close_count if a.foreign_valid is None else 0):
+            if stop:
+                break
+            time.sleep(0.01)
+            for topic, pub, payloads in pubs:
+                try:
+                    pub.publish(payloads[closing])
+                except RCLError:
+                    refused[topic] += 1
+                    continue
+                published[topic] += 1
         if not stop:
             time.sleep(a.linger)
             from rclpy.duration import Duration

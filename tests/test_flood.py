@@ -24,6 +24,13 @@ ROOT = Path(__file__).resolve().parents[1]
 FUZZER = [sys.executable, str(ROOT / "tests" / "flood_fuzzer.py")]
 
 
+#: The fuzzer ends each flood with this many messages that a switched-on content filter
+#: passes (``--close-count``): a node counts a writer's samples up to the last one it takes
+#: (docs/safety.md, "The loss window"), and the filter refuses most of the flood's kinds.
+CLOSED = 5
+CLOSE = ["--close-count", str(CLOSED)]
+
+
 def input_status(client: GraphClient, node: str) -> dict[str, str]:
     """The key/values of the newest ``<node>: input`` status on ``/diagnostics``."""
     for arr in reversed(client.messages("/diagnostics")):
@@ -85,15 +92,17 @@ def test_plant_counts_a_command_flood_exactly(ros_env):
 
         client.collect("/diagnostics", DiagnosticArray)
         g.start("plant_sim", {"robot": "rax1", "mode": "lockstep"})
-        summary = run_fuzzer(env, topics, robot="rax1", count=n)
-        assert summary["published"] == {t: n for t in topics}
-        got, values = wait_counts(client, "plant_sim", {t: n for t in topics}, 60.0)
+        summary = run_fuzzer(env, topics, robot="rax1", count=n, extra=CLOSE)
+        assert summary["published"] == {t: n + CLOSED for t in topics}
+        got, values = wait_counts(client, "plant_sim", {t: n + CLOSED for t in topics}, 60.0)
         g.check_alive()
     for t in topics:
         c = got[t]
-        assert c["sent"] == n == c["taken"] + c["dropped"] + c["lost"], (t, c)
+        assert c["sent"] == n + CLOSED == c["taken"] + c["dropped"] + c["lost"], (t, c)
         assert c["taken"] == 0, (t, c)  # nothing bad reached the plant
         assert c["dropped"] > 0, (t, c)
+        # the flood overflowed the budget: the content filter was switched on
+        assert int(values[f"input.{t}.filter_engaged"]) >= 1, {k: v for k, v in values.items() if t in k and "last" not in k}
     reasons = {k.rsplit(".", 1)[-1] for k in values if k.startswith("dropped./exo/")}
     assert {"oversize", "wrong_stamp"} <= reasons, reasons  # cheap checks did their job
 
@@ -109,14 +118,15 @@ def test_pid_counts_a_state_and_reference_flood_exactly(ros_env):
 
         client.collect("/diagnostics", DiagnosticArray)
         g.start("pid_controller", {"robot": "rax1", "joint": "j1"}, name="pid_j1")
-        summary = run_fuzzer(env, topics, robot="rax1", count=n)
-        assert summary["published"] == {t: n for t in topics}
-        got, _ = wait_counts(client, "pid_j1", {t: n for t in topics}, 60.0)
+        summary = run_fuzzer(env, topics, robot="rax1", count=n, extra=CLOSE)
+        assert summary["published"] == {t: n + CLOSED for t in topics}
+        got, values = wait_counts(client, "pid_j1", {t: n + CLOSED for t in topics}, 60.0)
         g.check_alive()
     for t in topics:
         c = got[t]
-        assert c["sent"] == n == c["taken"] + c["dropped"] + c["lost"], (t, c)
+        assert c["sent"] == n + CLOSED == c["taken"] + c["dropped"] + c["lost"], (t, c)
         assert c["dropped"] > 0, (t, c)
+        assert int(values[f"input.{t}.filter_engaged"]) >= 1, {k: v for k, v in values.items() if t in k and "last" not in k}
 
 
 def _graph(g: NodeGroup, mode: str, duration: float, rate_hz: float, trace: Path) -> None:

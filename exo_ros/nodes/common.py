@@ -195,10 +195,14 @@ class ExoNode(Node):
         each step with :meth:`new_input_cycle`), beyond which it is dropped unparsed.
         ``handle`` may raise ``DroppedMessage`` (a wrong stamp) to drop the value. Every
         message is counted: ``sent = taken + dropped + lost`` per topic in ``/diagnostics``.
-        Returns the port (its ``sub`` is the rclpy subscription).
+        ``content_filter`` (the layout's DDS filter expression) is used unless the node's
+        ``input_filter`` parameter is false. Returns the port (its ``sub`` is the rclpy
+        subscription).
         """
         from exo_ros.nodes.inputs import InputPort
 
+        if kw.get("content_filter") is not None and not self.input_filter_enabled():
+            kw["content_filter"] = None
         port = InputPort(
             self, msg_type, topic, fast=fast, parse=parse, validate=validate, handle=handle,
             qos_profile=qos_profile,
@@ -206,6 +210,20 @@ class ExoNode(Node):
         )
         self.inputs.append(port)
         return port
+
+    def input_filter_enabled(self) -> bool:
+        """The read-only parameter ``input_filter`` (declared at the first call): whether
+        the input topics switch their DDS content filter on under a flood."""
+        if not self.has_parameter("input_filter"):
+            self.param(
+                "input_filter", True,
+                "under a flood (exo_msgs_py.inputs.FILTER_TRIGGER_DROPS drops in "
+                "FILTER_TRIGGER_WINDOW_S), a DDS content filter refuses what is not in the "
+                "graph's layout with finite values before Python, for FILTER_HOLD_S; what it "
+                "refuses is counted as lost, not dropped by reason (docs/safety.md)",
+                read_only=True,
+            )
+        return bool(self.get_parameter("input_filter").value)
 
     def new_input_cycle(self) -> None:
         """Renew the slow-path budget of every input topic (called at each control step)."""

@@ -31,7 +31,14 @@ from typing import Any
 
 from rclpy.subscription import Subscription
 
-from exo_msgs_py.inputs import MAX_INPUT_BYTES, SLOW_PATH_BUDGET
+from exo_msgs_py import content_filter as cf
+from exo_msgs_py.inputs import (
+    FILTER_HOLD_S,
+    FILTER_TRIGGER_DROPS,
+    FILTER_TRIGGER_WINDOW_S,
+    MAX_INPUT_BYTES,
+    SLOW_PATH_BUDGET,
+)
 from exo_msgs_py.validation import DroppedMessage, DropReason, Verdict, verdict_of
 
 __all__ = ["InputPort", "PublicationLedger", "gid_bytes", "with_message_info"]
@@ -145,6 +152,15 @@ class InputPort:
         The node that owns the subscription (default ``node``). The control host's
         foreign-command watch uses one that no executor serves: its messages are taken
         only by :meth:`poll`, a bounded batch per cycle, not one callback per message.
+    content_filter : str, optional
+        DDS filter expression of the graph's own layout (the encoder's
+        ``content_filter()``, ``exo_msgs_py.content_filter``). The subscription is created
+        with it, switched off; it is switched on when more than
+        :data:`exo_msgs_py.inputs.FILTER_TRIGGER_DROPS` messages are dropped within
+        :data:`exo_msgs_py.inputs.FILTER_TRIGGER_WINDOW_S` (a flood) and off again
+        :data:`exo_msgs_py.inputs.FILTER_HOLD_S` later, so that the flood's samples that
+        the filter refuses never reach Python (counted as lost).
+        None: no filter.
     """
 
     def __init__(
@@ -163,6 +179,7 @@ class InputPort:
         max_bytes: int = MAX_INPUT_BYTES,
         ignore: Callable[[bytes | None], bool] | None = None,
         sub_node: Any | None = None,
+        content_filter: str | None = None,
     ) -> None:
         self.node = node
         self.topic = topic
@@ -183,16 +200,62 @@ class InputPort:
         # in the reader history (the ledger counts those), and with one on a flooded
         # subscription rclpy 9.1's EventsExecutor stopped delivering the subscription's
         # messages in some runs (seen in tests/test_flood.py)
+        self.filter_expression = content_filter
+        self.filter_on = False
+        self.filter_until = 0  # monotonic ns at which an engaged filter is switched off
+        self.filter_engaged = 0
+        self.window_drops = 0
+        self.drop_window_end = 0
+        options = None
+        if self.filter_expression is not None:
+            from rclpy.subscription_content_filter_options import ContentFilterOptions
+
+            options = ContentFilterOptions(filter_expression=cf.OFF_EXPRESSION,
+                                           expression_parameters=list(cf.OFF_PARAMETERS))
         self.sub = (node if sub_node is None else sub_node).create_subscription(
-            msg_type, topic, self.on_message, qos_profile, raw=True
+            msg_type, topic, self.on_message, qos_profile, raw=True,
+            content_filter_options=options,
         )
+        if options is not None and not self.sub.is_cft_enabled:
+            self.filter_expression = None  # an rmw without content filters: none
         self.sequenced = with_message_info(self.sub)
 
     # -- the budget ------------------------------------------------------------------------
     def new_cycle(self) -> None:
         """Renew the slow-path budget (the node calls it at each of its control steps)."""
         self.slow_left = self.budget
-        self.window_end = time.monotonic_ns() + self.period_ns
+        now = time.monotonic_ns()
+        self.window_end = now + self.period_ns
+        if self.filter_on and now >= self.filter_until:
+            self.switch_filter(False)
+
+    # -- the content filter -----------------------------------------------------------------
+    def switch_filter(self, on: bool) -> None:
+        """Switch the DDS content filter on (only the graph's layout passes) or off."""
+        if self.filter_expression is None or on == self.filter_on:
+            return
+        try:
+            if on:
+                self.sub.set_content_filter(self.filter_expression, [])
+            else:
+                self.sub.set_content_filter(cf.OFF_EXPRESSION, list(cf.OFF_PARAMETERS))
+        except Exception as exc:  # noqa: BLE001 - stopping, or an rmw that refuses
+            if self.node.context.ok():
+                self.node.get_logger().warning(
+                    f"{self.topic}: could not switch the content filter: {exc}")
+            return
+        self.filter_on = on
+        if on:
+            self.filter_engaged += 1
+            self.filter_until = time.monotonic_ns() + int(FILTER_HOLD_S * 1e9)
+            if self.filter_engaged == 1:
+                self.node.get_logger().warning(
+                    f"input flood on {self.topic} (more than {FILTER_TRIGGER_DROPS} messages "
+                    f"dropped in {FILTER_TRIGGER_WINDOW_S:g} s): a DDS content filter now "
+                    f"refuses what is not "
+                    f"in the graph's layout with finite values, for {FILTER_HOLD_S:g} s at a "
+                    f"time; what it refuses is counted as lost (input.{self.topic}.lost)"
+                )
 
     def _slow_allowed(self) -> bool:
         if self.slow_left <= 0:
@@ -212,6 +275,8 @@ class InputPort:
         overflowed (seen with rclpy 9.1's EventsExecutor), and a message left in the history
         is neither used nor counted. Messages of ``ignore``'d writers (the control host's
         own) are not counted in ``limit``, up to ``limit`` more of them."""
+        if self.filter_on and time.monotonic_ns() >= self.filter_until:  # no cycle ran
+            self.switch_filter(False)
         n = skipped = 0
         handle = self.sub.handle
         with handle:
@@ -272,8 +337,18 @@ class InputPort:
             # stopping: the context was shut down under us (see ExoNode.guarded)
 
     def drop(self, verdict: Verdict) -> None:
-        """Count a dropped message (by reason; the first of each reason is logged)."""
+        """Count a dropped message (by reason; the first of each reason is logged); more
+        than ``FILTER_TRIGGER_DROPS`` in ``FILTER_TRIGGER_WINDOW_S`` switch the content
+        filter on (a flood)."""
         self.dropped += 1
+        if self.filter_expression is not None and not self.filter_on:
+            now = time.monotonic_ns()
+            if now >= self.drop_window_end:
+                self.drop_window_end = now + int(FILTER_TRIGGER_WINDOW_S * 1e9)
+                self.window_drops = 0
+            self.window_drops += 1
+            if self.window_drops > FILTER_TRIGGER_DROPS:
+                self.switch_filter(True)
         node = self.node
         node.dropped[self.topic] = node.dropped.get(self.topic, 0) + 1
         if node.drops.record(self.topic, verdict):
@@ -306,6 +381,9 @@ class InputPort:
             kv.append((p + "lost_by_publisher", lost_by))
         if self.ignore is not None:
             kv.append((p + "own", self.own))
+        if self.filter_expression is not None:
+            kv.append((p + "filter", "on" if self.filter_on else "off"))
+            kv.append((p + "filter_engaged", self.filter_engaged))
         if not self.sequenced or self.ledger.unsequenced:
             kv.append((p + "unsequenced", self.ledger.unsequenced))
         return [(k, str(v)) for k, v in kv]

@@ -232,6 +232,7 @@ class PIDControllerNode(ExoNode):
             self.take_reference,
             sub_qos,
             period_ns=convert.dt_ns_of_rate(self.rate_hz),
+            content_filter=self.reference_codec.content_filter([self.joint]),
         )
         self.raw_subscription(
             JointState,
@@ -242,6 +243,7 @@ class PIDControllerNode(ExoNode):
             self.take_state,
             sub_qos,
             period_ns=convert.dt_ns_of_rate(self.rate_hz),
+            content_filter=self.joint_states_codec.content_filter([self.joint]),
         )
         self.create_subscription(
             String, topics.SAFETY_STATE, self.on_safety_state, qos.SAFETY_STATE_QOS

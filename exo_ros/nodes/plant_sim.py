@@ -306,6 +306,7 @@ class PlantSimNode(ExoNode):
                 lambda v, _j=j: self.take_command(_j, *v),
                 INPUT_QOS,
                 period_ns=self.dt_ns,
+                content_filter=codec.content_filter(),
             )
         self.pub_description = publish_robot_description(self, self.robot)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

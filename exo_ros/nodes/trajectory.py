@@ -199,6 +199,7 @@ class TrajectoryNode(ExoNode):
                 self.take_state,
                 INPUT_QOS,
                 period_ns=self.dt_ns,
+                content_filter=self.joint_states_codec.content_filter(),
             )
         self.start_diagnostics(self.make_status)
         what = (
