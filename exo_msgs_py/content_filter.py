@@ -7,44 +7,41 @@ rate. A DDS content filter (DDS 1.4 §2.2.2.3.3, the SQL subset of its Annex B) 
 by Fast DDS in C++, on the writer's side when the writer can (the flooding process then pays
 for it) and on the reader's side otherwise: a refused sample never reaches Python.
 
-Every input subscription of the distributed nodes is created with the filter switched off
-(:data:`OFF_EXPRESSION` with :data:`OFF_PARAMETERS`: true for every sample);
-``exo_ros.nodes.inputs.InputPort`` switches it on (the layout's expression) when the topic's
-slow-path budget overflows, and off again after ``exo_msgs_py.inputs.FILTER_HOLD_S``. The
-subscription must be created with a filter: rmw_fastrtps accepts ``set_content_filter`` on a
-subscription created without one, but does not filter (checked). Switching the expression
-of a filtered subscription takes effect (checked); switching only a parameter of one
-expression ("stamp >= %0 OR (layout)") does not do: Fast DDS 3.2 refuses every sample whose
-*last* member is shorter than an index the expression reads (``effort[0]`` of an empty
-``JointState``), whatever the rest of the expression says (checked), so the "off" form of
-the command filter would refuse empty commands.
+An input subscription of the distributed nodes has no filter until a flood:
+``exo_ros.nodes.inputs.InputPort`` then makes the subscription again with the layout's
+expression (when more than ``exo_msgs_py.inputs.FILTER_TRIGGER_DROPS`` messages of the topic
+are dropped within ``FILTER_TRIGGER_WINDOW_S``), and again without one after
+``FILTER_HOLD_S``. Not a filter that is always there and switched: a filtered reader costs
+each writer an evaluation per sample in its publishing thread (Fast DDS 3.2 evaluates on the
+writer's side when it can: a Python publish to five filtered readers took 75-90 us instead
+of 16, measured), and the clean distributed lockstep ran at 698 steps/s instead of 1,271.
+Nor ``set_content_filter`` on a plain subscription: rmw_fastrtps accepts it and does not
+filter (checked).
 
 What the filter refuses is never seen by the node: its sequence numbers show it as *lost*
 (``sent = taken + dropped + lost``, per writer in ``lost_by_publisher``), not as dropped by
 reason. Sequence lengths cannot be tested in the filter language (an index past the end
 makes the whole expression false, so it cannot be negated), nor stamps against a moving
 clock: oversize arrays and wrong stamps in the graph's layout still reach the node, which
-drops them by its own rules (``exo_msgs_py.inputs``). NaN fails every comparison, and
-``BETWEEN`` lets it through in Fast DDS 3.2 (checked), so a value is finite when it equals
-itself and lies strictly between -1e308 and 1e308 (doubles beyond are refused as well; no
-joint of the graph comes near them).
+drops them by its own rules (``exo_msgs_py.inputs``). A value is finite when it lies
+strictly between -1e308 and 1e308 (NaN fails both comparisons; doubles beyond are refused
+as well, and no joint of the graph comes near them). In Fast DDS 3.2 (checked) neither
+``x BETWEEN a AND b`` nor ``x = x`` refuses NaN, and an index past the end of the struct's
+*last* member (``effort[0]`` of an empty ``JointState``) makes the whole expression false
+whatever else it says.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-#: The filter switched off: true for every sample (``int32`` seconds are never below).
-OFF_EXPRESSION = "header.stamp.sec >= %0"
-#: Its parameter: the smallest ``int32``.
-OFF_PARAMETERS = ("-2147483648",)
 #: Largest magnitude a filtered value may have.
 LIMIT = "1e308"
 
 
 def finite(field: str) -> str:
-    """Filter clause: ``field`` is a finite double (NaN fails ``field = field``)."""
-    return f"{field} = {field} AND {field} > -{LIMIT} AND {field} < {LIMIT}"
+    """Filter clause: ``field`` is a finite double (NaN fails both comparisons)."""
+    return f"{field} > -{LIMIT} AND {field} < {LIMIT}"
 
 
 def joint_state(joints: Sequence[str], used: Sequence[str],
@@ -81,5 +78,4 @@ def reference(joints: Sequence[str], used: Sequence[str]) -> str:
     return " AND ".join(clauses)
 
 
-__all__ = ["LIMIT", "OFF_EXPRESSION", "OFF_PARAMETERS", "command", "finite", "joint_state",
-           "reference"]
+__all__ = ["LIMIT", "command", "finite", "joint_state", "reference"]

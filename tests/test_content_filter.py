@@ -3,10 +3,10 @@
 Two participants (two rclpy contexts) on the session's isolated domain: a writer publishes
 the graph's own messages (the encoders of ``exo_msgs_py.fastcdr``, as the nodes publish
 them) and the fuzzer's bad ones (``tests/flood_fuzzer.py``); a reader subscribes with the
-switchable filter of that layout. Switched off, everything passes; switched on, the graph's
-messages pass and so do the two kinds the filter language cannot refuse (10,000-element
-arrays, stamps years ahead, which the nodes drop by their own rules); NaN, inf, wrong names
-and empty messages do not reach the reader.
+filter of that layout, as a flooded node does. The graph's messages pass, and so do the two
+kinds the filter language cannot refuse (10,000-element arrays, stamps years ahead, which
+the nodes drop by their own rules); NaN, inf, wrong names and empty messages do not reach
+the reader.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from graph_helpers import GraphClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.subscription_content_filter_options import ContentFilterOptions
 
-from exo_msgs_py import content_filter as cf
 from exo_msgs_py import fastcdr, topics
 
 #: What passes the switched-on filter of every layout (the rest: refused).
@@ -93,31 +92,19 @@ def test_the_switched_filter_refuses_the_flood_but_not_the_graph(pair, robot):
         got: list[bytes] = []
         sub = reader.node.create_subscription(
             msg_type, topic, got.append, qos, raw=True,
-            content_filter_options=ContentFilterOptions(
-                filter_expression=cf.OFF_EXPRESSION,
-                expression_parameters=list(cf.OFF_PARAMETERS)))
+            content_filter_options=ContentFilterOptions(filter_expression=expr,
+                                                        expression_parameters=[]))
         assert sub.is_cft_enabled, (topic, expr)
         pub = writer.node.create_publisher(msg_type, topic, 100)
         writer.wait_for(lambda _p=pub: _p.get_subscription_count() >= 1, 30, "a match")
         GRAPH[topic] = graph_msg
-        # the writer learns the reader's filter (and each new parameter) by discovery: the
-        # graph's message arrives once the reader is matched; its bytes as received (the
-        # padding may differ from the published ones) are the marker
+        # the graph's message arrives once the reader is matched; its bytes as received
+        # (the padding may differ from the published ones) are the marker
         reader.wait_for(lambda _p=pub, _m=graph_msg, _g=got: (_p.publish(_m), bool(_g))[-1],
                         30, "the graph's message")
         marker = got[0]
-        for on in (False, True, False):
-            if on:
-                sub.set_content_filter(expr, [])
-            else:
-                sub.set_content_filter(cf.OFF_EXPRESSION, list(cf.OFF_PARAMETERS))
-            # until NaN is refused (on) or passes (off): the setting is in force
-            reader.wait_for(lambda _on=on, _p=pub, _g=got, _d=bad["nan"], _m=marker:
-                            passes(_p, _g, _d, _m, reader) != _on,
-                            30, "the filter setting in force")
-            passed = {kind for kind, data in {"graph": None, **bad}.items()
-                      if passes(pub, got, data, marker, reader)}
-            expect = PASS_ON if on else {"graph", *bad}
-            assert passed == expect, (robot, k, topic, "on" if on else "off", passed, expr)
+        passed = {kind for kind, data in {"graph": None, **bad}.items()
+                  if passes(pub, got, data, marker, reader)}
+        assert passed == PASS_ON, (robot, k, topic, passed, expr)
         reader.node.destroy_subscription(sub)
         writer.node.destroy_publisher(pub)

@@ -2,8 +2,9 @@
 
 The rule (``exo_msgs_py.inputs``): more than ``FILTER_TRIGGER_DROPS`` drops of one topic
 within ``FILTER_TRIGGER_WINDOW_S`` switch the filter on, for ``FILTER_HOLD_S``; then it is
-off until the drops exceed the trigger again. The port here runs over a stand-in
-subscription that records what it was asked (Fast DDS's own evaluation of the expressions is
+off until the drops exceed the trigger again; switching makes the subscription again, with
+the filter or without. The port here runs over a stand-in node that records the
+subscriptions it was asked for (Fast DDS's own evaluation of the expressions is
 tests/test_content_filter.py), on the real clock, so the waits are conditions.
 """
 
@@ -14,7 +15,6 @@ from types import SimpleNamespace
 
 import pytest
 
-from exo_msgs_py import content_filter as cf
 from exo_msgs_py import inputs as rules
 from exo_msgs_py.validation import DropCounters, DropReason, Verdict
 from exo_ros.nodes.inputs import InputPort
@@ -24,15 +24,14 @@ BAD = Verdict(False, DropReason.NON_FINITE, "position[0] = nan is not finite")
 
 
 class StandInSubscription:
-    """Records ``set_content_filter`` calls; content filters "enabled" as rmw_fastrtps."""
+    """A subscription; content filters "enabled" as rmw_fastrtps when it has one."""
 
-    is_cft_enabled = True
+    cft_supported = True
 
-    def __init__(self) -> None:
-        self.calls: list[tuple[str, list[str]]] = []
-
-    def set_content_filter(self, expression: str, parameters: list[str]) -> None:
-        self.calls.append((expression, list(parameters)))
+    def __init__(self, options) -> None:
+        self.options = options
+        self.is_cft_enabled = options is not None and self.cft_supported
+        self.handle = _EmptyHandle()
 
 
 class StandInNode:
@@ -41,14 +40,21 @@ class StandInNode:
         self.drops = DropCounters()
         self.warnings: list[str] = []
         self.context = SimpleNamespace(ok=lambda: True)
-        self.options = None
+        self.live: list[StandInSubscription] = []
+        self.made: list[str | None] = []  # the filter expression of each subscription made
 
     def get_logger(self):
         return SimpleNamespace(warning=self.warnings.append)
 
     def create_subscription(self, *_a, content_filter_options=None, **_k):
-        self.options = content_filter_options
-        return StandInSubscription()
+        sub = StandInSubscription(content_filter_options)
+        self.made.append(None if content_filter_options is None
+                         else content_filter_options.filter_expression)
+        self.live.append(sub)
+        return sub
+
+    def destroy_subscription(self, sub) -> None:
+        self.live.remove(sub)
 
 
 class _EmptyHandle:
@@ -64,31 +70,30 @@ class _EmptyHandle:
 
 @pytest.fixture()
 def port(monkeypatch):
-    monkeypatch.setattr(rules, "FILTER_HOLD_S", 0.2)
     import exo_ros.nodes.inputs as mod
 
     monkeypatch.setattr(mod, "FILTER_HOLD_S", 0.2)
-    node = StandInNode()
-    p = InputPort(node, object, "/joint_states", fast=lambda b: None, parse=bytes,
-                  validate=lambda m: m, handle=lambda v: None, qos_profile=None,
-                  period_ns=1_000_000, content_filter=EXPR)
-    p.sub.handle = _EmptyHandle()
-    return p
+    return make_port()
 
 
-def test_created_switched_off(port):
-    opts = port.node.options
-    assert opts.filter_expression == cf.OFF_EXPRESSION
-    assert list(opts.expression_parameters) == list(cf.OFF_PARAMETERS)
-    assert not port.filter_on and port.sub.calls == []
+def make_port() -> InputPort:
+    return InputPort(StandInNode(), object, "/joint_states", fast=lambda b: None, parse=bytes,
+                     validate=lambda m: m, handle=lambda v: None, qos_profile=None,
+                     period_ns=1_000_000, content_filter=EXPR)
+
+
+def test_created_without_a_filter(port):
+    assert port.node.made == [None] and port.node.live == [port.sub]
+    assert not port.filter_on
 
 
 def test_drops_at_the_trigger_leave_it_off_one_more_switches_it_on(port):
     for _ in range(rules.FILTER_TRIGGER_DROPS):
         port.drop(BAD)
-    assert not port.filter_on and port.sub.calls == []  # window not exceeded
+    assert not port.filter_on and port.node.made == [None]  # window not exceeded
     port.drop(BAD)
-    assert port.filter_on and port.sub.calls == [(EXPR, [])]
+    assert port.filter_on and port.node.made == [None, EXPR]
+    assert port.node.live == [port.sub]  # the plain one destroyed
     assert port.filter_engaged == 1
     assert any("input flood on /joint_states" in w for w in port.node.warnings)
     values = dict(port.diagnostic_values())
@@ -105,7 +110,7 @@ def test_sparse_drops_never_switch_it_on(port):
         time.sleep(0.01)
     for _ in range(rules.FILTER_TRIGGER_DROPS):
         port.drop(BAD)
-    assert not port.filter_on and port.filter_engaged == 0
+    assert not port.filter_on and port.filter_engaged == 0 and port.node.made == [None]
 
 
 def test_switched_off_after_the_hold_by_a_cycle_or_a_poll(port):
@@ -118,7 +123,7 @@ def test_switched_off_after_the_hold_by_a_cycle_or_a_poll(port):
         time.sleep(0.01)
     port.new_cycle()
     assert not port.filter_on
-    assert port.sub.calls[-1] == (cf.OFF_EXPRESSION, list(cf.OFF_PARAMETERS))
+    assert port.node.made == [None, EXPR, None] and port.node.live == [port.sub]
     # a flood again: on again (counted), and a poll (no cycle: a waiting node) ends it too
     for _ in range(rules.FILTER_TRIGGER_DROPS + 1):
         port.drop(BAD)
@@ -126,16 +131,14 @@ def test_switched_off_after_the_hold_by_a_cycle_or_a_poll(port):
     while time.monotonic_ns() < port.filter_until:
         time.sleep(0.01)
     port.poll(4)
-    assert not port.filter_on
+    assert not port.filter_on and port.node.made == [None, EXPR, None, EXPR, None]
 
 
 def test_no_filter_when_the_rmw_has_none(monkeypatch):
-    node = StandInNode()
-    monkeypatch.setattr(StandInSubscription, "is_cft_enabled", False)
-    p = InputPort(node, object, "/joint_states", fast=lambda b: None, parse=bytes,
-                  validate=lambda m: m, handle=lambda v: None, qos_profile=None,
-                  period_ns=1_000_000, content_filter=EXPR)
+    monkeypatch.setattr(StandInSubscription, "cft_supported", False)
+    p = make_port()
     for _ in range(10 * rules.FILTER_TRIGGER_DROPS):
         p.drop(BAD)
-    assert not p.filter_on and p.sub.calls == []
+    assert not p.filter_on and p.node.made == [None, EXPR]  # tried once, then none
+    assert p.node.live == [p.sub] and p.sub.options is None
     assert "input./joint_states.filter" not in dict(p.diagnostic_values())

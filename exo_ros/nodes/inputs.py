@@ -31,7 +31,6 @@ from typing import Any
 
 from rclpy.subscription import Subscription
 
-from exo_msgs_py import content_filter as cf
 from exo_msgs_py.inputs import (
     FILTER_HOLD_S,
     FILTER_TRIGGER_DROPS,
@@ -206,19 +205,24 @@ class InputPort:
         self.filter_engaged = 0
         self.window_drops = 0
         self.drop_window_end = 0
+        self.qos_profile = qos_profile
+        self.sub_owner = node if sub_node is None else sub_node
+        self.sub = self._subscribe(None)
+
+    def _subscribe(self, expression: str | None) -> Subscription:
+        """A subscription to the topic, with the content filter ``expression`` or none."""
         options = None
-        if self.filter_expression is not None:
+        if expression is not None:
             from rclpy.subscription_content_filter_options import ContentFilterOptions
 
-            options = ContentFilterOptions(filter_expression=cf.OFF_EXPRESSION,
-                                           expression_parameters=list(cf.OFF_PARAMETERS))
-        self.sub = (node if sub_node is None else sub_node).create_subscription(
-            msg_type, topic, self.on_message, qos_profile, raw=True,
+            options = ContentFilterOptions(filter_expression=expression,
+                                           expression_parameters=[])
+        sub = self.sub_owner.create_subscription(
+            self.msg_type, self.topic, self.on_message, self.qos_profile, raw=True,
             content_filter_options=options,
         )
-        if options is not None and not self.sub.is_cft_enabled:
-            self.filter_expression = None  # an rmw without content filters: none
-        self.sequenced = with_message_info(self.sub)
+        self.sequenced = with_message_info(sub)
+        return sub
 
     # -- the budget ------------------------------------------------------------------------
     def new_cycle(self) -> None:
@@ -231,19 +235,33 @@ class InputPort:
 
     # -- the content filter -----------------------------------------------------------------
     def switch_filter(self, on: bool) -> None:
-        """Switch the DDS content filter on (only the graph's layout passes) or off."""
+        """Switch the DDS content filter on (only the graph's layout passes) or off.
+
+        The subscription is made again, with the filter or without: a filtered reader costs
+        each matched writer an evaluation per sample (about 15 us of the publishing thread in
+        Fast DDS 3.2, measured), which the clean graph does not pay; rmw_fastrtps does not
+        filter on a subscription made without a filter (``set_content_filter`` is accepted
+        and ignored, checked). A new reader matches in about 2 ms on this machine; the
+        graph's samples of that gap are counted as lost (a lockstep retry or, in real time,
+        a stale command).
+        """
         if self.filter_expression is None or on == self.filter_on:
             return
+        old = self.sub
         try:
-            if on:
-                self.sub.set_content_filter(self.filter_expression, [])
-            else:
-                self.sub.set_content_filter(cf.OFF_EXPRESSION, list(cf.OFF_PARAMETERS))
+            new = self._subscribe(self.filter_expression if on else None)
         except Exception as exc:  # noqa: BLE001 - stopping, or an rmw that refuses
             if self.node.context.ok():
                 self.node.get_logger().warning(
                     f"{self.topic}: could not switch the content filter: {exc}")
+            self.filter_expression = None
             return
+        if on and not new.is_cft_enabled:  # an rmw without content filters: none
+            self.sub_owner.destroy_subscription(new)
+            self.filter_expression = None
+            return
+        self.sub = new
+        self.sub_owner.destroy_subscription(old)
         self.filter_on = on
         if on:
             self.filter_engaged += 1
@@ -252,9 +270,9 @@ class InputPort:
                 self.node.get_logger().warning(
                     f"input flood on {self.topic} (more than {FILTER_TRIGGER_DROPS} messages "
                     f"dropped in {FILTER_TRIGGER_WINDOW_S:g} s): a DDS content filter now "
-                    f"refuses what is not "
-                    f"in the graph's layout with finite values, for {FILTER_HOLD_S:g} s at a "
-                    f"time; what it refuses is counted as lost (input.{self.topic}.lost)"
+                    f"refuses what is not in the graph's layout with finite values, for "
+                    f"{FILTER_HOLD_S:g} s at a time; what it refuses is counted as lost "
+                    f"(input.{self.topic}.lost)"
                 )
 
     def _slow_allowed(self) -> bool:
