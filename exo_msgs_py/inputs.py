@@ -25,7 +25,8 @@ order, for each message it takes (``docs/safety.md``, "Bad-input floods"):
    restarted real-time plant's first stamps are later than the last one used by the gap.
 
 5. *Content filter under a flood*: more than :data:`FILTER_TRIGGER_DROPS` drops of one topic
-   within :data:`FILTER_TRIGGER_WINDOW_S` switch the topic's DDS content filter on for
+   (for the :data:`FILTER_TRIGGER_REASONS`) within :data:`FILTER_TRIGGER_WINDOW_S` switch
+   the topic's DDS content filter on for
    :data:`FILTER_HOLD_S` (``exo_msgs_py.content_filter``): Fast DDS then refuses, before
    Python, what is not in the graph's layout with finite values (NaN, inf, wrong names,
    empty messages), counted as lost. Oversize arrays and wrong stamps still pass to rules
@@ -40,6 +41,8 @@ the node takes it is *lost*, and counted exactly from the publication sequence n
 """
 
 from __future__ import annotations
+
+from exo_msgs_py.validation import DropReason
 
 #: Longest input message taken to the parser, bytes (longer: dropped as ``oversize``).
 MAX_INPUT_BYTES = 8192
@@ -57,6 +60,11 @@ MAX_STAMP_LEAD_S = 1.0
 FILTER_TRIGGER_DROPS = 20
 #: The window of :data:`FILTER_TRIGGER_DROPS`, s (more than 200 drops/s, or a burst).
 FILTER_TRIGGER_WINDOW_S = 0.1
+#: The drop reasons :data:`FILTER_TRIGGER_DROPS` counts: bad content, and any message past
+#: the budget. Not the schedule's (``stale``, ``wrong_stamp``: a loaded real-time graph
+#: drops its own late samples so, and the filter could not refuse them) nor ``foreign``.
+FILTER_TRIGGER_REASONS = frozenset(DropReason) - {
+    DropReason.STALE, DropReason.WRONG_STAMP, DropReason.FOREIGN}
 #: s an input's content filter stays on once a flood switched it on; then it is off until
 #: the drops exceed the trigger again.
 FILTER_HOLD_S = 5.0
@@ -75,6 +83,7 @@ def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
 __all__ = [
     "FILTER_HOLD_S",
     "FILTER_TRIGGER_DROPS",
+    "FILTER_TRIGGER_REASONS",
     "FILTER_TRIGGER_WINDOW_S",
     "from_the_future",
     "INPUT_DEPTH",

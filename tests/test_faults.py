@@ -573,7 +573,14 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
     st = last_status(client, "pid_j2: input")
     mine_lost = sum(lost_of_mine(kv(st), t) for t in expect["pid_j2"])
     sent_j2 = sum(n for (t, _r), n in published.items() if t in expect["pid_j2"])
-    assert level(st) == 1 and int(kv(st)["dropped_total"]) == sent_j2 - mine_lost
+    drops = {k: int(v) for k, v in kv(st).items() if k.startswith("dropped./")}
+    flood_reasons = {r for _t, _m, r in flood} | {"over_budget"}
+    of_flood = sum(n for k, n in drops.items() if k.rsplit(".", 1)[-1] in flood_reasons)
+    assert level(st) == 1 and of_flood == sent_j2 - mine_lost, drops
+    # anything else dropped is the graph's own schedule (a lockstep retry's repeated
+    # reference arriving after its step: wrong_stamp), never a bad message taken
+    rest = int(kv(st)["dropped_total"]) - of_flood
+    assert rest == sum(n for k, n in drops.items() if k.endswith(".wrong_stamp")), drops
     assert "not finite" in kv(st)["last_drop./joint_states.non_finite"]
 
 

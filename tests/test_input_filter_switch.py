@@ -134,6 +134,20 @@ def test_switched_off_after_the_hold_by_a_cycle_or_a_poll(port):
     assert not port.filter_on and port.node.made == [None, EXPR, None, EXPR, None]
 
 
+def test_the_schedules_own_drops_do_not_count(port):
+    """A loaded real-time graph drops its own late samples (stale, wrong stamp): no flood."""
+    late = [Verdict(False, DropReason.STALE, "state 40.0 ms old"),
+            Verdict(False, DropReason.WRONG_STAMP, "older than the last command")]
+    for _ in range(10 * rules.FILTER_TRIGGER_DROPS):
+        for v in late:
+            port.drop(v)
+    assert not port.filter_on and port.node.made == [None]
+    over = Verdict(False, DropReason.OVER_BUDGET, "more than 8 non-template messages")
+    for _ in range(rules.FILTER_TRIGGER_DROPS + 1):
+        port.drop(over)
+    assert port.filter_on
+
+
 def test_no_filter_when_the_rmw_has_none(monkeypatch):
     monkeypatch.setattr(StandInSubscription, "cft_supported", False)
     p = make_port()

@@ -34,6 +34,7 @@ from rclpy.subscription import Subscription
 from exo_msgs_py.inputs import (
     FILTER_HOLD_S,
     FILTER_TRIGGER_DROPS,
+    FILTER_TRIGGER_REASONS,
     FILTER_TRIGGER_WINDOW_S,
     MAX_INPUT_BYTES,
     SLOW_PATH_BUDGET,
@@ -356,10 +357,11 @@ class InputPort:
 
     def drop(self, verdict: Verdict) -> None:
         """Count a dropped message (by reason; the first of each reason is logged); more
-        than ``FILTER_TRIGGER_DROPS`` in ``FILTER_TRIGGER_WINDOW_S`` switch the content
-        filter on (a flood)."""
+        than ``FILTER_TRIGGER_DROPS`` of the ``FILTER_TRIGGER_REASONS`` in
+        ``FILTER_TRIGGER_WINDOW_S`` switch the content filter on (a flood)."""
         self.dropped += 1
-        if self.filter_expression is not None and not self.filter_on:
+        if (self.filter_expression is not None and not self.filter_on
+                and verdict.reason in FILTER_TRIGGER_REASONS):
             now = time.monotonic_ns()
             if now >= self.drop_window_end:
                 self.drop_window_end = now + int(FILTER_TRIGGER_WINDOW_S * 1e9)
