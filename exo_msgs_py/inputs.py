@@ -66,8 +66,11 @@ FILTER_TRIGGER_WINDOW_S = 0.1
 FILTER_TRIGGER_REASONS = frozenset(DropReason) - {
     DropReason.STALE, DropReason.WRONG_STAMP, DropReason.FOREIGN}
 #: s an input's content filter stays on once a flood switched it on; then it is off until
-#: the drops exceed the trigger again.
+#: the drops exceed the trigger again. Switched on again within one hold of the switch off
+#: (the flood lasts), it holds twice as long, up to :data:`FILTER_HOLD_MAX_S`.
 FILTER_HOLD_S = 5.0
+#: Longest hold of a content filter, s.
+FILTER_HOLD_MAX_S = 60.0
 
 
 def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
@@ -81,6 +84,7 @@ def from_the_future(stamp_ns: int, now_ns: int | None = None) -> bool:
 
 
 __all__ = [
+    "FILTER_HOLD_MAX_S",
     "FILTER_HOLD_S",
     "FILTER_TRIGGER_DROPS",
     "FILTER_TRIGGER_REASONS",

@@ -73,6 +73,7 @@ def port(monkeypatch):
     import exo_ros.nodes.inputs as mod
 
     monkeypatch.setattr(mod, "FILTER_HOLD_S", 0.2)
+    monkeypatch.setattr(mod, "FILTER_HOLD_MAX_S", 0.3)
     return make_port()
 
 
@@ -132,6 +133,34 @@ def test_switched_off_after_the_hold_by_a_cycle_or_a_poll(port):
         time.sleep(0.01)
     port.poll(4)
     assert not port.filter_on and port.node.made == [None, EXPR, None, EXPR, None]
+
+
+def flood(port) -> None:
+    for _ in range(rules.FILTER_TRIGGER_DROPS + 1):
+        port.drop(BAD)
+    assert port.filter_on
+
+
+def until_off(port) -> None:
+    while time.monotonic_ns() < port.filter_until:
+        time.sleep(0.01)
+    port.new_cycle()
+    assert not port.filter_on
+
+
+def test_a_lasting_flood_doubles_the_hold_up_to_the_cap_a_pause_resets_it(port):
+    flood(port)
+    assert port.filter_hold_s == 0.2
+    until_off(port)
+    flood(port)  # at once: the flood lasts
+    assert port.filter_hold_s == 0.3  # doubled, capped (0.4 > 0.3)
+    assert dict(port.diagnostic_values())["input./joint_states.filter_hold_s"] == "0.3"
+    until_off(port)
+    off = port.filter_off_at
+    while time.monotonic_ns() - off < 0.31e9:  # more than one hold without a flood
+        time.sleep(0.01)
+    flood(port)
+    assert port.filter_hold_s == 0.2
 
 
 def test_the_schedules_own_drops_do_not_count(port):

@@ -32,6 +32,7 @@ from typing import Any
 from rclpy.subscription import Subscription
 
 from exo_msgs_py.inputs import (
+    FILTER_HOLD_MAX_S,
     FILTER_HOLD_S,
     FILTER_TRIGGER_DROPS,
     FILTER_TRIGGER_REASONS,
@@ -204,6 +205,8 @@ class InputPort:
         self.filter_on = False
         self.filter_until = 0  # monotonic ns at which an engaged filter is switched off
         self.filter_engaged = 0
+        self.filter_hold_s = FILTER_HOLD_S  # the current hold (doubles while a flood lasts)
+        self.filter_off_at = 0  # monotonic ns of the last switch off
         self.window_drops = 0
         self.drop_window_end = 0
         self.qos_profile = qos_profile
@@ -264,15 +267,23 @@ class InputPort:
         self.sub = new
         self.sub_owner.destroy_subscription(old)
         self.filter_on = on
-        if on:
+        now = time.monotonic_ns()
+        if not on:
+            self.filter_off_at = now
+        else:
             self.filter_engaged += 1
-            self.filter_until = time.monotonic_ns() + int(FILTER_HOLD_S * 1e9)
+            # the flood still there one hold after the switch off: hold twice as long
+            again = self.filter_off_at and now - self.filter_off_at < self.filter_hold_s * 1e9
+            self.filter_hold_s = (min(2.0 * self.filter_hold_s, FILTER_HOLD_MAX_S) if again
+                                  else FILTER_HOLD_S)
+            self.filter_until = now + int(self.filter_hold_s * 1e9)
             if self.filter_engaged == 1:
                 self.node.get_logger().warning(
                     f"input flood on {self.topic} (more than {FILTER_TRIGGER_DROPS} messages "
                     f"dropped in {FILTER_TRIGGER_WINDOW_S:g} s): a DDS content filter now "
                     f"refuses what is not in the graph's layout with finite values, for "
-                    f"{FILTER_HOLD_S:g} s at a time; what it refuses is counted as lost "
+                    f"{FILTER_HOLD_S:g} s at a time (doubled up to {FILTER_HOLD_MAX_S:g} s while "
+                    f"the flood lasts); what it refuses is counted as lost "
                     f"(input.{self.topic}.lost)"
                 )
 
@@ -404,6 +415,7 @@ class InputPort:
         if self.filter_expression is not None:
             kv.append((p + "filter", "on" if self.filter_on else "off"))
             kv.append((p + "filter_engaged", self.filter_engaged))
+            kv.append((p + "filter_hold_s", f"{self.filter_hold_s:g}"))
         if not self.sequenced or self.ledger.unsequenced:
             kv.append((p + "unsequenced", self.ledger.unsequenced))
         return [(k, str(v)) for k, v in kv]
