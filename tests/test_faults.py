@@ -535,14 +535,17 @@ def test_malformed_flood_is_dropped_counted_and_the_loop_keeps_tracking(graph, c
                     return False
         return True
 
-    # a best-effort reader cannot know of the client's last samples if they were lost (no
-    # later sequence number shows the gap): while the counts are short, the client writes
-    # one more bad message per topic every 0.5 s (its first kind), so the gap shows
+    # a best-effort reader cannot know of the client's last samples if they were lost, or
+    # refused by a content filter the flood switched on (no later sequence number shows the
+    # gap): while the counts are short, the client writes one more bad message per topic
+    # (its first kind) every 3 s, so the gap shows once the filter is off again; 3 s is
+    # more than two 1 Hz statuses, so a status that counts the last one comes before the
+    # next one is written (with 0.5 s, the count stayed one short for 180 s in one run)
     end = time.monotonic() + 180
     last_extra = time.monotonic()
     while not counted():
         assert time.monotonic() < end, f"drop counters short of the messages sent: {short}"
-        if time.monotonic() - last_extra > 0.5:
+        if time.monotonic() - last_extra > 3.0:
             for topic in pubs:
                 first = next((m, r) for t, m, r in flood if t == topic)
                 pubs[topic].publish(first[0])
