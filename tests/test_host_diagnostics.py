@@ -92,3 +92,51 @@ def test_lockstep_run_due_publishes_every_due_node():
     assert sched.run_due(clock.t) == 4
     assert sched.run_due(clock.t) == 0  # next period from now, not a burst of catch-ups
     assert all(e.due_ns > clock.t for e in sched.entries)
+
+
+class StagedNode(FakeNode):
+    """A status in stages (``diagnostics_stages``), each costing its ``stages_ns`` entry."""
+
+    def __init__(self, clock: Clock, name: str, stages_ns: list[int]):
+        super().__init__(clock, name, sum(stages_ns))
+        self.stages_ns = stages_ns
+
+    def diagnostics_stages(self):
+        for i, ns in enumerate(self.stages_ns):
+            if i == len(self.stages_ns) - 1:
+                self.times.append(self.clock.t)  # published in the last stage
+            self.clock.t += ns
+            if i < len(self.stages_ns) - 1:
+                yield
+
+
+def test_a_status_longer_than_any_slack_goes_out_on_time_in_stages():
+    """The host's own status: 1.2 ms in three stages of 0.4 ms, a 0.6 ms slack per cycle:
+    once per period, never overdue (as one stage it would be, every time)."""
+    clock = Clock()
+    host = StagedNode(clock, "host", [400_000, 400_000, 400_000])
+    others = [FakeNode(clock, f"n{i}", 200_000) for i in range(3)]
+    sched = DiagnosticsSchedule([host, *others], clock.t, clock=clock)
+    sched.prime()
+    assert sched.entries[0].stage_costs == [400_000, 400_000, 400_000]
+    run_cycles(sched, clock, 10.0, slack_ns=600_000)
+    for node in (host, *others):
+        assert len(node.times) == 2 + 10, node.name
+    assert sched.overdue() == 0
+    gaps = [b - a for a, b in zip(host.times[2:], host.times[3:], strict=False)]
+    assert all(abs(g - S) <= 5 * MS for g in gaps)  # a few cycles for its stages
+
+
+def test_a_stage_that_never_fits_does_not_hold_up_the_others():
+    """A status whose second stage never fits: it goes out OVERDUE_S late, counted; the
+    other nodes are published on time while it waits."""
+    clock = Clock()
+    stuck = StagedNode(clock, "stuck", [100_000, 900_000])
+    small = [FakeNode(clock, f"n{i}", 200_000) for i in range(3)]
+    sched = DiagnosticsSchedule([stuck, *small], clock.t, clock=clock)
+    sched.prime()
+    run_cycles(sched, clock, 10.0, slack_ns=600_000)
+    for node in small:
+        assert len(node.times) == 2 + 10, node.name
+    late = len(stuck.times) - 2
+    assert late >= 10 / (1 + OVERDUE_S) - 1 and sched.overdue() == late

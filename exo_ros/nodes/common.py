@@ -24,7 +24,7 @@ import gc
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 import rclpy
@@ -270,11 +270,21 @@ class ExoNode(Node):
         The timer calls it every period; a node also calls it once at the end of its run, so
         that a run shorter than the period still leaves its final status in the bag.
         """
+        for _ in self.diagnostics_stages():
+            pass
+
+    def diagnostics_stages(self) -> Iterator[None]:
+        """:meth:`publish_diagnostics` in three stages, yielding between them: the inputs
+        polled; ``make_status()``; the drop counters and the publication. The control host
+        runs one stage per cycle slack (``exo_ros.host_diagnostics``): a whole status
+        (0.5-1 ms of Python for the host's own) fits no slack at 1 kHz."""
         try:
             from exo_msgs_py.inputs import INPUT_DEPTH
 
             self.poll_inputs(INPUT_DEPTH)  # what waits is counted before it is reported
+            yield
             statuses = list(self._make_status())
+            yield
             statuses.append(
                 counters_status(self.get_name(), self.drops, extra=self.input_values())
             )
