@@ -94,6 +94,21 @@ class ExoNode(Node):
         value = self.declare_parameter(name, default, desc).value
         return _as_float_value(name, value, default) if numeric else value
 
+    def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a parameter update with :meth:`parameter_candidate`: refuse it with the
+        reason (the ``ConfigError`` naming the field and the allowed range), or accept it.
+        Nodes register it with ``add_on_set_parameters_callback``."""
+        try:
+            self.parameter_candidate(params)
+        except ConfigError as exc:
+            return reject(str(exc))
+        return accept()
+
+    def parameter_candidate(self, params: list[Parameter]) -> Any:
+        """The node's settings with ``params`` applied; raise ``ConfigError`` to refuse
+        them. Override (with :meth:`check_parameters` registered)."""
+        raise NotImplementedError
+
     def _check_undeclared_parameters(self, parameter_list) -> None:
         """Refuse a set of undeclared parameters naming each one and the one it probably meant.
 

@@ -68,7 +68,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -90,7 +90,7 @@ from exo_msgs_py.validation import (
     check_trajectory,
     require,
 )
-from exo_ros.nodes.common import ExoNode, accept, make_plant, reject, run_node
+from exo_ros.nodes.common import ExoNode, make_plant, run_node
 from exo_ros.nodes.estop_client import EstopRequest
 from exo_sim.errors import ConfigError
 from exo_sim.pid import ANTI_WINDUP, GAIN_NAMES, PIDConfig, PIDController, validate_gains
@@ -259,7 +259,7 @@ class PIDControllerNode(ExoNode):
         return _as_float(name, value)
 
     # -- parameters -----------------------------------------------------------------------
-    def _candidate(self, params: list[Parameter]) -> tuple[np.ndarray, PIDConfig]:
+    def parameter_candidate(self, params: list[Parameter]) -> tuple[np.ndarray, PIDConfig]:
         """Gains and config that would be in use after ``params``; raise ``ConfigError``."""
         by_name = {p.name: p.value for p in params}
         for name in READ_ONLY:
@@ -286,17 +286,9 @@ class PIDControllerNode(ExoNode):
                 raise ConfigError("controller_state_every", f"= {v!r} must be an integer >= 1")
         return gains, PIDConfig.for_joint(u_min, u_max, self.u_limit, aw, tt, self.joint)
 
-    def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate a parameter update: reject with the reason, or accept."""
-        try:
-            self._candidate(params)
-        except ConfigError as exc:
-            return reject(str(exc))
-        return accept()
-
     def apply_parameters(self, params: list[Parameter]) -> None:
         """Apply an accepted update: gains bumplessly, limits at once."""
-        gains, cfg = self._candidate(params)
+        gains, cfg = self.parameter_candidate(params)
         if not np.array_equal(gains, self.gains):
             self.ctrl.set_gains(gains)
             self.gains = gains

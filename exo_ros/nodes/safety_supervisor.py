@@ -51,14 +51,13 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from exo_msgs_py import convert, qos, topics
 from exo_ros.hardware.topic import HARDWARE_JOINT
-from exo_ros.nodes.common import ExoNode, _as_float_value, accept, reject
+from exo_ros.nodes.common import ExoNode, _as_float_value
 from exo_sim.errors import ConfigError, check_range
 from exo_sim.safe_stop import DEFAULT_SAFE_STOP, SAFE_STOP_MODES, SafeStop, supervised_values
 from exo_sim.safety import (
@@ -238,7 +237,7 @@ class SafetySupervisorNode(ExoNode):
                                    settings["safety.ramp_time"], self.estop_on_fault)
         return limits, config
 
-    def _candidate(self, params: list[Parameter]) -> dict[str, float]:
+    def parameter_candidate(self, params: list[Parameter]) -> dict[str, float]:
         """The settings after ``params``; raise ``ConfigError`` naming a bad one."""
         settings = dict(self.settings)
         for p in params:
@@ -251,17 +250,9 @@ class SafetySupervisorNode(ExoNode):
         self._build(settings)  # the laws' own checks
         return settings
 
-    def check_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate a parameter update: refuse it with the reason, or accept it."""
-        try:
-            self._candidate(params)
-        except ConfigError as exc:
-            return reject(str(exc))
-        return accept()
-
     def apply_parameters(self, params: list[Parameter]) -> None:
         """Apply an accepted update to the running supervisor (between two steps)."""
-        settings = self._candidate(params)
+        settings = self.parameter_candidate(params)
         if settings == self.settings:
             return
         limits, config = self._build(settings)
