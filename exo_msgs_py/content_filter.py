@@ -2,8 +2,8 @@
 
 A flood of bad messages costs a Python node a take per message (about 0.1 ms, the brief's
 round-trip figures), whatever the message holds: in the distributed graph the nodes took
-about 26,000 flood messages per second on two cores, and lockstep ran at 0.12x its clean
-rate. A DDS content filter (DDS 1.4 §2.2.2.3.3, the SQL subset of its Annex B) is evaluated
+about 26,000 flood messages per second on two cores, and lockstep ran at 0.09-0.12x its
+clean rate. A DDS content filter (DDS 1.4 §2.2.2.3.3, the SQL subset of its Annex B) is evaluated
 by Fast DDS in C++, on the writer's side when the writer can (the flooding process then pays
 for it) and on the reader's side otherwise: a refused sample never reaches Python.
 
@@ -14,7 +14,8 @@ are dropped within ``FILTER_TRIGGER_WINDOW_S``), and again without one after
 ``FILTER_HOLD_S``. Not a filter that is always there and switched: a filtered reader costs
 each writer an evaluation per sample in its publishing thread (Fast DDS 3.2 evaluates on the
 writer's side when it can: a Python publish to five filtered readers took 75-90 us instead
-of 16, measured), and the clean distributed lockstep ran at 698 steps/s instead of 1,271.
+of 16, measured), and with one the clean distributed lockstep fell to 698 steps/s in the
+flood benchmark (874-1,160 without, the same day).
 Nor ``set_content_filter`` on a plain subscription: rmw_fastrtps accepts it and does not
 filter (checked).
 

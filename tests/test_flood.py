@@ -40,6 +40,11 @@ def input_status(client: GraphClient, node: str) -> dict[str, str]:
     return {}
 
 
+def of_topic(values: dict[str, str], topic: str) -> dict[str, str]:
+    """The key/values of ``topic`` (without the last-drop texts), for a failure message."""
+    return {k: v for k, v in values.items() if topic in k and "last" not in k}
+
+
 def counts(values: dict[str, str], topic: str) -> dict[str, int]:
     """``sent, taken, dropped, lost`` of ``topic`` (KeyError before the change)."""
     return {k: int(values[f"input.{topic}.{k}"]) for k in ("sent", "taken", "dropped", "lost")}
@@ -101,8 +106,8 @@ def test_plant_counts_a_command_flood_exactly(ros_env):
         assert c["sent"] == n + CLOSED == c["taken"] + c["dropped"] + c["lost"], (t, c)
         assert c["taken"] == 0, (t, c)  # nothing bad reached the plant
         assert c["dropped"] > 0, (t, c)
-        # the flood overflowed the budget: the content filter was switched on
-        assert int(values[f"input.{t}.filter_engaged"]) >= 1, {k: v for k, v in values.items() if t in k and "last" not in k}
+        # the flood's drops switched the content filter on
+        assert int(values[f"input.{t}.filter_engaged"]) >= 1, of_topic(values, t)
     reasons = {k.rsplit(".", 1)[-1] for k in values if k.startswith("dropped./exo/")}
     assert {"oversize", "wrong_stamp"} <= reasons, reasons  # cheap checks did their job
 
@@ -126,7 +131,7 @@ def test_pid_counts_a_state_and_reference_flood_exactly(ros_env):
         c = got[t]
         assert c["sent"] == n + CLOSED == c["taken"] + c["dropped"] + c["lost"], (t, c)
         assert c["dropped"] > 0, (t, c)
-        assert int(values[f"input.{t}.filter_engaged"]) >= 1, {k: v for k, v in values.items() if t in k and "last" not in k}
+        assert int(values[f"input.{t}.filter_engaged"]) >= 1, of_topic(values, t)
 
 
 def _graph(g: NodeGroup, mode: str, duration: float, rate_hz: float, trace: Path) -> None:
