@@ -25,6 +25,11 @@ here, never in the tests. Re-run on a quiet machine::
     .venv/bin/python bench/bench_flood.py --host          # and the control host
     .venv/bin/python bench/bench_flood.py --duration 60 --lockstep-duration 10 --host
     .venv/bin/python bench/bench_flood.py --host-only --sched-priority 50   # loop at FIFO
+    .venv/bin/python bench/bench_flood.py --host-only --sched-priority 50 --pin
+
+``--pin`` puts the graph's processes on CPU 0 and the fuzzers and the recorder on the other
+CPUs (``taskset``): on a 2-core machine it tells the flood's cost inside the graph (its DDS
+threads receiving the flood, the takes) from the fuzzers' share of the CPUs.
 """
 
 from __future__ import annotations
@@ -62,6 +67,15 @@ FUZZER = ROOT / "tests" / "flood_fuzzer.py"
 INPUTS = [topics.command_topic(j) for j in JOINTS] + [topics.JOINT_STATES, topics.REFERENCE]
 
 
+#: ``--pin``: the graph's CPUs and the others' (fuzzers, recorder); None: not pinned.
+PIN: dict[str, str] | None = None
+
+
+def pinned(cmd: list[str], role: str) -> list[str]:
+    """``cmd`` under ``taskset -c`` of ``role``'s CPUs (``graph`` or ``other``) with ``--pin``."""
+    return cmd if PIN is None else ["taskset", "-c", PIN[role], *cmd]
+
+
 def start_fuzzers(env, n: int, rate: float, log_dir: Path) -> list[tuple[subprocess.Popen, Path]]:
     """``n`` fuzzer processes sharing the input topics, each topic at ``rate`` msg/s."""
     procs = []
@@ -75,7 +89,7 @@ def start_fuzzers(env, n: int, rate: float, log_dir: Path) -> list[tuple[subproc
         for t in mine:
             cmd += ["--topic", t]
         out = log_dir / f"fuzzer_{i}.json"
-        procs.append((subprocess.Popen(cmd, env=env, stdout=open(out, "w"),
+        procs.append((subprocess.Popen(pinned(cmd, "other"), env=env, stdout=open(out, "w"),
                                        stderr=subprocess.STDOUT, cwd=str(ROOT)), out))
     return procs
 
@@ -119,7 +133,7 @@ def run(deployment: str, mode: str, rate_hz: float, duration: float, args, tmp: 
         try:
             if record:
                 g.start("recorder", {"output_dir": str(tmp / "bags"), "bag_name": tag,
-                                     "mode": mode}, cmd=command("recorder"))
+                                     "mode": mode}, cmd=pinned(command("recorder"), "other"))
                 time.sleep(1.0)
             if deployment == "host":
                 sections = {"plant_sim": plant, "trajectory": {**common, "mode": "gait"},
@@ -128,15 +142,16 @@ def run(deployment: str, mode: str, rate_hz: float, duration: float, args, tmp: 
                     sections[f"pid_{j}"] = {**common, "joint": j, "mode": mode}
                 params = write_params_file(tmp / f"host_{tag}.yaml", sections)
                 g.start("control_host", params_files=[GAINS, params],
-                        cmd=command("control_host"))
+                        cmd=pinned(command("control_host"), "graph"))
                 main = "control_host"
             else:
                 for j in JOINTS:
                     g.start("pid_controller", {**common, "joint": j, "mode": mode},
                             name=f"pid_{j}", params_files=[GAINS],
-                            cmd=command("pid_controller"))
-                g.start("trajectory", {**common, "mode": "gait"}, cmd=command("trajectory"))
-                g.start("plant_sim", plant, cmd=command("plant_sim"))
+                            cmd=pinned(command("pid_controller"), "graph"))
+                g.start("trajectory", {**common, "mode": "gait"},
+                        cmd=pinned(command("trajectory"), "graph"))
+                g.start("plant_sim", plant, cmd=pinned(command("plant_sim"), "graph"))
                 main = "plant_sim"
             if flood:
                 fuzzers = start_fuzzers(env, args.fuzzers, args.flood_rate, log_dir)
@@ -232,12 +247,22 @@ def main(argv=None) -> int:
     p.add_argument("--sched-priority", type=int, default=0,
                    help="real time: the plant's (the host's) threads at SCHED_FIFO this "
                    "priority, above the fuzzers (needs CAP_SYS_NICE; 0 = off)")
+    p.add_argument("--pin", action="store_true",
+                   help="the graph on CPU 0, the fuzzers and the recorder on the others")
     p.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     args = p.parse_args(argv)
+    global PIN
+    if args.pin:
+        n = os.cpu_count() or 1
+        if n < 2:
+            p.error("--pin needs at least 2 CPUs")
+        PIN = {"graph": "0", "other": f"1-{n - 1}" if n > 2 else "1"}
     t0 = time.monotonic()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()}; real time "
           f"SCHED_FIFO {args.sched_priority or 'off'}; {args.fuzzers} fuzzer processes at "
-          f"{args.flood_rate:g} msg/s per topic")
+          f"{args.flood_rate:g} msg/s per topic"
+          + (f"; pinned: graph CPU {PIN['graph']}, fuzzers and recorder CPU {PIN['other']}"
+             if PIN else ""))
     ok = True
     with tempfile.TemporaryDirectory(prefix="bench_flood_") as d:
         tmp = Path(d)
