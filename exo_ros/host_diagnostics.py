@@ -39,7 +39,7 @@ class _Entry:
     node: Any
     period_ns: int
     due_ns: int
-    cost_ns: float = INITIAL_COST_NS  # a whole status (the first stage's estimate, unknown)
+    cost_ns: float = INITIAL_COST_NS  # a whole status; the estimate of a stage not yet timed
     published: int = 0
     overdue: int = 0  # published late, a stage without the slack for it
     stage_costs: list[float] = field(default_factory=list)  # per stage, ns
@@ -102,16 +102,11 @@ class DiagnosticsSchedule:
         for e in self.entries:
             for _ in e.stages():
                 pass
-            costs = []
-            it = e.stages()
-            while True:
-                t0 = self.clock()
-                try:
-                    next(it)
-                except StopIteration:
-                    costs.append(float(self.clock() - t0))
-                    break
-                costs.append(float(self.clock() - t0))
+            costs: list[float] = []
+            it, finished = e.stages(), False
+            while not finished:
+                finished, took = self._stage(it)
+                costs.append(float(took))
             e.stage_costs = costs
             e.cost_ns = sum(costs)
             e.published += 2
@@ -142,16 +137,19 @@ class DiagnosticsSchedule:
         self._advance(chosen, now_ns, late)
         return True
 
+    def _stage(self, it: Iterator[None]) -> tuple[bool, int]:
+        """Run the next stage of the status ``it``: (True if it was the last, ns it took)."""
+        t0 = self.clock()
+        try:
+            next(it)
+        except StopIteration:
+            return True, self.clock() - t0
+        return False, self.clock() - t0
+
     def _advance(self, e: _Entry, now_ns: int, late: bool) -> None:
         """Run the next stage of ``e``'s status; on its last, book the publication."""
         e.late = e.late or late
-        t0 = self.clock()
-        try:
-            next(e.running)
-            finished = False
-        except StopIteration:
-            finished = True
-        took = self.clock() - t0
+        finished, took = self._stage(e.running)
         if e.stage < len(e.stage_costs):
             e.stage_costs[e.stage] += COST_GAIN * (took - e.stage_costs[e.stage])
         else:

@@ -56,10 +56,11 @@ def layouts(robot: str):
     ]
 
 
-def passes(pub, got: list[bytes], data: bytes | None, marker: bytes, client) -> bool:
-    """Publish ``data``, then the graph's message until one arrives (``marker``: its bytes
-    as the reader gets them); True if ``data`` arrived before it (one writer: its samples
-    arrive in order). ``data`` None: the graph's message itself (True once it arrives)."""
+def passes(pub, got: list[bytes], data: bytes | None, graph_msg: bytes, marker: bytes,
+           client) -> bool:
+    """Publish ``data``, then ``graph_msg`` until one arrives (``marker``: its bytes as the
+    reader gets them); True if ``data`` arrived before it (one writer: its samples arrive in
+    order). ``data`` None: the graph's message itself (True once it arrives)."""
     got.clear()
     if data is not None:
         pub.publish(data)
@@ -67,15 +68,12 @@ def passes(pub, got: list[bytes], data: bytes | None, marker: bytes, client) -> 
 
     def marker_seen() -> bool:
         if time.monotonic() - sent[0] > 0.5:  # best effort: a lost marker is sent again
-            pub.publish(GRAPH[pub.topic_name])
+            pub.publish(graph_msg)
             sent[0] = time.monotonic()
         return marker in got
 
     client.wait_for(marker_seen, 30, "the graph's message")
     return data is None or got.index(marker) > 0
-
-
-GRAPH: dict[str, bytes] = {}  # topic -> the graph's message, as published
 
 
 @pytest.fixture()
@@ -97,14 +95,13 @@ def test_the_switched_filter_refuses_the_flood_but_not_the_graph(pair, robot):
         assert sub.is_cft_enabled, (topic, expr)
         pub = writer.node.create_publisher(msg_type, topic, 100)
         writer.wait_for(lambda _p=pub: _p.get_subscription_count() >= 1, 30, "a match")
-        GRAPH[topic] = graph_msg
         # the graph's message arrives once the reader is matched; its bytes as received
         # (the padding may differ from the published ones) are the marker
         reader.wait_for(lambda _p=pub, _m=graph_msg, _g=got: (_p.publish(_m), bool(_g))[-1],
                         30, "the graph's message")
         marker = got[0]
         passed = {kind for kind, data in {"graph": None, **bad}.items()
-                  if passes(pub, got, data, marker, reader)}
+                  if passes(pub, got, data, graph_msg, marker, reader)}
         assert passed == PASS_ON, (robot, k, topic, passed, expr)
         reader.node.destroy_subscription(sub)
         writer.node.destroy_publisher(pub)

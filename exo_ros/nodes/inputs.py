@@ -156,12 +156,12 @@ class InputPort:
     content_filter : str, optional
         DDS filter expression of the graph's own layout (the encoder's
         ``content_filter()``, ``exo_msgs_py.content_filter``). The subscription is created
-        with it, switched off; it is switched on when more than
-        :data:`exo_msgs_py.inputs.FILTER_TRIGGER_DROPS` messages are dropped within
-        :data:`exo_msgs_py.inputs.FILTER_TRIGGER_WINDOW_S` (a flood) and off again
-        :data:`exo_msgs_py.inputs.FILTER_HOLD_S` later, so that the flood's samples that
-        the filter refuses never reach Python (counted as lost).
-        None: no filter.
+        without it; when more than :data:`exo_msgs_py.inputs.FILTER_TRIGGER_DROPS` messages
+        (of the ``FILTER_TRIGGER_REASONS``) are dropped within
+        :data:`exo_msgs_py.inputs.FILTER_TRIGGER_WINDOW_S` (a flood) it is made again with
+        the filter, and again without after the hold (:meth:`switch_filter`), so that the
+        flood's samples that the filter refuses never reach Python (counted as lost).
+        None: never a filter.
     """
 
     def __init__(
